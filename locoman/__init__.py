@@ -1,0 +1,7 @@
+"""locoman: humanoid loco-manipulation tasks as declarative YAML finite-state machines.
+
+The package is layered, imports flow one way (spec <- fsm <- robot/sim/wbc <- env <- rl <- cli);
+`locoman.spec` and `locoman.fsm` import nothing heavy (no torch, mujoco or placo).
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,3 @@
+"""Commands on task files: validate, schema, graph, new (no torch, mujoco or placo)."""
+
+COMMANDS: list = []
