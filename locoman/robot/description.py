@@ -200,8 +200,11 @@ def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], 
         raise RobotDescriptionError(f"{path}: cannot read the model: {exc}") from None
     compiler = root.find("compiler")
     degrees = compiler is None or compiler.get("angle", "degree") == "degree"
+    world = root.find("worldbody")
+    if world is None:
+        raise RobotDescriptionError(f"{path}: no <worldbody>")
     joints = []
-    for j in root.iter("joint"):
+    for j in world.iter("joint"):
         name = j.get("name")
         if name is None:
             raise RobotDescriptionError(f"{path}: every joint needs a name")
@@ -214,8 +217,8 @@ def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], 
         if degrees:
             lo, hi = math.radians(lo), math.radians(hi)
         joints.append((name, lo, hi))
-    bodies = [b.get("name") for b in root.iter("body") if b.get("name")]
-    sites = [s.get("name") for s in root.iter("site") if s.get("name")]
+    bodies = [b.get("name") for b in world.iter("body") if b.get("name")]
+    sites = [s.get("name") for s in world.iter("site") if s.get("name")]
     return joints, bodies, sites
 
 
