@@ -4,7 +4,8 @@
   mujoco.MjSpec (locoman/robot/models.py adds the free joint, floor, servos, sensors, camera and
   the palm pads there). Conventions: +x forward, +y left, +z up; all joint angles are zero with
   straight legs and arms hanging; sole at z = 0.
-  Sites are frames for PlaCo (pinocchio drops sites of the root body, so none is put there).
+  Sites are frames for PlaCo (pinocchio drops sites of the root body, so none is put there, and reads site
+  orientations only as quat).
   Segment masses (kg): trunk 8, chest 14, head 4; per leg 13.5 (hip 1.2 + 1.5, thigh 6, shank 3,
   ankle 0.5, foot 1.1, sole plate 0.2); per arm 4.5 (shoulder 0.6 + 0.6, upper arm 1.4,
   forearm 0.9, wrist 0.3 + 0.2, hand 0.5).
@@ -40,13 +41,6 @@
         <inertial pos="0 0 0.20" mass="14" diaginertia="0.3215 0.243 0.191"/>
         <geom name="chest" type="box" pos="0 0 0.20" size="0.11 0.16 0.19"/>
         <site name="imu" pos="0 0 0.10"/>
-        <body name="head" pos="0 0 0.46">
-          <inertial pos="0 0 0.10" mass="4" diaginertia="0.016 0.016 0.016"/>
-          <geom name="neck" type="capsule" fromto="0 0 -0.06 0 0 0.02" size="0.04"/>
-          <geom name="head" type="sphere" pos="0 0 0.10" size="0.10"/>
-          <!-- depth camera: MuJoCo camera convention (looks along -z, y up), 34 deg below horizontal -->
-          <site name="head_camera" pos="0.10 0 0.10" xyaxes="0 -1 0 0.565 0 0.825"/>
-        </body>
 
         <!-- left arm -->
         <body name="left_shoulder_pitch_link" pos="0 0.20 0.36">
@@ -76,7 +70,7 @@
                       <geom name="left_hand" class="palm" type="box" pos="0 0 -0.085" size="0.05 0.012 0.07"/>
                       <site name="left_hand" pos="0 0 -0.085"/>
                       <!-- palm surface, z = outward normal (towards -y: the left palm faces inwards) -->
-                      <site name="left_palm" pos="0 -0.012 -0.085" xyaxes="1 0 0 0 0 1"/>
+                      <site name="left_palm" pos="0 -0.012 -0.085" quat="0.70710678 0.70710678 0 0"/>
                     </body>
                   </body>
                 </body>
@@ -112,7 +106,7 @@
                       <inertial pos="0 0 -0.085" mass="0.5" diaginertia="0.00085 0.00123 0.00045"/>
                       <geom name="right_hand" class="palm" type="box" pos="0 0 -0.085" size="0.05 0.012 0.07"/>
                       <site name="right_hand" pos="0 0 -0.085"/>
-                      <site name="right_palm" pos="0 0.012 -0.085" xyaxes="1 0 0 0 0 -1"/>
+                      <site name="right_palm" pos="0 0.012 -0.085" quat="0.70710678 -0.70710678 0 0"/>
                     </body>
                   </body>
                 </body>
@@ -120,6 +114,17 @@
             </body>
           </body>
         </body>
+      </body>
+
+      <!-- a child of the trunk, not of the chest: pinocchio misplaces sites of a fixed body nested
+           in another fixed body -->
+      <body name="head" pos="0 0 0.56">
+        <inertial pos="0 0 0.10" mass="4" diaginertia="0.016 0.016 0.016"/>
+        <geom name="neck" type="capsule" fromto="0 0 -0.06 0 0 0.02" size="0.04"/>
+        <geom name="head" type="sphere" pos="0 0 0.10" size="0.10"/>
+        <!-- depth camera: MuJoCo camera convention (looks along -z, y up), pitched 0.6 rad (34 deg)
+             below the horizon; quat = xyaxes "0 -1 0 sin(0.6) 0 cos(0.6)" (pinocchio reads quat only) -->
+        <site name="head_camera" pos="0.10 0 0.10" quat="0.62542835 0.32990814 -0.32990814 -0.62542835"/>
       </body>
 
       <!-- left leg -->
