@@ -1,0 +1,756 @@
+"""Diagrams of a task's FSM: SVG (drawn by our own layout), HTML, Mermaid and Graphviz DOT.
+
+The SVG needs nothing outside this file: no Graphviz, no fonts, no scripts. Its layout reads
+like the task file: stages in file order, left to right, wrapping into rows like text, so that a
+40-stage task stays a landscape picture. A transition to the next stage in the file is a short
+straight arrow ("flow"); every other transition (a branch, a skip, a retry back edge, a self
+loop) leaves a box from its top or bottom, runs along a channel between two rows and, to change
+rows, along a gutter outside the grid, so it never crosses a box. Each channel and gutter gives
+its edges separate tracks, and a label reserves its width on its track.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import re
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import jinja2
+from markupsafe import Markup
+
+from locoman.fsm.graph import StageGraph, StageNode, Transition
+
+SUPPORTED_FORMATS: tuple[str, ...] = ("svg", "html", "mmd", "dot")
+
+#: File extension -> format, for `write_diagram`.
+EXTENSIONS: dict[str, str] = {
+    ".svg": "svg",
+    ".html": "html",
+    ".htm": "html",
+    ".mmd": "mmd",
+    ".mermaid": "mmd",
+    ".dot": "dot",
+    ".gv": "dot",
+}
+
+
+def render(graph: StageGraph, fmt: str, *, columns: int | None = None) -> str:
+    """The diagram of `graph` as text in format `fmt` (one of `SUPPORTED_FORMATS`).
+
+    `columns` sets how many stages the SVG/HTML layout puts in a row (default: from the count).
+    """
+    if fmt not in SUPPORTED_FORMATS:
+        raise ValueError(f"unknown diagram format {fmt!r}; supported: {', '.join(SUPPORTED_FORMATS)}")
+    if fmt == "svg":
+        return _svg(compute_layout(graph, columns=columns))
+    if fmt == "html":
+        return _html(graph, compute_layout(graph, columns=columns))
+    if fmt == "mmd":
+        return _template("diagram.mmd.j2").render(**_text_context(graph, _mermaid_text)) + "\n"
+    return _template("diagram.dot.j2").render(**_text_context(graph, _dot_string)) + "\n"
+
+
+def write_diagram(graph: StageGraph, path: pathlib.Path, *, columns: int | None = None) -> str:
+    """Write the diagram of `graph` to `path` in the format its extension names; return the format."""
+    path = pathlib.Path(path)
+    fmt = EXTENSIONS.get(path.suffix.lower())
+    if fmt is None:
+        supported = ", ".join(EXTENSIONS)
+        raise ValueError(f"cannot tell the diagram format of {path.name!r}; use one of: {supported}")
+    path.write_text(render(graph, fmt, columns=columns), encoding="utf-8")
+    return fmt
+
+
+def action_label(dims: tuple[int, ...]) -> str:
+    """Action components as slices: (0, 1, 2, 5) -> 'a[0:3], a[5]'; () -> ''."""
+    runs: list[list[int]] = []
+    for dim in sorted(set(dims)):
+        if runs and dim == runs[-1][-1] + 1:
+            runs[-1].append(dim)
+        else:
+            runs.append([dim])
+    return ", ".join(f"a[{r[0]}]" if len(r) == 1 else f"a[{r[0]}:{r[-1] + 1}]" for r in runs)
+
+
+def stage_detail(stage: StageNode) -> str:
+    """The second line of a stage's box: its task type and the action components it consumes."""
+    dims = action_label(stage.action_dims)
+    return f"{stage.task_type} · {dims}" if dims else stage.task_type
+
+
+# --------------------------------------------------------------------------------------------
+# Text measurement. Advance widths of DejaVu Sans (the first font the SVG asks for; Verdana is as
+# wide, Arial narrower) in 1/1000 em for ASCII 32..126, so text can be fitted to boxes.
+
+_SANS = (
+    318, 401, 460, 838, 636, 950, 780, 275, 390, 390, 500, 838, 318, 361, 318, 337, 636, 636, 636,
+    636, 636, 636, 636, 636, 636, 636, 337, 337, 838, 838, 838, 531, 1000, 684, 686, 698, 770, 632,
+    575, 775, 752, 295, 295, 656, 557, 863, 748, 787, 603, 787, 695, 635, 611, 732, 684, 989, 685,
+    611, 685, 390, 337, 390, 838, 500, 500, 613, 635, 550, 635, 615, 352, 635, 634, 278, 278, 579,
+    278, 974, 634, 612, 635, 635, 411, 521, 392, 634, 592, 818, 592, 592, 525, 636, 337, 636, 838,
+)
+_SANS_BOLD = (
+    348, 456, 521, 838, 696, 1002, 872, 306, 457, 457, 523, 838, 380, 415, 380, 365, 696, 696, 696,
+    696, 696, 696, 696, 696, 696, 696, 400, 400, 838, 838, 838, 580, 1000, 774, 762, 734, 830, 683,
+    683, 821, 837, 372, 372, 775, 637, 995, 837, 850, 733, 850, 770, 720, 682, 812, 774, 1103, 771,
+    724, 725, 457, 365, 457, 838, 500, 500, 675, 716, 593, 716, 678, 435, 716, 712, 343, 343, 665,
+    343, 1042, 712, 687, 716, 716, 493, 595, 478, 712, 652, 924, 645, 652, 582, 712, 365, 712, 838,
+)
+
+
+def text_width(text: str, size: float, *, bold: bool = False) -> float:
+    """Estimated width in px of `text` set in DejaVu Sans at `size` px (5 % spare for other fonts)."""
+    table = _SANS_BOLD if bold else _SANS
+    units = 0
+    for char in text:
+        code = ord(char)
+        if 32 <= code < 127:
+            units += table[code - 32]
+        elif code >= 0x1100 and (0x1100 <= code <= 0x115F or 0x2E80 <= code <= 0xFFDC):
+            units += 1000  # CJK and other full-width characters
+        else:
+            units += 760 if bold else 700
+    return 1.05 * units * size / 1000
+
+
+def wrap_text(text: str, width: float, size: float, *, bold: bool = False) -> list[str]:
+    """Break `text` into lines no wider than `width`: after spaces, '_', '-', '.', '/' or, for a
+    word longer than a line, anywhere."""
+    text = " ".join(text.split())
+    if not text:
+        return [""]
+    tokens = re.findall(r"[^ _\-./]*[ _\-./]?", text)
+    lines: list[str] = []
+    line = ""
+    for token in filter(None, tokens):
+        if text_width((line + token).rstrip(), size, bold=bold) <= width:
+            line += token
+            continue
+        if line:
+            lines.append(line.rstrip())
+            line = ""
+        while text_width(token.rstrip(), size, bold=bold) > width and len(token) > 1:
+            cut = max(1, max(k for k in range(1, len(token) + 1)
+                             if k == 1 or text_width(token[:k], size, bold=bold) <= width))
+            lines.append(token[:cut])
+            token = token[cut:]
+        line = token
+    if line.strip():
+        lines.append(line.rstrip())
+    return lines
+
+
+# --------------------------------------------------------------------------------------------
+# Layout geometry (px). Public so that tests and other front ends can check what is drawn.
+
+NAME_SIZE = 13.0
+DETAIL_SIZE = 11.0
+LABEL_SIZE = 10.5
+NODE_PAD_X = 10.0
+NODE_PAD_Y = 7.0
+NODE_MIN_WIDTH = 150.0
+NODE_MAX_WIDTH = 230.0
+MARGIN = 16.0
+TITLE_HEIGHT = 30.0
+START_ZONE = 34.0  # room left of the grid for the initial stage's start dot
+TRACK_STEP = 9.0  # between two unlabelled tracks of a channel or gutter
+CHANNEL_MIN = 30.0  # the least gap between two rows
+LABEL_MAX_WIDTH = 190.0
+
+EDGE_STYLE = {
+    # kind: (colour, dash, legend text)
+    "flow": ("#37474f", "", "next stage in file order"),
+    "branch": ("#1565c0", "", "branch / skip ahead"),
+    "back": ("#e65100", "6 3", "back edge (retry, loop)"),
+}
+MIDWAY_FILL = "#d7efe9"
+MIDWAY_STROKE = "#00796b"
+
+
+@dataclass(frozen=True)
+class Box:
+    x: float
+    y: float
+    w: float
+    h: float
+
+    @property
+    def right(self) -> float:
+        return self.x + self.w
+
+    @property
+    def bottom(self) -> float:
+        return self.y + self.h
+
+    @property
+    def cx(self) -> float:
+        return self.x + self.w / 2
+
+    @property
+    def cy(self) -> float:
+        return self.y + self.h / 2
+
+    def overlaps(self, other: Box, gap: float = 0.0) -> bool:
+        return (self.x < other.right + gap and other.x < self.right + gap
+                and self.y < other.bottom + gap and other.y < self.bottom + gap)
+
+    def crossed_by(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """Whether the axis-parallel segment a-b passes through the inside of this box."""
+        (x1, y1), (x2, y2) = a, b
+        lo_x, hi_x, lo_y, hi_y = min(x1, x2), max(x1, x2), min(y1, y2), max(y1, y2)
+        eps = 0.5
+        return (lo_x < self.right - eps and hi_x > self.x + eps
+                and lo_y < self.bottom - eps and hi_y > self.y + eps)
+
+
+@dataclass
+class TextLine:
+    text: str
+    x: float
+    y: float  # baseline
+    size: float
+    bold: bool = False
+    fill: str = "#212121"
+    anchor: str = "middle"
+
+
+@dataclass
+class NodeLayout:
+    stage: StageNode
+    order: int
+    row: int
+    col: int
+    box: Box
+    lines: list[TextLine] = field(default_factory=list)
+    initial: bool = False
+    #: Stage's distance to goal `l` (None: cannot reach a terminal stage).
+    distance: int | None = None
+
+
+@dataclass
+class EdgeLabel:
+    box: Box
+    lines: list[TextLine]
+
+
+@dataclass
+class EdgeLayout:
+    transition: Transition
+    kind: str  # "flow", "branch" or "back"
+    points: list[tuple[float, float]]
+    label: EdgeLabel | None = None
+
+    @property
+    def arrow(self) -> list[tuple[float, float]]:
+        """The arrowhead triangle at the last point."""
+        (x1, y1), (x2, y2) = self.points[-2], self.points[-1]
+        length = math.hypot(x2 - x1, y2 - y1) or 1.0
+        ux, uy = (x2 - x1) / length, (y2 - y1) / length
+        size, half = 8.0, 4.0
+        bx, by = x2 - ux * size, y2 - uy * size
+        return [(x2, y2), (bx - uy * half, by + ux * half), (bx + uy * half, by - ux * half)]
+
+    def segments(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        return list(zip(self.points, self.points[1:]))
+
+
+@dataclass
+class Layout:
+    task: str
+    width: float
+    height: float
+    columns: int
+    nodes: dict[str, NodeLayout]
+    edges: list[EdgeLayout]
+    start: tuple[tuple[float, float], tuple[float, float]] | None  # dot centre, arrow tip
+    legend: list[dict]
+
+
+@dataclass
+class _Route:
+    """A non-flow edge's plan: it leaves `source` by `exit_side` into channel `exit_channel`,
+    maybe climbs a gutter, and enters `target`'s top from channel `entry_channel`."""
+
+    index: int
+    exit_side: str  # "top" or "bottom"
+    exit_channel: int
+    entry_channel: int
+    gutter: str | None = None  # "left", "right" or None
+    gutter_track: int = 0
+    exit_x: float = 0.0
+    entry_x: float = 0.0
+    tracks: dict[int, int] = field(default_factory=dict)  # channel -> track
+    label_segment: int = -1  # which channel carries the label
+    label_x: float = 0.0
+
+
+def _default_columns(count: int) -> int:
+    # A box with its gap is about 2.5 times as wide as a row is high: sqrt(0.7 n) columns give
+    # a picture about 1.6 times as wide as high (4 columns for 20 stages, 6 for 40).
+    return max(1, min(count, 6, max(3, math.ceil(math.sqrt(0.7 * count)))))
+
+
+def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
+    """Place every stage box and route every transition (see the module docstring)."""
+    stages = graph.stages
+    count = len(stages)
+    ncols = max(1, min(columns or _default_columns(count), max(count, 1)))
+    order = {stage.name: i for i, stage in enumerate(stages)}
+    row_of = {name: i // ncols for name, i in order.items()}
+    col_of = {name: i % ncols for name, i in order.items()}
+    nrows = max(1, math.ceil(count / ncols))
+    distance = graph.distance_to_goal()
+
+    # Which edges are flow (the first transition from each stage to the next one in the file).
+    kinds: list[str] = []
+    flow_taken: set[str] = set()
+    for t in graph.transitions:
+        i, j = order.get(t.source), order.get(t.target)
+        if i is None or j is None:
+            raise ValueError(f"transition {t.source!r} -> {t.target!r} names an unknown stage")
+        if j == i + 1 and t.source not in flow_taken:
+            flow_taken.add(t.source)
+            kinds.append("flow")
+        else:
+            kinds.append("back" if j <= i else "branch")
+
+    # Node size: one width for all, wide enough for the longest line (within limits).
+    inner_max = NODE_MAX_WIDTH - 2 * NODE_PAD_X
+    natural = [NODE_MIN_WIDTH - 2 * NODE_PAD_X]
+    for stage in stages:
+        natural.append(text_width(stage.name, NAME_SIZE, bold=True))
+        natural.append(text_width(stage_detail(stage), DETAIL_SIZE))
+    inner = min(inner_max, max(natural))
+    node_w = inner + 2 * NODE_PAD_X
+    texts: dict[str, tuple[list[str], list[str]]] = {
+        s.name: (wrap_text(s.name, inner, NAME_SIZE, bold=True),
+                 wrap_text(stage_detail(s), inner, DETAIL_SIZE))
+        for s in stages
+    }
+
+    def node_height(name: str) -> float:
+        names, details = texts[name]
+        return 2 * NODE_PAD_Y + len(names) * (NAME_SIZE + 3) + len(details) * (DETAIL_SIZE + 3) + 2
+
+    row_height = [0.0] * nrows
+    for stage in stages:
+        r = row_of[stage.name]
+        row_height[r] = max(row_height[r], node_height(stage.name), 46.0)
+
+    # Flow labels sit in the gap between two boxes of a row: the gap fits the widest (wrapped).
+    flow_labels = [t.condition for t, k in zip(graph.transitions, kinds)
+                   if k == "flow" and t.condition and col_of[t.source] != ncols - 1]
+    gap = 44.0
+    if flow_labels:
+        gap = min(130.0, max(gap, max(text_width(c, LABEL_SIZE) for c in flow_labels) + 16))
+
+    # Plan the non-flow routes: channel k runs above row k (channel nrows below the last row).
+    routes: list[_Route] = []
+    for index, (t, kind) in enumerate(zip(graph.transitions, kinds)):
+        ra, rb = row_of[t.source], row_of[t.target]
+        wrap = kind == "flow" and rb == ra + 1
+        if kind == "flow" and not wrap:
+            continue
+        if rb > ra:
+            route = _Route(index, "bottom", ra + 1, rb)
+        else:
+            route = _Route(index, "top", ra, rb)
+        routes.append(route)
+
+    start_on_left = bool(graph.initial in order and col_of[graph.initial] == 0)
+
+    # Gutters: pick the side with the shorter run; tracks by channel-index intervals.
+    for route in routes:
+        if route.exit_channel == route.entry_channel:
+            continue
+        t = graph.transitions[route.index]
+        ca, cb = col_of[t.source], col_of[t.target]
+        left_cost = ca + cb + 0.5
+        right_cost = 2 * (ncols - 1) - ca - cb
+        crosses_start = start_on_left and min(route.exit_channel, route.entry_channel) == 0
+        if crosses_start:
+            left_cost += ncols  # keep the initial stage's entry arrow clear
+        route.gutter = "left" if left_cost < right_cost else "right"
+    gutter_tracks = {"left": 0, "right": 0}
+    for side in ("left", "right"):
+        side_routes = sorted((r for r in routes if r.gutter == side),
+                             key=lambda r: abs(r.exit_channel - r.entry_channel))
+        taken: list[list[tuple[int, int]]] = []
+        for route in side_routes:
+            span = (min(route.exit_channel, route.entry_channel),
+                    max(route.exit_channel, route.entry_channel))
+            route.gutter_track = _free_track(taken, span)
+        gutter_tracks[side] = len(taken)
+
+    # x positions.
+    left_gutter = 10.0 + gutter_tracks["left"] * TRACK_STEP if gutter_tracks["left"] else 0.0
+    right_gutter = 10.0 + gutter_tracks["right"] * TRACK_STEP if gutter_tracks["right"] else 0.0
+    grid_x = MARGIN + (START_ZONE if start_on_left else 0.0) + left_gutter
+    grid_w = ncols * node_w + (ncols - 1) * gap
+    grid_right = grid_x + grid_w
+
+    def col_x(col: int) -> float:
+        return grid_x + col * (node_w + gap)
+
+    def gutter_x(route: _Route) -> float:
+        if route.gutter == "left":
+            return grid_x - 10.0 - route.gutter_track * TRACK_STEP
+        return grid_right + 10.0 + route.gutter_track * TRACK_STEP
+
+    # Ports: spread each box side's attachments, ordered by where the other end goes.
+    attachments: dict[tuple[str, str], list[tuple[float, _Route, str]]] = {}
+    for route in routes:
+        t = graph.transitions[route.index]
+        src_cx = col_x(col_of[t.source]) + node_w / 2
+        dst_cx = col_x(col_of[t.target]) + node_w / 2
+        if route.gutter:
+            far = -1e6 if route.gutter == "left" else 1e6
+            out_key, in_key = far, far
+        else:
+            out_key, in_key = dst_cx, src_cx
+            if t.source == t.target:
+                out_key, in_key = src_cx + 1, src_cx - 1
+        attachments.setdefault((t.source, route.exit_side), []).append((out_key, route, "out"))
+        attachments.setdefault((t.target, "top"), []).append((in_key, route, "in"))
+    for (name, _side), items in attachments.items():
+        items.sort(key=lambda item: (item[0], item[2] == "in"))
+        x0 = col_x(col_of[name])
+        for k, (_key, route, end) in enumerate(items):
+            x = x0 + node_w * (k + 1) / (len(items) + 1)
+            if end == "out":
+                route.exit_x = x
+            else:
+                route.entry_x = x
+
+    # A port at the bottom of one box and a port at the top of the box below must not share an
+    # x, or their two edges would read as one line: move the lower one half a port spacing.
+    for route in routes:
+        t = graph.transitions[route.index]
+        row, col = row_of[t.target], col_of[t.target]
+        exits_above = [r.exit_x for r in routes if r is not route and r.exit_side == "bottom"
+                       and row_of[graph.transitions[r.index].source] == row - 1
+                       and col_of[graph.transitions[r.index].source] == col]
+        if any(abs(x - route.entry_x) < 8 for x in exits_above):
+            spacing = node_w / (len(attachments[(t.target, "top")]) + 1)
+            route.entry_x += spacing / 2
+
+    # Channel segments, label placement and tracks.
+    label_lines: dict[int, list[str]] = {}
+    for route in routes:
+        condition = graph.transitions[route.index].condition
+        if condition:
+            label_lines[route.index] = wrap_text(condition, LABEL_MAX_WIDTH, LABEL_SIZE)
+    segments: dict[int, list[tuple[_Route, float, float]]] = {}
+    for route in routes:
+        if route.gutter is None:
+            segments.setdefault(route.exit_channel, []).append((route, route.exit_x, route.entry_x))
+        else:
+            gx = gutter_x(route)
+            segments.setdefault(route.exit_channel, []).append((route, route.exit_x, gx))
+            segments.setdefault(route.entry_channel, []).append((route, gx, route.entry_x))
+    channel_tracks: dict[int, list[float]] = {}  # channel -> height of each track
+    for channel, items in segments.items():
+        taken: list[list[tuple[float, float]]] = []
+        heights: list[float] = []
+        for route, a, b in sorted(items, key=lambda item: min(item[1], item[2])):
+            lo, hi = min(a, b), max(a, b)
+            lines = label_lines.get(route.index)
+            labelled = bool(lines) and route.label_segment < 0
+            if labelled:
+                width = max(text_width(line, LABEL_SIZE) for line in lines) + 6
+                route.label_segment = channel
+                # The label sits above its line: its own line's ends only cut it where they
+                # come from above (an exit from the row above, a gutter going up).
+                verticals = [x for other, c, d in items if other is not route for x in (c, d)]
+                if route.exit_side == "bottom":
+                    verticals.append(a)
+                if route.gutter and route.entry_channel < route.exit_channel:
+                    verticals.append(b)
+                route.label_x = _label_centre(lo, hi, a, width, verticals)
+                lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
+            track = _free_track(taken, (lo - 5, hi + 5))
+            route.tracks[channel] = track
+            if track == len(heights):
+                heights.append(TRACK_STEP)
+            if labelled:
+                heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
+        channel_tracks[channel] = heights
+
+    # y positions.
+    def channel_height(channel: int) -> float:
+        used = sum(channel_tracks.get(channel, [])) + (14.0 if channel in channel_tracks else 0.0)
+        if 0 < channel < nrows:
+            return max(CHANNEL_MIN, used)
+        return used
+
+    y = MARGIN + TITLE_HEIGHT
+    channel_top: list[float] = []
+    row_top: list[float] = []
+    for r in range(nrows):
+        channel_top.append(y)
+        y += channel_height(r)
+        row_top.append(y)
+        y += row_height[r]
+    channel_top.append(y)
+    y += channel_height(nrows)
+    grid_bottom = y
+
+    def track_y(channel: int, track: int) -> float:
+        heights = channel_tracks[channel]
+        return channel_top[channel] + 4.0 + sum(heights[: track + 1])
+
+    # Nodes.
+    nodes: dict[str, NodeLayout] = {}
+    for i, stage in enumerate(stages):
+        r, c = row_of[stage.name], col_of[stage.name]
+        box = Box(col_x(c), row_top[r], node_w, row_height[r])
+        names, details = texts[stage.name]
+        block = len(names) * (NAME_SIZE + 3) + len(details) * (DETAIL_SIZE + 3)
+        baseline = box.y + (box.h - block) / 2 - 3
+        lines: list[TextLine] = []
+        for text in names:
+            baseline += NAME_SIZE + 3
+            lines.append(TextLine(text, box.cx, baseline, NAME_SIZE, bold=True))
+        for text in details:
+            baseline += DETAIL_SIZE + 3
+            lines.append(TextLine(text, box.cx, baseline, DETAIL_SIZE, fill="#546e7a"))
+        nodes[stage.name] = NodeLayout(stage, i, r, c, box, lines, stage.name == graph.initial,
+                                       distance.get(stage.name))
+
+    # Edges.
+    edges: list[EdgeLayout] = []
+    by_index = {route.index: route for route in routes}
+    for index, (t, kind) in enumerate(zip(graph.transitions, kinds)):
+        src, dst = nodes[t.source].box, nodes[t.target].box
+        route = by_index.get(index)
+        label: EdgeLabel | None = None
+        if route is None:  # flow edge inside a row
+            mid = src.cy
+            points = [(src.right, mid), (dst.x, mid)]
+            if t.condition:
+                lines = wrap_text(t.condition, gap - 10, LABEL_SIZE)
+                above = (len(lines) + 1) // 2
+                cx = (src.right + dst.x) / 2
+                texts_ = [TextLine(line, cx, mid - 4 - (above - 1 - k) * (LABEL_SIZE + 2),
+                                   LABEL_SIZE, fill=EDGE_STYLE[kind][0])
+                          for k, line in enumerate(lines[:above])]
+                texts_ += [TextLine(line, cx, mid + LABEL_SIZE + 3 + k * (LABEL_SIZE + 2),
+                                    LABEL_SIZE, fill=EDGE_STYLE[kind][0])
+                           for k, line in enumerate(lines[above:])]
+                label = _label_box(texts_)
+        else:
+            exit_y = src.bottom if route.exit_side == "bottom" else src.y
+            y1 = track_y(route.exit_channel, route.tracks[route.exit_channel])
+            points = [(route.exit_x, exit_y), (route.exit_x, y1)]
+            if route.gutter:
+                gx = gutter_x(route)
+                y2 = track_y(route.entry_channel, route.tracks[route.entry_channel])
+                points += [(gx, y1), (gx, y2), (route.entry_x, y2)]
+            else:
+                points.append((route.entry_x, y1))
+            points.append((route.entry_x, dst.y))
+            if index in label_lines:
+                ly = track_y(route.label_segment, route.tracks[route.label_segment])
+                lines = label_lines[index]
+                texts_ = [TextLine(line, route.label_x,
+                                   ly - 4 - (len(lines) - 1 - k) * (LABEL_SIZE + 2),
+                                   LABEL_SIZE, fill=EDGE_STYLE[kind][0])
+                          for k, line in enumerate(lines)]
+                label = _label_box(texts_)
+        edges.append(EdgeLayout(t, kind, _simplify(points), label))
+
+    # Start marker and legend.
+    start = None
+    if graph.initial in nodes:
+        box = nodes[graph.initial].box
+        if start_on_left:
+            start = ((grid_x - left_gutter - START_ZONE + 8, box.cy), (box.x, box.cy))
+        else:
+            start = ((box.x + 14, box.y - 22), (box.x + 14, box.y))
+    width = grid_right + right_gutter + MARGIN
+    legend, legend_h = _legend(sorted(set(kinds), key=list(EDGE_STYLE).index), MARGIN,
+                               grid_bottom + 8, width - 2 * MARGIN)
+    height = grid_bottom + 8 + legend_h + MARGIN
+    return Layout(graph.task, width, height, ncols, nodes, edges, start, legend)
+
+
+def _free_track(taken: list[list[tuple[float, float]]], span: tuple[float, float]) -> int:
+    """The first track whose intervals do not overlap `span` (closed intervals); claim it."""
+    for track, intervals in enumerate(taken):
+        if all(span[1] < lo or hi < span[0] for lo, hi in intervals):
+            intervals.append(span)
+            return track
+    taken.append([span])
+    return len(taken) - 1
+
+
+def _label_centre(lo: float, hi: float, near: float, width: float, verticals: list[float]) -> float:
+    """Where on the segment lo..hi to centre a label: in a stretch free of the vertical lines
+    that cross this channel, as near to `near` (the end the edge comes from) as fits."""
+    cuts = sorted({x for x in verticals if lo - width < x < hi + width} | {lo, hi})
+    half = width / 2 + 4
+    best, best_score = (lo + hi) / 2, -math.inf
+    for a, b in zip(cuts, cuts[1:]):
+        if b - a >= 2 * half:
+            centre = min(max(near, a + half), b - half)
+            score = 1e6 - abs(centre - near)
+        else:
+            centre = (a + b) / 2
+            score = b - a
+        centre = min(max(centre, lo - half), hi + half)  # at worst beside an end of the line
+        if score > best_score:
+            best, best_score = centre, score
+    return best
+
+
+def _label_box(lines: list[TextLine]) -> EdgeLabel:
+    width = max(text_width(line.text, line.size) for line in lines) + 4
+    top = min(line.y for line in lines) - LABEL_SIZE
+    bottom = max(line.y for line in lines) + 3
+    cx = lines[0].x
+    return EdgeLabel(Box(cx - width / 2, top, width, bottom - top), lines)
+
+
+def _simplify(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Drop repeated points and the middle one of three in line."""
+    out: list[tuple[float, float]] = []
+    for p in points:
+        if out and abs(p[0] - out[-1][0]) < 1e-6 and abs(p[1] - out[-1][1]) < 1e-6:
+            continue
+        if len(out) >= 2:
+            (ax, ay), (bx, by) = out[-2], out[-1]
+            if (abs(ax - bx) < 1e-6 and abs(bx - p[0]) < 1e-6) or (
+                    abs(ay - by) < 1e-6 and abs(by - p[1]) < 1e-6):
+                out[-1] = p
+                continue
+        out.append(p)
+    return out
+
+
+def _legend(kinds: list[str], x: float, y: float, width: float) -> tuple[list[dict], float]:
+    """Legend entries (symbol, text, position): one line, or stage markers on a first line and
+    edge styles on a second where one line would be wider than the picture."""
+    stage_entries = [("start", "", "initial stage"), ("terminal", "", "terminal stage"),
+                     ("midway", "", "mid-way init stage")]
+    edge_entries = [("edge", kind, EDGE_STYLE[kind][2]) for kind in kinds]
+
+    def item_width(text: str) -> float:
+        return 34 + text_width(text, LABEL_SIZE) + 16
+
+    all_width = sum(item_width(text) for _s, _k, text in stage_entries + edge_entries)
+    lines = [stage_entries + edge_entries] if all_width <= width else [stage_entries, edge_entries]
+    items: list[dict] = []
+    step = 20.0
+    for k, line in enumerate(lines):
+        cx = x
+        for symbol, kind, text in line:
+            colour, dash = (EDGE_STYLE[kind][0], EDGE_STYLE[kind][1]) if kind else ("", "")
+            items.append({"symbol": symbol, "text": text, "x": cx, "y": y + 10 + k * step,
+                          "colour": colour, "dash": dash})
+            cx += item_width(text)
+    return items, len(lines) * step
+
+
+# --------------------------------------------------------------------------------------------
+# Output.
+
+@lru_cache(maxsize=1)
+def _environment() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("locoman.fsm", "templates"),
+        autoescape=lambda name: bool(name) and name.endswith((".svg.j2", ".html.j2")),
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=False,
+        undefined=jinja2.StrictUndefined,
+    )
+    env.filters["n"] = lambda value: f"{value:.1f}".rstrip("0").rstrip(".")
+    env.filters["points"] = lambda pts: " ".join(f"{x:.1f},{y:.1f}" for x, y in pts)
+    return env
+
+
+def _template(name: str) -> jinja2.Template:
+    return _environment().get_template(name)
+
+
+def _svg(layout: Layout, *, links: bool = False) -> str:
+    return _template("diagram.svg.j2").render(
+        layout=layout, styles=EDGE_STYLE, midway_fill=MIDWAY_FILL, midway_stroke=MIDWAY_STROKE,
+        links=links, anchor=_anchor, describe=_describe,
+    ) + "\n"
+
+
+def _html(graph: StageGraph, layout: Layout) -> str:
+    svg = _svg(layout, links=True)
+    svg = svg[svg.index("<svg"):]  # drop the XML declaration inside HTML
+    distance = graph.distance_to_goal()
+    rows = []
+    for order, stage in enumerate(graph.stages):
+        rows.append({
+            "order": order,
+            "stage": stage,
+            "anchor": _anchor(stage.name),
+            "initial": stage.name == graph.initial,
+            "dims": action_label(stage.action_dims),
+            "distance": distance.get(stage.name),
+            "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
+        })
+    return _template("diagram.html.j2").render(
+        graph=graph, rows=rows, svg=Markup(svg), midway_fill=MIDWAY_FILL,
+        transitions=len(graph.transitions),
+    ) + "\n"
+
+
+def _anchor(name: str) -> str:
+    """An HTML id for a stage row: 'stage-' + the name with anything unusual as '_XX' hex."""
+    return "stage-" + re.sub(r"[^A-Za-z0-9_-]", lambda m: f"_{ord(m.group()):x}_", name)
+
+
+def _describe(stage: StageNode) -> str:
+    """The hover text of a stage box."""
+    parts = [f"{stage.name} ({stage.task_type})"]
+    if stage.action_dims:
+        parts.append(f"action: {action_label(stage.action_dims)}")
+    if stage.summary:
+        parts.append(f"targets: {stage.summary}")
+    if stage.done:
+        parts.append(f"done: {stage.done}")
+    if stage.midway_init:
+        parts.append("mid-way init")
+    if stage.terminal:
+        parts.append("terminal")
+    return "\n".join(parts)
+
+
+def _text_context(graph: StageGraph, quote) -> dict:
+    """What the Mermaid and DOT templates draw, with every user string escaped by `quote`."""
+    ids = {stage.name: f"s{i}" for i, stage in enumerate(graph.stages)}
+    stages = [{
+        "id": ids[s.name],
+        "name": quote(s.name),
+        "detail": quote(stage_detail(s)),
+        "terminal": s.terminal,
+        "midway": s.midway_init,
+    } for s in graph.stages]
+    transitions = [{
+        "source": ids[t.source],
+        "target": ids[t.target],
+        "condition": quote(t.condition) if t.condition else "",
+    } for t in graph.transitions]
+    return {"task": quote(graph.task), "stages": stages, "transitions": transitions,
+            "initial": ids.get(graph.initial), "midway_fill": MIDWAY_FILL,
+            "midway_stroke": MIDWAY_STROKE}
+
+
+def _mermaid_text(text: str) -> str:
+    """Text safe inside a Mermaid label: one line, markup characters as Mermaid entity codes."""
+    text = " ".join(text.split())
+    return re.sub(r"""[#"<>&;:`|{}\[\]\\%]""", lambda m: f"#{ord(m.group())};", text)
+
+
+def _dot_string(text: str) -> str:
+    """The body of a DOT double-quoted string: one line, backslashes and quotes escaped."""
+    text = " ".join(text.split())
+    return text.replace("\\", "\\\\").replace('"', '\\"')

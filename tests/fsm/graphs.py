@@ -1,0 +1,116 @@
+"""Stage graphs for the rendering tests, built directly (no task file needed)."""
+
+from __future__ import annotations
+
+from locoman.fsm.graph import StageGraph, StageNode, Transition
+
+
+def linear3() -> StageGraph:
+    return StageGraph(
+        task="lift_box",
+        initial="reach",
+        stages=[
+            StageNode("reach", "reach", action_dims=(0, 1, 2), summary="hands to box sides",
+                      done="converged < 0.01 m or timeout 2 s"),
+            StageNode("grasp", "grasp", action_dims=(3,), done="contact force > 20 N"),
+            StageNode("lift", "lift", terminal=True, action_dims=(4, 5), midway_init=True,
+                      summary="box up 0.2 m"),
+        ],
+        transitions=[Transition("reach", "grasp", "converged"), Transition("grasp", "lift")],
+    )
+
+
+def branching() -> StageGraph:
+    """A fork with a skip ahead, a retry back edge, a self loop and two terminal stages."""
+    return StageGraph(
+        task="branching",
+        initial="approach",
+        stages=[
+            StageNode("approach", "walk", action_dims=(0, 1)),
+            StageNode("reach", "reach", action_dims=(0, 1, 2)),
+            StageNode("grasp", "grasp", action_dims=(3,)),
+            StageNode("lift", "lift", action_dims=(4,), midway_init=True),
+            StageNode("carry", "walk", action_dims=(0, 1), midway_init=True),
+            StageNode("place", "release", terminal=True),
+            StageNode("dropped", "posture", terminal=True),
+        ],
+        transitions=[
+            Transition("approach", "reach"),
+            Transition("reach", "grasp", "converged < 1 cm"),
+            Transition("reach", "reach", "timeout 2 s"),
+            Transition("grasp", "lift", "force > 20 N"),
+            Transition("grasp", "reach", "slipped"),
+            Transition("lift", "carry"),
+            Transition("lift", "dropped", "box below 0.3 m"),
+            Transition("carry", "place"),
+            Transition("approach", "carry", "already holding"),
+        ],
+    )
+
+
+def long_chain(count: int = 30) -> StageGraph:
+    """`count` stages in a line, every fifth a mid-way init stage, one back edge from the end."""
+    stages = [StageNode(f"stage_{i:02d}", "walk" if i % 2 else "push", action_dims=(i % 4,),
+                        midway_init=i % 5 == 4, terminal=i == count - 1) for i in range(count)]
+    transitions = [Transition(f"stage_{i:02d}", f"stage_{i + 1:02d}") for i in range(count - 1)]
+    transitions.append(Transition(f"stage_{count - 2:02d}", "stage_03", "lost balance"))
+    return StageGraph(task=f"chain_{count}", initial="stage_00", stages=stages,
+                      transitions=transitions)
+
+
+NASTY = 'a<b & "c" \'d\' ]]> {x} #1; |pipe| \\back'
+
+
+def special_names() -> StageGraph:
+    """Names and conditions with markup characters of SVG, HTML, Mermaid and DOT."""
+    return StageGraph(
+        task='task <"&">',
+        initial=NASTY,
+        stages=[
+            StageNode(NASTY, "reach", action_dims=(0,), summary="<script>alert(1)</script>",
+                      done='x < 1 & y > "2"'),
+            StageNode("end", "posture", terminal=True),
+            StageNode("graph -> node; [x]", "walk", midway_init=True),
+        ],
+        transitions=[
+            Transition(NASTY, "graph -> node; [x]", 'd < 0.1 & "ok" -> <done>'),
+            Transition("graph -> node; [x]", "end"),
+            Transition("graph -> node; [x]", NASTY, "retry #2; 50%"),
+        ],
+    )
+
+
+def door_opening() -> StageGraph:
+    """A 20-stage door opening: reach and press the handle, pull, then push left and right
+    alternately with walk steps in between, walk through; one failure branch, one retry."""
+    names: list[StageNode] = [
+        StageNode("reach_handle", "reach", action_dims=(0, 1, 2), summary="right hand to lever",
+                  done="converged < 0.01 m or timeout 2 s"),
+        StageNode("press_handle", "turn_handle", action_dims=(3,), done="lever > 25 deg"),
+        StageNode("pull_door", "pull", action_dims=(0, 1, 2), done="door > 10 deg"),
+        StageNode("release_handle", "release", midway_init=True),
+    ]
+    for k in range(1, 7):
+        side = "left" if k % 2 else "right"
+        names.append(StageNode(f"push_{side}_{(k + 1) // 2}", "push", action_dims=(0, 1, 2),
+                               summary=f"{side} hand on the leaf", midway_init=k == 1))
+        names.append(StageNode(f"step_forward_{k}", "walk", action_dims=(3, 4),
+                               midway_init=True, summary="one step of 0.15 m"))
+    names += [
+        StageNode("walk_through", "walk", action_dims=(3, 4), summary="3 steps"),
+        StageNode("stand_still", "posture", terminal=True),
+        StageNode("regrasp_handle", "reach", action_dims=(0, 1, 2)),
+        StageNode("door_stuck", "posture", terminal=True),
+    ]
+    order = [s.name for s in names]
+    chain = order[:order.index("stand_still") + 1]
+    conditions = {"reach_handle": "converged", "press_handle": "lever > 25°",
+                  "pull_door": "door > 10°", "walk_through": "past door"}
+    transitions = [Transition(a, b, conditions.get(a, "")) for a, b in zip(chain, chain[1:])]
+    transitions += [
+        Transition("press_handle", "regrasp_handle", "hand slipped"),
+        Transition("regrasp_handle", "reach_handle", "retry"),
+        Transition("pull_door", "door_stuck", "door < 5° after 3 s"),
+    ]
+    return StageGraph(task="door_opening", initial="reach_handle", stages=names,
+                      transitions=transitions)
