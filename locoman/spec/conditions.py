@@ -1,0 +1,294 @@
+"""Conditions: n-ary `all` / `any` / `not` over registered predicates.
+
+A condition is a mapping with exactly one key: `all: [...]`, `any: [...]`, `not: {...}`, or a
+predicate name with its parameters. A predicate without parameters may be written bare
+(`fallen`), one with a single main parameter with it (`timeout: 2.0`). Predicates declare where
+they make sense: `stage` conditions (completion, transitions) see the running stage; `task`
+conditions (success, failure) see the whole episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, Optional
+
+from pydantic import Field, create_model, model_validator
+
+from locoman.spec.base import (
+    FrameRef,
+    NonNegativeReal,
+    PositiveReal,
+    PropRef,
+    Real,
+    SpecModel,
+    StageRef,
+)
+from locoman.spec.registry import Registry, cached_on_registries
+
+Scope = Literal["stage", "task"]
+
+
+@dataclass(frozen=True)
+class PredicateType:
+    name: str
+    params: type[SpecModel]
+    scopes: frozenset[str]
+    #: The parameter a bare scalar stands for (`timeout: 2.0` means `timeout: {seconds: 2.0}`).
+    shorthand: str | None
+    description: str
+
+
+predicates: Registry[PredicateType] = Registry("predicate")
+
+
+def register_predicate(name: str, *, scopes: tuple[Scope, ...], shorthand: str | None = None):
+    """Register a predicate's parameter model under `name` (use as a class decorator)."""
+
+    def decorate(params: type[SpecModel]) -> type[SpecModel]:
+        description = (params.__doc__ or name).strip().splitlines()[0]
+        predicates.add(name, PredicateType(name, params, frozenset(scopes), shorthand, description))
+        return params
+
+    return decorate
+
+
+# --- the built-in predicates -------------------------------------------------------------------
+
+
+@register_predicate("timeout", scopes=("stage",), shorthand="seconds")
+class Timeout(SpecModel):
+    """The stage has run for `seconds` of simulated time."""
+
+    seconds: PositiveReal = Field(description="seconds since the stage started")
+
+
+@register_predicate("converged", scopes=("stage",), shorthand="tolerance")
+class Converged(SpecModel):
+    """The stage's interpolated targets are reached and every tracked target is within tolerance."""
+
+    tolerance: PositiveReal = Field(0.01, description="tracking error, metres (radians for angles)")
+    settle: NonNegativeReal = Field(0.0, description="seconds the error must stay below tolerance")
+
+
+@register_predicate("contact", scopes=("stage", "task"))
+class Contact(SpecModel):
+    """A robot frame's body touches a prop (or anything, without `prop`) with at least `min_force`."""
+
+    effector: FrameRef
+    prop: Optional[PropRef] = Field(None, description="the prop touched; omitted: anything")
+    min_force: NonNegativeReal = Field(1.0, description="normal force, N")
+
+
+@register_predicate("force", scopes=("stage", "task"))
+class Force(SpecModel):
+    """The contact force on a robot frame (feet: the force/torque sensor) is within bounds."""
+
+    effector: FrameRef
+    axis: Literal["x", "y", "z", "norm"] = Field("norm", description="component, in the world frame")
+    min: Optional[Real] = Field(None, description="N")
+    max: Optional[Real] = Field(None, description="N")
+
+    @model_validator(mode="after")
+    def _bounded(self) -> Force:
+        if self.min is None and self.max is None:
+            raise ValueError("give 'min', 'max' or both")
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"min ({self.min}) is larger than max ({self.max})")
+        return self
+
+
+@register_predicate("fallen", scopes=("stage", "task"))
+class Fallen(SpecModel):
+    """The trunk is lower than `min_height` or tilted more than `max_tilt_deg`."""
+
+    min_height: PositiveReal = Field(0.6, description="trunk height above the floor, m")
+    max_tilt_deg: PositiveReal = Field(45.0, le=90, description="trunk tilt from vertical, degrees")
+
+
+@register_predicate("elapsed", scopes=("task",), shorthand="seconds")
+class Elapsed(SpecModel):
+    """The episode has run for `seconds` of simulated time."""
+
+    seconds: PositiveReal
+
+
+@register_predicate("stage_reached", scopes=("task",), shorthand="stage")
+class StageReached(SpecModel):
+    """The FSM has started `stage` in this episode."""
+
+    stage: StageRef
+
+
+@register_predicate("door_angle", scopes=("stage", "task"))
+class DoorAngle(SpecModel):
+    """The door leaf's hinge angle (opening direction positive) is within bounds."""
+
+    prop: PropRef = "door"
+    min_deg: Optional[Real] = None
+    max_deg: Optional[Real] = None
+
+
+@register_predicate("handle_angle", scopes=("stage", "task"))
+class HandleAngle(SpecModel):
+    """The door's lever handle is pressed at least `min_deg` (past it the latch releases)."""
+
+    prop: PropRef = "door"
+    min_deg: Real
+
+
+@register_predicate("lifted", scopes=("stage", "task"))
+class Lifted(SpecModel):
+    """A prop's lowest point is at least `min_height` above where it rested at the episode start."""
+
+    prop: PropRef
+    min_height: NonNegativeReal = Field(0.05, description="m")
+
+
+@register_predicate("held", scopes=("stage", "task"))
+class Held(SpecModel):
+    """A prop is touched by both hands and by nothing else (it is off its support)."""
+
+    prop: PropRef
+    min_force: NonNegativeReal = Field(5.0, description="normal force per hand, N")
+
+
+@register_predicate("dropped", scopes=("stage", "task"))
+class Dropped(SpecModel):
+    """A prop that had been lifted touches the floor, or fell below `max_drop` under its peak."""
+
+    prop: PropRef
+    max_drop: PositiveReal = Field(0.15, description="m below its highest point while held")
+
+
+@register_predicate("distance", scopes=("stage", "task"))
+class Distance(SpecModel):
+    """The horizontal distance between the robot's trunk and a prop is within bounds."""
+
+    prop: PropRef
+    min: Optional[NonNegativeReal] = Field(None, description="m")
+    max: Optional[NonNegativeReal] = Field(None, description="m")
+
+
+@register_predicate("past", scopes=("stage", "task"))
+class Past(SpecModel):
+    """The robot's trunk is at least `min_distance` beyond a prop's plane (a door's closed leaf)."""
+
+    prop: PropRef
+    min_distance: Real = Field(0.3, description="m, along the prop's outward normal")
+
+
+# --- the condition model, built from the registry ---------------------------------------------
+
+LOGIC_KEYS = ("all", "any", "not")
+
+
+def _leaf_field(predicate: PredicateType) -> Any:
+    params = predicate.params
+
+    def normalise(value: Any) -> Any:
+        if value is None or value is True:
+            return {}
+        if predicate.shorthand is not None and not isinstance(value, dict):
+            return {predicate.shorthand: value}
+        return value
+
+    from pydantic import BeforeValidator
+    from typing import Annotated
+
+    return Annotated[Optional[params], BeforeValidator(normalise)]
+
+
+def _bare_names(value: Any) -> Any:
+    """`fallen` (a bare predicate name) means `{fallen: {}}`."""
+    if isinstance(value, str):
+        return {value: None}
+    return value
+
+
+@cached_on_registries
+def condition_model() -> type[SpecModel]:
+    """The `Condition` model over the predicates registered now."""
+    fields: dict[str, Any] = {
+        "all_": (Optional[list["Condition"]], Field(None, alias="all", min_length=1,
+                                                   description="every condition holds")),
+        "any_": (Optional[list["Condition"]], Field(None, alias="any", min_length=1,
+                                                   description="at least one condition holds")),
+        "not_": (Optional["Condition"], Field(None, alias="not", description="the condition fails")),
+    }
+    for name, predicate in predicates.items():
+        fields[name] = (_leaf_field(predicate), Field(None, description=predicate.description))
+
+    def exactly_one(self: Any) -> Any:
+        given = [name for name in self.model_fields_set]
+        if len(given) != 1:
+            keys = ", ".join(sorted(self.model_fields[n].alias or n for n in given)) or "none"
+            raise ValueError(f"a condition has exactly one key (all, any, not or a predicate); got {keys}")
+        return self
+
+    model = create_model(
+        "Condition",
+        __base__=SpecModel,
+        __validators__={
+            "_bare": model_validator(mode="before")(classmethod(lambda cls, v: _bare_names(v))),
+            "_one": model_validator(mode="after")(exactly_one),
+        },
+        **fields,
+    )
+    model.__doc__ = ("A condition: exactly one of `all`, `any`, `not` or a predicate "
+                     f"({', '.join(predicates.names())}).")
+    model.model_rebuild(_types_namespace={"Condition": model})
+    return model
+
+
+def condition_key(condition: Any) -> str:
+    """The one key of a validated condition: 'all', 'any', 'not' or a predicate name."""
+    (name,) = condition.model_fields_set
+    return condition.model_fields[name].alias or name
+
+
+def condition_value(condition: Any) -> Any:
+    (name,) = condition.model_fields_set
+    return getattr(condition, name)
+
+
+def iter_predicates(condition: Any):
+    """Yield (predicate name, params) for every leaf of a validated condition."""
+    key = condition_key(condition)
+    value = condition_value(condition)
+    if key in ("all", "any"):
+        for child in value:
+            yield from iter_predicates(child)
+    elif key == "not":
+        yield from iter_predicates(value)
+    else:
+        yield key, value
+
+
+def describe(condition: Any) -> str:
+    """A short human-readable rendering ('converged 0.01 or timeout 2 s')."""
+    key = condition_key(condition)
+    value = condition_value(condition)
+    if key == "all":
+        return " and ".join(_group(describe(c), c) for c in value)
+    if key == "any":
+        return " or ".join(_group(describe(c), c) for c in value)
+    if key == "not":
+        return f"not {_group(describe(value), value)}"
+    predicate = predicates.get(key)
+    params = value.model_dump(exclude_defaults=True)
+    if predicate.shorthand and set(params) <= {predicate.shorthand}:
+        shown = params.get(predicate.shorthand, getattr(value, predicate.shorthand))
+        return f"{key} {_fmt(shown)}"
+    if not params:
+        return key
+    return f"{key}(" + ", ".join(f"{k}={_fmt(v)}" for k, v in params.items()) + ")"
+
+
+def _group(text: str, condition: Any) -> str:
+    return f"({text})" if condition_key(condition) in ("all", "any") else text
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)

@@ -1,0 +1,129 @@
+"""Reward terms: registered, parameterised, weighted.
+
+A stage's `reward:` is a mapping from term name to the term's parameters; every term has a
+`weight`. The reward of an RL step (one stage) is the weighted sum of its terms, evaluated when
+the stage ends (paper §3.2: each stage has its own reward function).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, Optional
+
+from pydantic import Field, create_model
+
+from locoman.spec.base import FrameRef, PositiveReal, PropRef, Real, SpecModel, Vec3
+from locoman.spec.registry import Registry, cached_on_registries
+
+
+class RewardTerm(SpecModel):
+    """Parameters every reward term has."""
+
+    weight: Real = Field(1.0, description="multiplies the term's value")
+
+
+@dataclass(frozen=True)
+class RewardTermType:
+    name: str
+    params: type[RewardTerm]
+    description: str
+    unit: str
+
+
+reward_terms: Registry[RewardTermType] = Registry("reward term")
+
+
+def register_reward_term(name: str, *, unit: str):
+    """Register a reward term's parameter model (a subclass of RewardTerm) under `name`."""
+
+    def decorate(params: type[RewardTerm]) -> type[RewardTerm]:
+        if not issubclass(params, RewardTerm):
+            raise TypeError(f"reward term {name!r}: parameters must subclass RewardTerm")
+        description = (params.__doc__ or name).strip().splitlines()[0]
+        reward_terms.add(name, RewardTermType(name, params, description, unit))
+        return params
+
+    return decorate
+
+
+@register_reward_term("stage_done", unit="1")
+class StageDone(RewardTerm):
+    """1 when the stage ends by its completion condition before its timeout, else 0."""
+
+
+@register_reward_term("success", unit="1")
+class Success(RewardTerm):
+    """1 when the task's success condition holds at the end of this stage, else 0."""
+
+
+@register_reward_term("fall", unit="1")
+class Fall(RewardTerm):
+    """1 when the robot has fallen by the end of this stage (use a negative weight)."""
+
+
+@register_reward_term("hand_to", unit="m")
+class HandTo(RewardTerm):
+    """Distance from a robot frame to a prop (plus an offset) at the end of the stage."""
+
+    effector: FrameRef
+    target: PropRef
+    offset: Vec3 = Field([0.0, 0.0, 0.0], description="m, in the prop's frame")
+
+
+@register_reward_term("prop_height", unit="m")
+class PropHeight(RewardTerm):
+    """Height gained by a prop during the stage."""
+
+    prop: PropRef
+
+
+@register_reward_term("door_opening", unit="rad")
+class DoorOpening(RewardTerm):
+    """Door-leaf angle gained during the stage."""
+
+    prop: PropRef = "door"
+
+
+@register_reward_term("progress", unit="m")
+class Progress(RewardTerm):
+    """Trunk displacement during the stage along an axis of the episode's start frame."""
+
+    axis: Literal["x", "y"] = "x"
+    target: Optional[PropRef] = Field(None, description="measure away from this prop instead")
+
+
+@register_reward_term("upright", unit="1")
+class Upright(RewardTerm):
+    """Cosine of the trunk's tilt at the end of the stage (1 = upright)."""
+
+
+@register_reward_term("time", unit="s")
+class Time(RewardTerm):
+    """Simulated seconds the stage took (use a negative weight)."""
+
+
+@register_reward_term("com_margin", unit="m")
+class ComMargin(RewardTerm):
+    """Horizontal distance of the CoM from the support-polygon centre at the end of the stage."""
+
+    scale: PositiveReal = Field(1.0, description="divides the distance")
+
+
+@cached_on_registries
+def reward_model() -> type[SpecModel]:
+    """The `Reward` model: one optional field per registered term."""
+    fields: dict[str, Any] = {
+        name: (Optional[term.params], Field(None, description=f"{term.description} [{term.unit}]"))
+        for name, term in reward_terms.items()
+    }
+    model = create_model("Reward", __base__=SpecModel, **fields)
+    model.__doc__ = "Weighted reward terms of one stage: " + ", ".join(reward_terms.names()) + "."
+    return model
+
+
+def iter_terms(reward: Any):
+    """Yield (term name, params) for the terms a validated Reward sets."""
+    for name in reward.model_fields_set:
+        value = getattr(reward, name)
+        if value is not None:
+            yield name, value

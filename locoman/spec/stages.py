@@ -1,0 +1,189 @@
+"""Stage task types: what one FSM stage asks of the whole-body controller.
+
+Each type is a pydantic model with a `type` literal and its default targets `w0` (paper Fig. 2).
+`targets` names the fields the policy's action may move (`w = w0 + δw(a)`). Positions are in the
+stage's `frame` — `robot` (default): the floor frame midway between the feet when the stage
+starts, x forward, z up; `world`: the scene frame. Angles are in degrees. The controller
+(`locoman.wbc`) binds an implementation to every registered name.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal, Optional
+
+from pydantic import Field
+
+from locoman.spec.base import (
+    FrameRef,
+    JointAngles,
+    NonNegativeReal,
+    PositiveReal,
+    Real,
+    SpecModel,
+    Vec3,
+)
+from locoman.spec.registry import Registry
+
+stage_types: Registry[type["StageType"]] = Registry("stage type")
+
+
+class StageType(SpecModel):
+    """Fields every stage type has (the FSM fields are added by `locoman.spec.task`)."""
+
+    #: Fields the policy's action may move; their values are the default targets w0.
+    targets: ClassVar[tuple[str, ...]] = ()
+    #: Whether the stage starts from a statically stable state, so mid-way init may start there.
+    midway_ok: ClassVar[bool] = True
+
+    frame: Literal["robot", "world"] = Field("robot", description="frame of the stage's positions")
+
+    def default_duration(self) -> float:
+        return float(getattr(self, "duration", 1.0))
+
+
+def register_stage_type(model: type[StageType]) -> type[StageType]:
+    """Register a stage type; its name is the value of its `type` literal."""
+    (name,) = model.model_fields["type"].annotation.__args__
+    stage_types.add(name, model)
+    return model
+
+
+def _duration(default: float) -> Any:
+    return Field(default, gt=0, allow_inf_nan=False,
+                 description="seconds for the minimum-jerk move to the targets")
+
+
+@register_stage_type
+class Posture(StageType):
+    """Move joints to given angles (others keep the robot's default posture)."""
+
+    type: Literal["posture"]
+    joints_deg: JointAngles = Field(default_factory=dict)
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("joints_deg",)
+
+
+@register_stage_type
+class ComShift(StageType):
+    """Move the centre of mass (lean, squat) over the chosen support."""
+
+    type: Literal["com_shift"]
+    position: Vec3 = Field(description="CoM target, m (z: height above the floor)")
+    support: Literal["both", "left", "right"] = "both"
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("position",)
+
+
+@register_stage_type
+class Reach(StageType):
+    """Move one end effector (a palm or a foot) to a pose while balancing."""
+
+    type: Literal["reach"]
+    effector: FrameRef
+    position: Vec3 = Field(description="m")
+    rpy_deg: Optional[Vec3] = Field(None, description="roll pitch yaw; omitted: keep the current orientation")
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("position", "rpy_deg")
+
+
+@register_stage_type
+class Grasp(StageType):
+    """Squeeze an object between both palms: the hold comes from contact friction."""
+
+    type: Literal["grasp"]
+    center: Vec3 = Field(description="object centre, m")
+    width: PositiveReal = Field(description="distance between the faces the palms press, m")
+    squeeze: NonNegativeReal = Field(0.02, description="palm targets this far inside each face, m")
+    yaw_deg: Real = Field(0.0, description="object yaw: the palms press faces normal to it")
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("center", "width", "yaw_deg")
+
+
+@register_stage_type
+class Lift(StageType):
+    """Move a grasped object by an offset, keeping the squeeze."""
+
+    type: Literal["lift"]
+    offset: Vec3 = Field([0.0, 0.0, 0.1], description="m")
+    duration: PositiveReal = _duration(1.5)
+    targets: ClassVar[tuple[str, ...]] = ("offset",)
+
+
+@register_stage_type
+class Hold(StageType):
+    """Bring a grasped object to a place relative to the trunk (e.g. against the torso) and keep it."""
+
+    type: Literal["hold"]
+    center: Vec3 = Field(description="object centre relative to the trunk frame, m")
+    duration: PositiveReal = _duration(1.5)
+    targets: ClassVar[tuple[str, ...]] = ("center",)
+
+
+class _Footsteps(StageType):
+    carry: bool = Field(False, description="keep the hands fixed to the trunk (carrying a load)")
+    step_duration: PositiveReal = Field(0.6, description="seconds per step")
+    double_support_ratio: float = Field(0.2, ge=0, lt=1, allow_inf_nan=False)
+    step_height: PositiveReal = Field(0.04, description="foot clearance, m")
+
+
+@register_stage_type
+class Walk(_Footsteps):
+    """Walk by a displacement of the feet midpoint: PlaCo plans the footsteps, a DCM stabiliser tracks."""
+
+    type: Literal["walk"]
+    dx: Real = Field(0.0, description="forward, m")
+    dy: Real = Field(0.0, description="left, m")
+    dtheta_deg: Real = Field(0.0, description="turn, degrees (positive: left)")
+    max_step_length: PositiveReal = Field(0.15, description="m")
+    max_step_width: PositiveReal = Field(0.08, description="lateral displacement per step, m")
+    max_step_turn_deg: PositiveReal = Field(20.0, description="degrees per step")
+    targets: ClassVar[tuple[str, ...]] = ("dx", "dy", "dtheta_deg")
+
+
+@register_stage_type
+class Step(_Footsteps):
+    """One footstep of one foot, then back to double support."""
+
+    type: Literal["step"]
+    foot: Literal["left", "right"]
+    dx: Real = 0.0
+    dy: Real = 0.0
+    dtheta_deg: Real = 0.0
+    targets: ClassVar[tuple[str, ...]] = ("dx", "dy", "dtheta_deg")
+
+
+@register_stage_type
+class Push(StageType):
+    """Put a palm on a surface and push it along a direction (a door leaf)."""
+
+    type: Literal["push"]
+    effector: FrameRef
+    position: Vec3 = Field(description="where the palm touches, m")
+    direction: Vec3 = Field([1.0, 0.0, 0.0], description="push direction (normalised)")
+    distance: NonNegativeReal = Field(0.15, description="travel past the touch point, m")
+    max_speed: PositiveReal = Field(0.2, description="m/s: pushing faster than this flings doors")
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("position", "distance")
+
+
+@register_stage_type
+class TurnHandle(StageType):
+    """Put a palm on a lever handle from above and press it down."""
+
+    type: Literal["turn_handle"]
+    effector: FrameRef
+    position: Vec3 = Field(description="where the palm meets the lever, m")
+    press: PositiveReal = Field(0.06, description="downward travel of the palm, m")
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("position", "press")
+
+
+@register_stage_type
+class Release(StageType):
+    """Move palms off what they hold or push (by an offset each), then out of the way."""
+
+    type: Literal["release"]
+    effectors: list[FrameRef] = Field(["left_hand", "right_hand"], min_length=1)
+    retreat: Vec3 = Field([-0.05, 0.0, 0.0], description="palm motion, m; the left palm's y is mirrored")
+    duration: PositiveReal = _duration(1.0)
+    targets: ClassVar[tuple[str, ...]] = ("retreat",)

@@ -1,0 +1,302 @@
+"""The `training:` section of a task file: D4PG hyperparameters, replay priorities, mid-way init.
+
+Loaded by `locoman validate`, so this module imports only pydantic and the standard library (no
+torch). Defaults are DeepMind Acme's D4PG defaults (DESIGN.md §6) except where the measurements in
+DESIGN.md §6 argue otherwise; each such field says why in its description.
+
+`apply_overrides(spec, ["replay.priority=td", ...])` applies the CLI's `--config key=value`
+overrides (dotted keys, YAML scalar values) and validates the result with the same model.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+_FINITE = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class FsmPrioritySpec(BaseModel):
+    """The paper's eq. 6: p(l) = p_final if l == 0 else base + scale * exp(rate * l)."""
+
+    model_config = _FINITE
+
+    p_final: float = Field(1.0, gt=0, description="Priority of a transition that ends in the final stage (l = 0).")
+    base: float = Field(0.3, ge=0, description="Constant term of the priority for l > 0.")
+    scale: float = Field(2.0, ge=0, description="Factor of the exponential term for l > 0.")
+    rate: float = Field(
+        -1.0,
+        ge=-10,
+        le=10,
+        description=(
+            "Exponent factor: p = base + scale * exp(rate * l). The paper's extracted text lost the sign; "
+            "-1 (priority falls with the distance to the goal) matches the paper's argument that transitions "
+            "near the end goal are learned from more often; +1 reproduces the other reading."
+        ),
+    )
+
+    def priority(self, distance_to_goal: float) -> float:
+        """Eq. 6 for one transition whose end stage is `distance_to_goal` stages from the final one."""
+        if distance_to_goal <= 0:
+            return self.p_final
+        return self.base + self.scale * math.exp(self.rate * distance_to_goal)
+
+    @model_validator(mode="after")
+    def _positive_for_all_l(self) -> FsmPrioritySpec:
+        if self.base <= 0 and self.scale <= 0:
+            raise ValueError("fsm priority would be 0 for every l > 0: set base > 0 or scale > 0")
+        return self
+
+
+class ReplaySpec(BaseModel):
+    """The replay table: capacity and how transitions are sampled."""
+
+    model_config = _FINITE
+
+    priority: Literal["uniform", "td", "fsm"] = Field(
+        "uniform",
+        description=(
+            "How transitions are sampled: 'uniform' (Acme's D4PG), 'td' (proportional prioritised replay, "
+            "Schaul et al.: |TD error|^alpha, new items at the max priority, importance weights), "
+            "'fsm' (the paper's eq. 6 from info['distance_to_goal'], its method 1)."
+        ),
+    )
+    size: int = Field(
+        1_000_000,
+        ge=1,
+        le=100_000_000,
+        description="Capacity in n-step transitions (oldest dropped first). A 64x64 depth transition takes ~33 kB.",
+    )
+    alpha: float = Field(0.6, ge=0, le=1, description="'td' only: priority exponent (p = |delta|^alpha).")
+    beta0: float = Field(
+        0.4, ge=0, le=1, description="'td' and 'fsm': initial importance-sampling exponent (Algorithm 1 line 8 with beta = 1)."
+    )
+    beta_steps: int = Field(
+        100_000, ge=1, description="Learner steps over which beta is annealed linearly from beta0 to 1."
+    )
+    importance_weights: bool = Field(
+        True, description="Weight the critic loss by (N * P(i))^-beta / max (Algorithm 1 line 8); ignored for 'uniform'."
+    )
+    td_epsilon: float = Field(1e-6, gt=0, le=1, description="'td' only: added to |delta| so no item gets priority 0.")
+    fsm: FsmPrioritySpec = Field(default_factory=FsmPrioritySpec, description="Parameters of the paper's eq. 6.")
+
+
+class MidwayInitSpec(BaseModel):
+    """Paper §4.2: the probability that an episode starts at a recorded stable mid-way stage."""
+
+    model_config = _FINITE
+
+    p0: float = Field(0.5, ge=0, le=1, description="Probability at learner step 0.")
+    decay_steps: int = Field(2000, ge=1, description="Learner steps over which it decays linearly from p0 to p_min.")
+    p_min: float = Field(0.0, ge=0, le=1, description="Probability after decay_steps learner steps.")
+
+    def probability(self, learner_step: int) -> float:
+        fraction = min(1.0, max(0, learner_step) / self.decay_steps)
+        return self.p0 + (self.p_min - self.p0) * fraction
+
+    @model_validator(mode="after")
+    def _decays(self) -> MidwayInitSpec:
+        if self.p_min > self.p0:
+            raise ValueError(f"p_min ({self.p_min}) must not exceed p0 ({self.p0})")
+        return self
+
+
+class NetworkSpec(BaseModel):
+    """Layer sizes. Dict observations with a depth image use the paper's Fig. 4 encoder."""
+
+    model_config = _FINITE
+
+    policy_layers: list[int] = Field(
+        [256, 256, 256], min_length=1, description="Actor MLP hidden sizes for vector observations (Acme's D4PG)."
+    )
+    critic_layers: list[int] = Field(
+        [512, 512, 256], min_length=1, description="Critic MLP hidden sizes for vector observations (Acme's D4PG)."
+    )
+    visual_layers: list[int] = Field(
+        [512, 512, 256], min_length=1, description="Actor and critic MLP hidden sizes after the Fig. 4 depth encoder."
+    )
+    conv_filters: int = Field(32, ge=1, le=1024, description="Fig. 4: filters of the depth convolution.")
+    conv_kernel: int = Field(8, ge=1, le=64, description="Fig. 4: kernel size of the depth convolution.")
+    conv_stride: int = Field(
+        1,
+        ge=1,
+        le=16,
+        description=(
+            "Stride of the depth convolution. 1 with a 2x2 max-pool gives the paper's ~1.6 M encoder parameters "
+            "(DESIGN.md §6); 4 gives 0.1 M and a ~10x faster learner step on CPU."
+        ),
+    )
+    pool: int = Field(2, ge=1, le=16, description="Fig. 4: max-pool size after the convolution.")
+    latent: int = Field(64, ge=1, le=4096, description="Fig. 4: units of the depth latent vector.")
+
+    @model_validator(mode="after")
+    def _positive_layers(self) -> NetworkSpec:
+        for name in ("policy_layers", "critic_layers", "visual_layers"):
+            if any(size < 1 for size in getattr(self, name)):
+                raise ValueError(f"{name}: every layer needs at least 1 unit")
+        return self
+
+
+class TrainingSpec(BaseModel):
+    """D4PG settings: the `training:` section of a task file, overridable with `--config key=value`."""
+
+    model_config = _FINITE
+
+    algorithm: Literal["d4pg"] = Field("d4pg", description="The learning algorithm (built-in D4PG).")
+    seed: int = Field(0, ge=0, description="Seed of networks, exploration and environments.")
+    discount: float = Field(0.99, gt=0, le=1, description="Discount gamma per environment (stage) step.")
+    n_step: int = Field(5, ge=1, le=100, description="N of the N-step return (Algorithm 1 line 7).")
+    batch_size: int = Field(256, ge=1, le=65536, description="Transitions per learner step (M).")
+    policy_lr: float = Field(
+        3e-4, gt=0, le=1, description="Adam learning rate of the actor. Acme: 1e-4; 3e-4 learned faster on Pendulum (DESIGN.md §6)."
+    )
+    critic_lr: float = Field(
+        3e-4,
+        gt=0,
+        le=1,
+        description="Adam learning rate of the critic and the shared depth encoder. Acme: 1e-4; 3e-4 measured faster.",
+    )
+    grad_clip: float | None = Field(40.0, gt=0, description="Clip each loss's gradient norm (Acme clips at 40); null: no clipping.")
+    atoms: int = Field(51, ge=2, le=1001, description="Atoms of the categorical critic's support.")
+    v_min: float | None = Field(
+        None, description="Lowest atom. null: derived from reward_bounds, else Acme's -150."
+    )
+    v_max: float | None = Field(None, description="Highest atom. null: derived from reward_bounds, else Acme's 150.")
+    reward_bounds: tuple[float, float] | None = Field(
+        None,
+        description=(
+            "[r_min, r_max] of one step's reward (before reward_scale). When set and v_min/v_max are null, the support "
+            "is [min(0, r_min), max(0, r_max)] * reward_scale / (1 - discount), the range of any discounted return."
+        ),
+    )
+    reward_scale: float = Field(
+        1.0, gt=0, description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6)."
+    )
+    sigma: float = Field(0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme).")
+    target_update: Literal["soft", "hard"] = Field(
+        "soft",
+        description=(
+            "'soft': Polyak averaging with tau every step; 'hard': copy every target_period steps (Acme). "
+            "Soft tau 0.005 learned faster on Pendulum (DESIGN.md §6)."
+        ),
+    )
+    tau: float = Field(0.005, gt=0, le=1, description="Soft target update rate (target_update: soft).")
+    target_period: int = Field(100, ge=1, description="Learner steps between hard target copies (target_update: hard).")
+    min_replay: int = Field(1000, ge=1, description="Transitions in replay before the learner starts (Acme).")
+    samples_per_insert: float = Field(
+        256.0,
+        gt=0,
+        le=1e6,
+        description=(
+            "Sampled transitions per inserted transition, enforced by a rate limiter so results do not depend on "
+            "machine speed. 256 = one learner step per environment step at batch 256, the setting measured on "
+            "Pendulum in DESIGN.md §6 (Acme: 32)."
+        ),
+    )
+    actors: int | None = Field(
+        None,
+        ge=0,
+        le=512,
+        description="Actor processes (K). null: the number of CPU cores. 0: one actor inside the learner process (reproducible).",
+    )
+    actor_update_period: int = Field(
+        100, ge=1, description="t_actors: learner steps between pushes of the policy weights to the actors."
+    )
+    eval_period: int = Field(
+        30, ge=1, description="Learner steps between evaluations of the deterministic policy (paper: 30)."
+    )
+    eval_episodes: int = Field(5, ge=1, le=10000, description="Episodes per evaluation.")
+    checkpoint_period: int = Field(1000, ge=1, description="Learner steps between checkpoints (also written at the end).")
+    checkpoint_replay: bool = Field(
+        True,
+        description="Save the replay table with each checkpoint so --resume continues learning from the same data.",
+    )
+    log_period: int = Field(100, ge=1, description="Learner steps between loss records in metrics.jsonl and TensorBoard.")
+    replay: ReplaySpec = Field(default_factory=ReplaySpec, description="Replay capacity and priority mode.")
+    midway_init: MidwayInitSpec = Field(default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2).")
+    network: NetworkSpec = Field(default_factory=NetworkSpec, description="Network sizes (vector MLP and Fig. 4).")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> TrainingSpec:
+        if self.reward_bounds is not None and self.reward_bounds[0] > self.reward_bounds[1]:
+            raise ValueError(f"reward_bounds {list(self.reward_bounds)}: r_min must not exceed r_max")
+        if (self.v_min is None) != (self.v_max is None):
+            raise ValueError("set both v_min and v_max, or neither")
+        low, high = self.support()
+        if not low < high:
+            raise ValueError(f"the critic support needs v_min < v_max, got [{low}, {high}]")
+        if self.reward_bounds is not None and self.v_min is None and self.discount >= 1:
+            raise ValueError("deriving the support from reward_bounds needs discount < 1; set v_min and v_max")
+        return self
+
+    def support(self) -> tuple[float, float]:
+        """[v_min, v_max] of the categorical critic."""
+        if self.v_min is not None and self.v_max is not None:
+            return self.v_min, self.v_max
+        if self.reward_bounds is not None and self.discount < 1:
+            horizon = self.reward_scale / (1.0 - self.discount)
+            low, high = min(0.0, self.reward_bounds[0]) * horizon, max(0.0, self.reward_bounds[1]) * horizon
+            if low == high:
+                high = low + 1.0
+            return low, high
+        return -150.0, 150.0
+
+
+class TrainingConfigError(ValueError):
+    """A `--config` override or a `training:` section that does not validate; the message is one line."""
+
+
+def dotted_keys(model: type[BaseModel] = TrainingSpec, prefix: str = "") -> list[str]:
+    """Every settable dotted key of `model` (nested models expanded), for did-you-mean messages."""
+    keys = []
+    for name, field in model.model_fields.items():
+        annotation = field.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            keys.extend(dotted_keys(annotation, f"{prefix}{name}."))
+        else:
+            keys.append(f"{prefix}{name}")
+    return keys
+
+
+def _parse_value(text: str) -> Any:
+    import yaml  # a project dependency; safe_load never builds objects
+
+    try:
+        return yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError:
+        return text
+
+
+def apply_overrides(spec: TrainingSpec, overrides: list[str]) -> TrainingSpec:
+    """`spec` with `key=value` overrides applied (dotted keys, YAML values), validated again."""
+    data = spec.model_dump()
+    known = dotted_keys()
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise TrainingConfigError(f"--config {item!r}: expected key=value (e.g. replay.priority=td)")
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else f"; known keys: {', '.join(known)}"
+            raise TrainingConfigError(f"--config: unknown key '{key}'{hint}")
+        node = data
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node[part]
+        node[leaf] = _parse_value(raw)
+    return validate_training(data)
+
+
+def validate_training(data: Any) -> TrainingSpec:
+    """TrainingSpec.model_validate with the first error as one line (`key: message`)."""
+    try:
+        return TrainingSpec.model_validate(data)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"]) or "training"
+        more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
+        raise TrainingConfigError(f"{where}: {first['msg']}{more}") from None
