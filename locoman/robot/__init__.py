@@ -1,1 +1,1 @@
-
+"""Robot descriptions (light: `description`) and their PlaCo/MuJoCo models (heavy: `models`)."""

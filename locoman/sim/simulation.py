@@ -1,0 +1,156 @@
+"""MuJoCo simulation of a robot on a floor: reset, servo commands, stepping, measured state, faults.
+
+Physics runs at 1 kHz by default; a controller sends joint position targets (and velocity
+feed-forward) and steps the physics `substeps` times per control tick. Instability (NaN, MuJoCo
+warnings, huge accelerations) is reported as a `fault` string, never raised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from locoman.robot.description import RobotDescription, load_robot_description
+from locoman.robot.models import JointMap, build_mjspec, load_placo
+
+
+@dataclass
+class RobotState:
+    """What the robot measures (and what the simulator knows exactly), joints in description order."""
+
+    time: float
+    base_position: np.ndarray  # world, m
+    base_quat_wxyz: np.ndarray  # MuJoCo order
+    base_linear_velocity: np.ndarray  # world, m/s
+    base_angular_velocity: np.ndarray  # trunk frame, rad/s (MuJoCo free-joint convention)
+    q: np.ndarray  # joint angles, rad
+    qd: np.ndarray  # joint velocities, rad/s
+    com: np.ndarray  # world, m
+    com_velocity: np.ndarray  # world, m/s
+    foot_force: dict[str, np.ndarray] = field(default_factory=dict)  # ground reaction on each sole (world-ish, N)
+    imu_quat_wxyz: np.ndarray | None = None
+    imu_gyro: np.ndarray | None = None
+    imu_acc: np.ndarray | None = None
+
+    @property
+    def trunk_rotation(self) -> np.ndarray:
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, self.base_quat_wxyz)
+        return R.reshape(3, 3)
+
+    @property
+    def tilt(self) -> float:
+        """Angle between the trunk's z axis and the world's (rad)."""
+        return float(np.arccos(np.clip(self.trunk_rotation[2, 2], -1.0, 1.0)))
+
+    @property
+    def yaw(self) -> float:
+        R = self.trunk_rotation
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+class Simulation:
+    """One robot (optionally with props already in `spec`) in MuJoCo."""
+
+    def __init__(self, robot: RobotDescription | str = "bhr10", *, spec: mujoco.MjSpec | None = None,
+                 timestep: float = 0.001, elliptic_cones: bool = True):
+        self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
+        self.spec = spec if spec is not None else build_mjspec(self.description, timestep=timestep,
+                                                               elliptic_cones=elliptic_cones)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.jmap = JointMap.build(self.description, self.model, load_placo(self.description))
+        self.trunk_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+        self.fault: str | None = None
+        self._push: tuple[float, float, np.ndarray] | None = None  # (t_start, t_end, force)
+        self._sensor = {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SENSOR, i): (self.model.sensor_adr[i], self.model.sensor_dim[i])
+                        for i in range(self.model.nsensor)}
+        self._sole_site = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, s.site)
+                           for side, s in (("left", self.description.sensors.get("left_foot_ft")),
+                                           ("right", self.description.sensors.get("right_foot_ft"))) if s}
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, posture: dict[str, float] | None = None, *, xy=(0.0, 0.0), yaw: float = 0.0) -> RobotState:
+        """Put the robot at `posture` (default: the description's) with its lowest sole point on the floor."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.fault, self._push = None, None
+        angles = self.description.default_posture() | (posture or {})
+        q = np.array([angles[n] for n in self.jmap.joint_names])
+        self.data.qpos[self.jmap.mj_qpos] = q
+        self.data.qpos[0:2] = xy
+        self.data.qpos[3:7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        self.data.qpos[2] = 1.0
+        mujoco.mj_kinematics(self.model, self.data)
+        feet = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f)
+                for f in (self.description.feet.left, self.description.feet.right)]
+        self.data.qpos[2] -= min(self.data.site_xpos[f][2] for f in feet)
+        self.set_command(q)
+        mujoco.mj_forward(self.model, self.data)
+        return self.state()
+
+    def set_command(self, q_target: np.ndarray, qd_target: np.ndarray | None = None) -> None:
+        """Joint position targets and velocity feed-forward (description order)."""
+        self.data.ctrl[self.jmap.mj_pos_actuator] = q_target
+        self.data.ctrl[self.jmap.mj_vel_actuator] = 0.0 if qd_target is None else qd_target
+
+    def push(self, force_world, duration: float, start: float | None = None) -> None:
+        """Apply a force (N, world frame) at the trunk's CoM for `duration` s from `start` (default: now)."""
+        t0 = self.time if start is None else start
+        self._push = (t0, t0 + duration, np.asarray(force_world, float))
+
+    def step(self, n: int = 1) -> str | None:
+        """Advance n physics steps; returns (and keeps) a fault description when physics went wrong."""
+        if self.fault:
+            return self.fault
+        for _ in range(n):
+            if self._push is not None:
+                t0, t1, f = self._push
+                self.data.xfrc_applied[self.trunk_id, :3] = f if t0 <= self.data.time < t1 else 0.0
+            mujoco.mj_step(self.model, self.data)
+        warnings = [w for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                                mujoco.mjtWarning.mjWARN_BADQVEL) if self.data.warning[w].number > 0]
+        if warnings or not np.isfinite(self.data.qpos).all():
+            self.fault = f"physics instability at t={self.data.time:.3f} s ({', '.join(w.name for w in warnings) or 'NaN'})"
+        elif np.abs(self.data.qvel).max() > 100.0:
+            self.fault = f"physics instability at t={self.data.time:.3f} s (joint speed {np.abs(self.data.qvel).max():.0f})"
+        return self.fault
+
+    def sensor(self, name: str) -> np.ndarray:
+        adr, dim = self._sensor[name]
+        return self.data.sensordata[adr:adr + dim].copy()
+
+    def state(self) -> RobotState:
+        d, jm = self.data, self.jmap
+        com_vel = np.zeros(3)
+        # subtree linear momentum of the world body = total momentum (needs mj_subtreeVel)
+        mujoco.mj_subtreeVel(self.model, d)
+        com_vel = d.subtree_linvel[0].copy()
+        feet = {}
+        for side, site in self._sole_site.items():
+            name = getattr(self.description.sensors.get(f"{side}_foot_ft"), "site", None)
+            if name is None:
+                continue
+            # MuJoCo's force sensor gives the force from the parent (foot) on the sole plate, in the
+            # site frame; rotated to the world and negated it is the load the foot puts on the floor,
+            # i.e. the floor's reaction on the robot points along +z when standing.
+            R = d.site_xmat[site].reshape(3, 3)
+            feet[side] = -R @ self.sensor(f"{side}_foot_ft_force")
+        has_imu = "imu_quat" in self._sensor
+        return RobotState(
+            time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
+            base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),
+            q=d.qpos[jm.mj_qpos].copy(), qd=d.qvel[jm.mj_dof].copy(),
+            com=d.subtree_com[0].copy(), com_velocity=com_vel, foot_force=feet,
+            imu_quat_wxyz=self.sensor("imu_quat") if has_imu else None,
+            imu_gyro=self.sensor("imu_gyro") if has_imu else None,
+            imu_acc=self.sensor("imu_acc") if has_imu else None,
+        )

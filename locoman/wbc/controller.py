@@ -1,0 +1,354 @@
+"""The whole-body controller: task-space targets in, joint position commands out.
+
+Stage task types drive it through a small stage-agnostic API (see docs/controller.md):
+`set_com_target`, `set_trunk_orientation`, `set_hand_target`, `release_hand`, `set_foot_target`,
+`set_posture`, `add_contact` / `remove_contact`, `walk`, and once per control period
+`tick(measured_state) -> TickResult`. Targets move from their current reference to the new value
+along a minimum-jerk profile. Failures (infeasible QP, NaN, fall) come back as a TickResult with
+`ok=False` and a reason naming the context (task/stage) the caller set, never as exceptions.
+
+Solvers: "kinematics" (default, PlaCo KinematicsSolver: velocities integrated to position
+commands) or "dynamics" (PlaCo DynamicsSolver: eqs. 1-5 of the paper; accelerations integrated
+twice to position commands). Both send their one-step reference to stiff joint position servos,
+with velocity feed-forward, and close the loop with a DCM stabiliser on the measured CoM.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import placo
+
+from locoman.robot.description import RobotDescription, load_robot_description
+from locoman.robot.models import load_placo, quat_wxyz_to_xyzw
+from locoman.wbc.interpolation import MinJerkPose, MinJerkVector
+from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan
+
+Side = Literal["left", "right"]
+
+#: Task weights (soft tasks of one QP). Feet dominate so the support never slides in the model.
+WEIGHTS = {"foot": 1000.0, "com": 100.0, "trunk": 10.0, "hand": 10.0, "hand_orientation": 1.0, "posture": 0.05}
+
+
+@dataclass
+class TickResult:
+    """One control period's output: joint targets (description order) or a failure reason."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    ok: bool = True
+    reason: str | None = None
+    solve_time_s: float = 0.0
+    info: dict = field(default_factory=dict)
+
+
+def pose(position, rotation=None) -> np.ndarray:
+    """A 4x4 pose from a position and an optional 3x3 rotation."""
+    T = np.eye(4)
+    T[:3, 3] = position
+    if rotation is not None:
+        T[:3, :3] = rotation
+    return T
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+class WholeBodyController:
+    """PlaCo whole-body controller for one robot, ticked at `dt` (default 250 Hz, as in the paper)."""
+
+    def __init__(self, robot: RobotDescription | str = "bhr10", *, solver: Literal["kinematics", "dynamics"] = "kinematics",
+                 dt: float = 0.004, walk: WalkParameters | None = None, stabiliser: DcmStabiliser | None = None,
+                 fall_height: float = 0.5, fall_tilt: float = 0.7):
+        if solver not in ("kinematics", "dynamics"):
+            raise ValueError(f"solver must be 'kinematics' or 'dynamics', not {solver!r}")
+        self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
+        self.solver_kind = solver
+        self.dt = dt
+        self.walk_parameters = walk or WalkParameters()
+        self.stabiliser = stabiliser or DcmStabiliser()
+        self.fall_height, self.fall_tilt = fall_height, fall_tilt
+        self.robot = load_placo(self.description)
+        self.joint_names = self.description.joint_names
+        self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
+        self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
+        foot = self.description.spec.contact_surfaces.get("left_foot")
+        self.foot_size = tuple(foot.size) if foot else (0.22, 0.12)
+        self.context = ""
+        self.time = 0.0
+        self._ready = False
+
+    # ------------------------------------------------------------------ setup
+    def set_context(self, task: str | None = None, stage: str | None = None) -> None:
+        """Name what is running, so failure reasons say where they happened."""
+        self.context = "/".join(p for p in (task, stage) if p)
+
+    def reset(self, state) -> None:
+        """Start from a measured `RobotState`: the model takes its pose; every target holds still."""
+        q = self.robot.state.q.copy()
+        q[0:3] = state.base_position
+        q[3:7] = quat_wxyz_to_xyzw(state.base_quat_wxyz)
+        q[self._q_index] = state.q
+        self.robot.state.q = q
+        self.robot.state.qd = np.zeros_like(self.robot.state.qd)
+        self.robot.state.qdd = np.zeros_like(self.robot.state.qdd)
+        self.robot.update_kinematics()
+        self.time = float(state.time)
+        self._build_solver()
+        self._q_prev = state.q.copy()
+        self.stabiliser.reset()
+        self._walk: WalkPlan | None = None
+        self._ready = True
+
+    def _build_solver(self) -> None:
+        r, d = self.robot, self.description
+        if self.solver_kind == "kinematics":
+            s = placo.KinematicsSolver(r)
+            s.enable_velocity_limits(True)
+        else:
+            s = placo.DynamicsSolver(r)
+            s.enable_torque_limits(True)
+            s.enable_velocity_limits(False)
+            s.gravity_only = False
+            for n in self.joint_names:
+                s.set_qdd_safe(n, 50.0)  # the default 1 rad/s² limit braking is infeasible on measured state (DESIGN 5b)
+        s.mask_fbase(False)
+        s.enable_joint_limits(True)
+        s.dt = self.dt
+        self.solver = s
+        self._feet = {}
+        self._contacts = {}
+        for side in ("left", "right"):
+            frame = getattr(d.feet, side)
+            task = s.add_frame_task(frame, r.get_T_world_frame(frame))
+            task.configure(f"{side}_foot", "soft", WEIGHTS["foot"], WEIGHTS["foot"])
+            self._feet[side] = {"task": task, "traj": None, "frame": frame}
+            self._contacts[f"{side}_foot"] = None
+        self._com_task = s.add_com_task(r.com_world())
+        self._com_task.configure("com", "soft", WEIGHTS["com"])
+        self._trunk_task = s.add_orientation_task("trunk", r.get_T_world_frame("trunk")[:3, :3])
+        self._trunk_task.configure("trunk", "soft", WEIGHTS["trunk"])
+        self._posture_task = s.add_joints_task()
+        self._posture_task.set_joints({n: float(r.get_joint(n)) for n in self.joint_names})
+        self._posture_task.configure("posture", "soft", WEIGHTS["posture"])
+        if self.solver_kind == "dynamics":
+            for t in [self._com_task, self._trunk_task, self._posture_task] + [f["task"] for f in self._feet.values()]:
+                pass
+            for side in ("left", "right"):
+                self.add_contact(f"{side}_foot")
+        else:
+            self._contacts = {"left_foot": True, "right_foot": True}
+        self._hands: dict[str, dict] = {}
+        self._com_traj = MinJerkVector(r.com_world(), r.com_world(), self.time, 0.0)
+        self._trunk_traj = MinJerkPose(pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
+                                       pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]), self.time, 0.0)
+        self._posture_traj: MinJerkVector | None = None
+
+    # ------------------------------------------------------------------ targets
+    def _require_ready(self) -> None:
+        if not self._ready:
+            raise RuntimeError("call reset(measured_state) before setting targets")
+
+    def com_reference(self) -> np.ndarray:
+        return self._com_traj.sample(self.time)[0]
+
+    def set_com_target(self, xyz, duration: float = 1.0) -> None:
+        """Move the CoM reference (world, m) to `xyz` in `duration` s."""
+        self._require_ready()
+        self._com_traj = MinJerkVector(self.com_reference(), xyz, self.time, duration)
+
+    def shift_com(self, dxyz, duration: float = 1.0) -> None:
+        """Move the CoM reference by `dxyz` (world, m)."""
+        self.set_com_target(self._com_traj.goal + np.asarray(dxyz, float), duration)
+
+    def set_trunk_orientation(self, rotation, duration: float = 1.0) -> None:
+        """Trunk orientation target: a 3x3 matrix or (roll, pitch, yaw) in rad."""
+        self._require_ready()
+        R = np.asarray(rotation, float)
+        R = rpy_matrix(*R) if R.shape == (3,) else R
+        self._trunk_traj = MinJerkPose(self._trunk_traj.sample(self.time), pose([0, 0, 0], R), self.time, duration)
+
+    def set_hand_target(self, side: Side, target, duration: float = 1.0, *, orientation: bool = True) -> None:
+        """Hand frame target (world): a 4x4 pose, or a position (orientation kept as it is now)."""
+        self._require_ready()
+        frame = getattr(self.description.hands, side)
+        T_now = self._hands[side]["traj"].sample(self.time) if side in self._hands else self.robot.get_T_world_frame(frame)
+        target = np.asarray(target, float)
+        goal = target if target.shape == (4, 4) else pose(target, T_now[:3, :3])
+        if side not in self._hands:
+            task = self.solver.add_frame_task(frame, T_now)
+            self._hands[side] = {"task": task, "frame": frame}
+        weight_o = WEIGHTS["hand_orientation"] if orientation else 0.0
+        self._hands[side]["task"].configure(f"{side}_hand", "soft", WEIGHTS["hand"], weight_o)
+        self._hands[side]["traj"] = MinJerkPose(T_now, goal, self.time, duration)
+
+    def release_hand(self, side: Side) -> None:
+        """Stop controlling the hand pose; the arm returns to following the posture task."""
+        if side in self._hands:
+            self.solver.remove_task(self._hands.pop(side)["task"])
+
+    def hand_target(self, side: Side) -> np.ndarray | None:
+        """The final target pose of a controlled hand, or None."""
+        return self._hands[side]["traj"].goal.copy() if side in self._hands else None
+
+    def set_foot_target(self, side: Side, target, duration: float = 1.0) -> None:
+        """Move a foot (4x4 pose or position, world). Remove its contact first."""
+        self._require_ready()
+        if self._contacts.get(f"{side}_foot"):
+            raise ValueError(f"the {side} foot is in contact: remove_contact('{side}_foot') first")
+        f = self._feet[side]
+        T_now = f["task"].T_world_frame if f["traj"] is None else f["traj"].sample(self.time)
+        target = np.asarray(target, float)
+        goal = target if target.shape == (4, 4) else pose(target, np.array(T_now)[:3, :3])
+        f["traj"] = MinJerkPose(np.array(T_now), goal, self.time, duration)
+
+    def set_posture(self, angles: dict[str, float], duration: float = 1.0) -> None:
+        """Joint-space posture targets (rad) for any subset of joints (the lowest-weight task)."""
+        self._require_ready()
+        unknown = set(angles) - set(self.joint_names)
+        if unknown:
+            raise ValueError(f"unknown joints: {', '.join(sorted(unknown))}")
+        now = self._posture_now()
+        goal = now.copy()
+        for n, v in angles.items():
+            goal[self.joint_names.index(n)] = v
+        self._posture_traj = MinJerkVector(now, goal, self.time, duration)
+
+    def _posture_now(self) -> np.ndarray:
+        if self._posture_traj is not None:
+            return self._posture_traj.sample(self.time)[0]
+        return np.array([self._posture_task.get_joint(n) for n in self.joint_names])
+
+    def add_contact(self, name: str) -> None:
+        """Declare a contact ('left_foot', 'right_foot'; hands for the dynamics solver): it holds still."""
+        self._require_ready() if hasattr(self, "solver") else None
+        side = name.split("_")[0]
+        if name.endswith("_foot"):
+            f = self._feet[side]
+            f["traj"] = None
+            f["task"].T_world_frame = self.robot.get_T_world_frame(f["frame"]) if self.solver_kind == "kinematics" else f["task"].T_world_frame
+            if self.solver_kind == "dynamics" and not self._contacts.get(name):
+                c = self.solver.add_planar_contact(f["task"])
+                c.length, c.width = self.foot_size
+                c.mu = 0.8
+                self._contacts[name] = c
+            else:
+                self._contacts[name] = True
+        elif name.endswith("_hand") and self.solver_kind == "dynamics" and side in self._hands:
+            c = self.solver.add_point_contact(self._hands[side]["task"].position())
+            c.unilateral = False
+            self._contacts[name] = c
+        else:
+            self._contacts[name] = True
+
+    def remove_contact(self, name: str) -> None:
+        """The contact breaks: the surface may now move (a foot lifts, a hand lets go)."""
+        c = self._contacts.pop(name, None)
+        if self.solver_kind == "dynamics" and c not in (None, True):
+            self.solver.remove_contact(c)
+        if name.endswith("_foot"):
+            self._contacts[name] = None
+
+    def contacts(self) -> list[str]:
+        return [k for k, v in self._contacts.items() if v]
+
+    def walk(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, steps: int = 4) -> float:
+        """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the walk's duration (s)."""
+        self._require_ready()
+        # the plan starts from the model's current CoM, which tracks the reference
+        self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time)
+        return self._walk.duration
+
+    @property
+    def walking(self) -> bool:
+        return self._walk is not None
+
+    def busy(self) -> bool:
+        """True while any target is still moving or a walk is under way."""
+        t = self.time
+        moving = [not self._com_traj.done(t), not self._trunk_traj.done(t), self._walk is not None]
+        moving += [not h["traj"].done(t) for h in self._hands.values()]
+        moving += [f["traj"] is not None and not f["traj"].done(t) for f in self._feet.values()]
+        moving.append(self._posture_traj is not None and not self._posture_traj.done(t))
+        return any(moving)
+
+    # ------------------------------------------------------------------ control
+    def _fail(self, reason: str) -> TickResult:
+        where = f" in {self.context}" if self.context else ""
+        return TickResult(q=self._q_prev.copy(), qd=np.zeros(len(self.joint_names)), ok=False,
+                          reason=f"{reason}{where} (t={self.time:.3f} s)")
+
+    def fallen(self, state) -> str | None:
+        """Why the measured state counts as fallen, or None."""
+        if state.com[2] < self.fall_height:
+            return f"fall: CoM at {state.com[2]:.2f} m"
+        if state.tilt > self.fall_tilt:
+            return f"fall: trunk tilted {np.degrees(state.tilt):.0f} deg"
+        return None
+
+    def tick(self, state) -> TickResult:
+        """One control period: update references, solve the QP, return joint targets for the servos."""
+        self._require_ready()
+        self.time = float(state.time)
+        fall = self.fallen(state)
+        if fall:
+            return self._fail(fall)
+        t = self.time
+        com_ref, com_vel_ref = self._com_traj.sample(t)
+        if self._walk is not None:
+            w = self._walk.sample(t)
+            com_ref, com_vel_ref, dcm_ref = w.com, w.com_velocity, w.dcm
+            self._feet["left"]["task"].T_world_frame = w.T_left
+            self._feet["right"]["task"].T_world_frame = w.T_right
+            self._trunk_task.R_world_frame = w.R_trunk
+            omega = self._walk.omega
+            if self._walk.done(t):  # hold the end of the walk
+                self._com_traj = MinJerkVector(w.com, w.com, t, 0.0)
+                self._trunk_traj = MinJerkPose(pose([0, 0, 0], w.R_trunk), pose([0, 0, 0], w.R_trunk), t, 0.0)
+                self._walk = None
+        else:
+            omega = float(np.sqrt(GRAVITY / max(com_ref[2], 0.1)))
+            dcm_ref = com_ref + com_vel_ref / omega
+            self._trunk_task.R_world_frame = self._trunk_traj.sample(t)[:3, :3]
+            for f in self._feet.values():
+                if f["traj"] is not None:
+                    f["task"].T_world_frame = f["traj"].sample(t)
+        for h in self._hands.values():
+            h["task"].T_world_frame = h["traj"].sample(t)
+        if self._posture_traj is not None:
+            target = self._posture_traj.sample(t)[0]
+            self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
+        offset = self.stabiliser.correction(com_ref, dcm_ref, state.com, state.com_velocity, omega, self.dt)
+        self._com_task.target_world = com_ref + offset
+
+        started = time.perf_counter()
+        try:
+            self.robot.update_kinematics()
+            if self.solver_kind == "kinematics":
+                self.solver.solve(True)
+            else:
+                result = self.solver.solve(True)
+                if not result.success:
+                    return self._fail("infeasible dynamics QP")
+        except RuntimeError as exc:
+            return self._fail(f"infeasible QP: {exc}")
+        solve_time = time.perf_counter() - started
+        q = self.robot.state.q[self._q_index].copy()
+        if not np.isfinite(q).all():
+            return self._fail("NaN in the solver's joint solution")
+        qd = (q - self._q_prev) / self.dt
+        self._q_prev = q
+        return TickResult(q=q, qd=qd, solve_time_s=solve_time, info={"com_offset": offset, "com_reference": com_ref})
+
+    # ------------------------------------------------------------------ model readout
+    def frame_pose(self, frame: str) -> np.ndarray:
+        """The controller model's pose of a frame (the reference the servos are tracking)."""
+        return np.array(self.robot.get_T_world_frame(frame))

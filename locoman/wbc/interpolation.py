@@ -1,0 +1,65 @@
+"""Minimum-jerk (constant-jerk profile, paper §6.3) interpolation of task targets."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def min_jerk(s: float) -> tuple[float, float]:
+    """Progress and its derivative (per unit of normalised time) of 10s³ - 15s⁴ + 6s⁵ on s in [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
+
+
+def _slerp_matrix(R0: np.ndarray, R1: np.ndarray, alpha: float) -> np.ndarray:
+    """R0 · exp(alpha · log(R0ᵀ R1))."""
+    dR = R0.T @ R1
+    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))
+    if angle < 1e-9:
+        return R1.copy() if alpha >= 1 else R0.copy()
+    axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * np.sin(angle))
+    if np.pi - angle < 1e-6:  # axis from the symmetric part at 180 degrees
+        axis = np.sqrt(np.clip((np.diag(dR) + 1) / 2, 0, None))
+    a = alpha * angle
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)
+
+
+class MinJerkVector:
+    """A vector moving from `start` to `goal` in `duration` s along a minimum-jerk profile."""
+
+    def __init__(self, start, goal, t0: float, duration: float):
+        self.start, self.goal = np.asarray(start, float).copy(), np.asarray(goal, float).copy()
+        self.t0, self.duration = t0, max(duration, 0.0)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(value, velocity) at time t."""
+        if self.duration <= 0:
+            return self.goal.copy(), np.zeros_like(self.goal)
+        s, ds = min_jerk((t - self.t0) / self.duration)
+        if t - self.t0 >= self.duration:
+            ds = 0.0
+        delta = self.goal - self.start
+        return self.start + s * delta, ds * delta / self.duration
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration
+
+
+class MinJerkPose:
+    """A 4x4 pose: position by minimum jerk, orientation by slerp with the same progress."""
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray, t0: float, duration: float):
+        self.start, self.goal = np.array(start, float), np.array(goal, float)
+        self.position = MinJerkVector(self.start[:3, 3], self.goal[:3, 3], t0, duration)
+        self.t0, self.duration = t0, max(duration, 0.0)
+
+    def sample(self, t: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = self.position.sample(t)[0]
+        s = 1.0 if self.duration <= 0 else min_jerk((t - self.t0) / self.duration)[0]
+        T[:3, :3] = _slerp_matrix(self.start[:3, :3], self.goal[:3, :3], s)
+        return T
+
+    def done(self, t: float) -> bool:
+        return t - self.t0 >= self.duration

@@ -1,0 +1,143 @@
+"""Walking references from PlaCo's walk pattern generator (LIPM/ZMP preview), and a DCM stabiliser.
+
+A walk stage asks for `steps` footsteps of (dx, dy, dθ); the whole walk is planned once when the
+stage starts (the planner's horizon covers it), so no replanning happens inside the control loop.
+The stabiliser closes the loop on the measured CoM (paper §6.3, DESIGN 5b).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import placo
+
+GRAVITY = 9.81
+
+
+@dataclass
+class WalkParameters:
+    """Gait settings for PlaCo's `HumanoidParameters` (lengths in m, durations in s)."""
+
+    single_support_duration: float = 0.40
+    single_support_timesteps: int = 10  # the planner's dt = single_support_duration / this
+    double_support_ratio: float = 0.25
+    startend_double_support_ratio: float = 1.5
+    foot_height: float = 0.05
+    foot_rise_ratio: float = 0.2
+    trunk_pitch: float = 0.0
+    feet_spacing: float = 0.18  # the hips are 0.18 m apart
+    zmp_margin: float = 0.02
+    max_dx_forward: float = 0.30
+    max_dx_backward: float = 0.15
+    max_dy: float = 0.10
+    max_dtheta: float = 0.40
+    planned_timesteps: int = 800  # long enough for any walk stage to be planned in one go
+
+    def to_placo(self, foot_length: float, foot_width: float, com_height: float) -> placo.HumanoidParameters:
+        p = placo.HumanoidParameters()
+        p.single_support_duration = self.single_support_duration
+        p.single_support_timesteps = self.single_support_timesteps
+        p.double_support_ratio = self.double_support_ratio
+        p.startend_double_support_ratio = self.startend_double_support_ratio
+        p.planned_timesteps = self.planned_timesteps
+        p.walk_com_height = com_height
+        p.walk_foot_height = self.foot_height
+        p.walk_trunk_pitch = self.trunk_pitch
+        p.walk_foot_rise_ratio = self.foot_rise_ratio
+        p.foot_length = foot_length
+        p.foot_width = foot_width
+        p.feet_spacing = self.feet_spacing
+        p.zmp_margin = self.zmp_margin
+        p.walk_max_dx_forward = self.max_dx_forward
+        p.walk_max_dx_backward = self.max_dx_backward
+        p.walk_max_dy = self.max_dy
+        p.walk_max_dtheta = self.max_dtheta
+        return p
+
+
+@dataclass
+class WalkSample:
+    com: np.ndarray
+    com_velocity: np.ndarray
+    dcm: np.ndarray
+    T_left: np.ndarray
+    T_right: np.ndarray
+    R_trunk: np.ndarray
+    left_in_contact: bool
+    right_in_contact: bool
+
+
+class WalkPlan:
+    """A planned walk, sampled by time since its start."""
+
+    def __init__(self, robot: placo.HumanoidRobot, params: WalkParameters, foot_size: tuple[float, float],
+                 dx: float, dy: float, dtheta: float, steps: int, t_start: float):
+        com = robot.com_world()
+        self.omega = float(np.sqrt(GRAVITY / com[2]))
+        self.params = params.to_placo(foot_size[0], foot_size[1], float(com[2]))
+        planner = placo.FootstepsPlannerRepetitive(self.params)
+        planner.configure(dx, dy, dtheta, steps)
+        T_left = placo.flatten_on_floor(robot.get_T_world_left())
+        T_right = placo.flatten_on_floor(robot.get_T_world_right())
+        # lateral steps start with the foot on their side, as a person does
+        first = placo.HumanoidRobot_Side.right if dy < 0 or (dy == 0 and dtheta < 0) else placo.HumanoidRobot_Side.left
+        footsteps = planner.plan(first, T_left, T_right)
+        supports = placo.FootstepsPlanner.make_supports(footsteps, 0.0, True, self.params.has_double_support(), True)
+        started = time.perf_counter()
+        self._generator = placo.WalkPatternGenerator(robot, self.params)
+        self.trajectory = self._generator.plan(supports, com, 0.0)
+        self.plan_time_s = time.perf_counter() - started
+        self.t_start = t_start
+        self.duration = float(self.trajectory.t_end)
+        self.footsteps = len(supports)
+
+    def sample(self, t: float) -> WalkSample:
+        tr = self.trajectory
+        tau = min(max(t - self.t_start, 0.0), self.duration)
+        both = tr.support_is_both(tau)
+        side = None if both else tr.support_side(tau)
+        return WalkSample(
+            com=np.array(tr.get_p_world_CoM(tau)),
+            com_velocity=np.array(tr.get_v_world_CoM(tau)) if tau < self.duration else np.zeros(3),
+            dcm=np.array(tr.get_p_world_DCM(tau, self.omega)),
+            T_left=np.array(tr.get_T_world_left(tau)),
+            T_right=np.array(tr.get_T_world_right(tau)),
+            R_trunk=np.array(tr.get_R_world_trunk(tau)),
+            left_in_contact=both or side == placo.HumanoidRobot_Side.left,
+            right_in_contact=both or side == placo.HumanoidRobot_Side.right,
+        )
+
+    def done(self, t: float) -> bool:
+        return t - self.t_start >= self.duration
+
+
+@dataclass
+class DcmStabiliser:
+    """CoM command correction from the measured state: com_cmd = com_ref - k_dcm (ξ_meas - ξ_ref) + k_i ∫(com_ref - com_meas).
+
+    Shifting the commanded CoM against the DCM error moves the ZMP the way that pulls the DCM
+    back (LIPM); the leaky integral removes the steady lag of compliant position servos.
+    Horizontal (x, y) only.
+    """
+
+    k_dcm: float = 0.2
+    k_integral: float = 1.0  # 1/s
+    leak: float = 0.2  # 1/s
+    max_offset: float = 0.04  # m
+    _integral: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._integral = np.zeros(2)
+
+    def correction(self, com_ref, dcm_ref, com_meas, com_vel_meas, omega: float, dt: float) -> np.ndarray:
+        if self._integral is None:
+            self.reset()
+        dcm_meas = np.asarray(com_meas[:2]) + np.asarray(com_vel_meas[:2]) / omega
+        self._integral += dt * ((np.asarray(com_ref[:2]) - np.asarray(com_meas[:2])) - self.leak * self._integral)
+        offset = -self.k_dcm * (dcm_meas - np.asarray(dcm_ref[:2])) + self.k_integral * self._integral
+        norm = np.linalg.norm(offset)
+        if norm > self.max_offset:
+            offset *= self.max_offset / norm
+        return np.array([offset[0], offset[1], 0.0])
