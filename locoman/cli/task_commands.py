@@ -1,3 +1,113 @@
 """Commands on task files: validate, schema, graph, new (no torch, mujoco or placo)."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object for machines.")
+@click.option("--no-robot-check", is_flag=True, help="Do not check frame and joint names against the robot.")
+def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> None:
+    """Check task files completely; print every problem as FILE:LINE:COL: error: MESSAGE.
+
+    Exit status: 0 when every file is valid, 1 when any is invalid, 2 for usage errors.
+    """
+    from locoman.spec.check import check_file
+
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise click.UsageError(f"no such file: {missing[0]}")
+    results = [check_file(path, robot_check=not no_robot_check) for path in paths]
+    if as_json:
+        report = {
+            "valid": all(r.ok for r in results),
+            "files": [
+                {"file": r.file, "valid": r.ok, **r.summary(),
+                 "problems": [p.to_dict() for p in r.problems]}
+                for r in results
+            ],
+        }
+        click.echo(json.dumps(report, indent=2))
+    else:
+        for result in results:
+            for problem in result.problems:
+                click.echo(str(problem))
+            if result.ok:
+                s = result.summary()
+                midway = len(s["midway_init_stages"])
+                click.echo(f"{result.file}: ok: task {s['task']!r}, {s['stages']} stages, "
+                           f"{s['transitions']} transitions, action size {s['action_size']}, "
+                           f"proprio {s['proprio_size']}, {midway} mid-way init stages")
+            else:
+                errors = sum(p.severity == "error" for p in result.problems)
+                click.echo(f"{result.file}: invalid: {errors} error{'s' if errors != 1 else ''}")
+    sys.exit(0 if all(r.ok for r in results) else 1)
+
+
+@click.command()
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the schema to this file instead of standard output.")
+def schema(output: Path | None) -> None:
+    """Print the JSON Schema of task files (for editors: see docs/editor.md)."""
+    from locoman.spec.schema import task_json_schema
+
+    text = json.dumps(task_json_schema(), indent=2) + "\n"
+    if output is None:
+        click.echo(text, nl=False)
+    else:
+        output.write_text(text)
+        click.echo(f"wrote {output}")
+
+
+@click.command()
+@click.argument("task", type=click.Path(path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Diagram file: .svg, .html, .mmd (Mermaid) or .dot (Graphviz).")
+def graph(task: Path, output: Path) -> None:
+    """Draw a task's state machine; the format follows the output's extension."""
+    from locoman.fsm.render import SUPPORTED_FORMATS, write_diagram
+    from locoman.spec.check import check_file
+
+    if output.suffix.lstrip(".").lower() not in SUPPORTED_FORMATS:
+        raise click.UsageError(f"cannot draw {output.name!r}: use one of "
+                               + ", ".join("." + f for f in SUPPORTED_FORMATS))
+    if not task.exists():
+        raise click.UsageError(f"no such file: {task}")
+    result = check_file(task)
+    if not result.ok:
+        for problem in result.problems:
+            click.echo(str(problem), err=True)
+        click.echo(f"{task}: invalid; nothing drawn", err=True)
+        sys.exit(1)
+    try:
+        fmt = write_diagram(result.spec.stage_graph(), output)
+    except OSError as error:
+        click.echo(f"cannot write {output}: {error.strerror or error}", err=True)
+        sys.exit(1)
+    click.echo(f"wrote {output} ({fmt}, {len(result.spec.stages)} stages)")
+
+
+@click.command()
+@click.argument("name")
+@click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path), default=Path("."),
+              show_default=True, help="Folder to write NAME.yaml into.")
+@click.option("--force", is_flag=True, help="Overwrite an existing file.")
+def new(name: str, directory: Path, force: bool) -> None:
+    """Write NAME.yaml: a small, commented, valid task to start from."""
+    from locoman.spec.scaffold import ScaffoldError, write_new_task
+
+    try:
+        path = write_new_task(name, directory, force=force)
+    except ScaffoldError as error:
+        raise click.UsageError(str(error)) from None
+    click.echo(f"wrote {path}: check it with `locoman validate {path}`, draw it with "
+               f"`locoman graph {path} -o {path.with_suffix('.svg')}`")
+
+
+COMMANDS = [validate, schema, graph, new]

@@ -505,7 +505,8 @@ class _Checker:
                     self.error(where, f"robot {self.robot.name!r} has no frame {frame!r}"
                                + did_you_mean(frame, self.robot.frame_names))
         elif kind == "camera":
-            cameras = list(getattr(self.robot, "camera_names", []) or [])
+            camera = getattr(self.robot, "camera", None)
+            cameras = [camera.name] if camera is not None else []
             if self.robot is not None and cameras and value not in cameras:
                 self.error(path, f"robot {self.robot.name!r} has no camera {value!r}" + did_you_mean(value, cameras))
         elif kind == "joint-keys" and isinstance(value, dict):

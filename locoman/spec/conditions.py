@@ -192,10 +192,16 @@ def _leaf_field(predicate: PredicateType) -> Any:
             return {predicate.shorthand: value}
         return value
 
-    from pydantic import BeforeValidator
-    from typing import Annotated
+    from typing import Annotated, Union
 
-    return Annotated[Optional[params], BeforeValidator(normalise)]
+    from pydantic import BeforeValidator
+
+    if predicate.shorthand is None:
+        return Annotated[Optional[params], BeforeValidator(normalise)]
+    # The scalar member documents the shorthand in the JSON Schema; `normalise` has already
+    # turned a scalar into the parameter mapping by the time the union is tried.
+    scalar = params.model_fields[predicate.shorthand].annotation
+    return Annotated[Optional[Union[params, scalar]], BeforeValidator(normalise)]
 
 
 def _bare_names(value: Any) -> Any:

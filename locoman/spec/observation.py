@@ -59,7 +59,7 @@ class DepthNoise(SpecModel):
 class Depth(SpecModel):
     """Egocentric depth image from a robot camera, by ray casting (no OpenGL needed)."""
 
-    camera: CameraRef = "head_camera"
+    camera: CameraRef = "head"
     size: Annotated[list[Annotated[int, Field(ge=8, le=512)]], Field(min_length=2, max_length=2)] = Field(
         [64, 64], description="height, width in pixels")
     max_range: PositiveReal = Field(2.0, description="m; farther pixels are masked (paper: 2.0 m)")

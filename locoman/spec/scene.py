@@ -6,11 +6,20 @@ angles are in degrees. `sim` builds the MuJoCo bodies from these models.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 
 from pydantic import Field, model_validator
 
-from locoman.spec.base import NonNegativeReal, PositiveReal, PositiveVec3, Real, SpecModel, Vec2, Vec3
+from locoman.spec.base import (
+    NonNegativeReal,
+    PositiveReal,
+    PositiveVec3,
+    PropRef,
+    Real,
+    SpecModel,
+    Vec2,
+    Vec3,
+)
 from locoman.spec.registry import Registry, cached_on_registries
 
 prop_types: Registry[type["Prop"]] = Registry("prop type")
@@ -49,6 +58,8 @@ class Box(Prop):
 
     type: Literal["box"]
     position: Vec3 = Field([0.5, 0.0, 0.7], description="centre, m (paper: 0.5, 0, 0.7)")
+    on: Optional[PropRef] = Field(None, description="rests on this prop's top: z is then the top's "
+                                  "height plus half the box's height, whatever `position` says")
     yaw_deg: Real = 0.0
     size: PositiveVec3 = Field([0.2, 0.2, 0.2], description="x y z extent, m (paper: 0.2)")
     mass: PositiveReal = Field(3.0, description="kg (paper: 3)")

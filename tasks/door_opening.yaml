@@ -1,0 +1,178 @@
+# Door opening (paper §5.2, Fig. 7): the humanoid presses the lever handle, pushes the door open
+# with its arms alternately while stepping forward, and walks through.
+# Positions are metres in the stage's frame ("robot": the floor between the feet when the stage
+# starts, x forward, y left, z up); angles are degrees.
+task: door_opening
+description: >
+  Reach and turn the lever handle, push the door open with the arms alternately while stepping
+  forward, walk through the doorway.
+
+robot:
+  name: bhr10
+  start: {position: [0.0, 0.0], yaw_deg: 0.0}
+
+scene:
+  door:
+    type: door
+    position: [0.75, 0.0]            # doorway centre at the floor, 0.75 m ahead
+    leaf: {width: 0.9, height: 2.0, thickness: 0.04, mass: 20.0}
+    hinge: {side: left, damping: 20.0, frictionloss: 10.0, opens: push}   # opens only as far as pushed
+    handle: {height: 1.0, length: 0.12, inset: 0.07, stiffness: 2.0, release_deg: 25.0}
+    latch: true
+
+# Paper §5.2: the robot spawns in a 20 cm x 5 cm rectangle with ±15° of yaw.
+randomize:
+  robot.start.position: {offset: [[-0.10, -0.025], [0.10, 0.025]]}
+  robot.start.yaw_deg: {offset: [-15.0, 15.0]}
+
+observation:
+  depth: {camera: head, size: [64, 64], max_range: 2.0, fill: 0.0, noise: {std: 0.005, dropout: 0.01}}
+  proprio: [com_position, com_velocity, trunk_orientation, trunk_angular_velocity,
+            left_hand_pose, right_hand_pose, left_foot_pose, right_foot_pose,
+            left_foot_force, right_foot_force, hand_load, foot_contact]   # 47 values
+  stage_onehot: true
+
+action_size: 4
+
+templates:
+  step_forward:
+    type: walk
+    dx: 0.15
+    step_duration: 0.6
+    action:
+      dx: {dims: 0, scale: 0.05, clip: [-0.08, 0.08]}
+      dy: {dims: 1, scale: 0.03}
+      dtheta_deg: {dims: 2, scale: 5.0}
+    done: {any: [{converged: 0.02}, {timeout: 6.0}]}
+    reward:
+      progress: {axis: x, weight: 2.0}
+      stage_done: {weight: 0.2}
+      fall: {weight: -5.0}
+  push_right:
+    type: push
+    effector: right_hand
+    position: [0.52, -0.20, 1.05]
+    direction: [1.0, 0.0, 0.0]
+    distance: 0.15
+    max_speed: 0.15
+    duration: 1.5
+    action:
+      position: {dims: [0, 1, 2], scale: 0.05, clip: [-0.08, 0.08]}
+      distance: {dims: 3, scale: 0.05, clip: [-0.1, 0.1]}
+    done: {any: [{converged: 0.02}, {timeout: 3.0}]}
+    reward:
+      door_opening: {prop: door, weight: 3.0}
+      stage_done: {weight: 0.2}
+      fall: {weight: -5.0}
+  push_left:
+    base: push_right
+    effector: left_hand
+    position: [0.52, 0.20, 1.05]
+  release_both:
+    type: release
+    effectors: [left_hand, right_hand]
+    retreat: [-0.08, 0.0, -0.05]
+    duration: 0.8
+    done: {any: [{converged: 0.02}, {timeout: 2.0}]}
+    reward: {stage_done: {weight: 0.1}, fall: {weight: -5.0}}
+
+stages:
+  approach:
+    description: step up to the door; the policy corrects the random spawn pose
+    base: step_forward
+    dx: 0.10
+
+  raise_hand:
+    description: right palm above the lever (approach it from above, not from the side)
+    type: reach
+    effector: right_hand
+    position: [0.50, -0.30, 1.12]
+    duration: 1.2
+    midway_init: true
+    action:
+      position: {dims: [0, 1, 2], scale: 0.05, clip: [-0.10, 0.10]}
+    done: {any: [{converged: 0.02}, {timeout: 3.0}]}
+    reward:
+      hand_to: {effector: right_hand, target: door.handle, offset: [0.0, 0.0, 0.1], weight: -2.0}
+      fall: {weight: -5.0}
+
+  press_handle:
+    description: palm down on the lever until the latch releases
+    type: turn_handle
+    effector: right_hand
+    position: [0.55, -0.30, 1.02]
+    press: 0.07
+    duration: 1.5
+    action:
+      position: {dims: [0, 1, 2], scale: 0.04, clip: [-0.08, 0.08]}
+      press: {dims: 3, scale: 0.03, clip: [-0.04, 0.04]}
+    done: {any: [{handle_angle: {prop: door, min_deg: 25.0}}, {timeout: 3.0}]}
+    next:
+      - {to: push_unlatched, when: {handle_angle: {prop: door, min_deg: 25.0}}}
+      - {to: retry_handle}
+    reward:
+      stage_done: {weight: 1.0}
+      hand_to: {effector: right_hand, target: door.handle, weight: -1.0}
+      fall: {weight: -5.0}
+
+  retry_handle:
+    description: "missed the lever: lift the palm again and retry"
+    type: reach
+    effector: right_hand
+    position: [0.48, -0.30, 1.15]
+    duration: 1.0
+    action:
+      position: {dims: [0, 1, 2], scale: 0.05, clip: [-0.10, 0.10]}
+    next: press_handle
+    reward: {time: {weight: -0.1}, fall: {weight: -5.0}}
+
+  push_unlatched:
+    description: keep the lever down and push the leaf off its latch
+    base: push_right
+    position: [0.60, -0.30, 1.00]
+    distance: 0.10
+    done: {any: [{door_angle: {prop: door, min_deg: 5.0}}, {timeout: 3.0}]}
+
+  release_handle: {base: release_both, effectors: [right_hand]}
+  step_1: {base: step_forward, midway_init: true}
+  push_left_1: {base: push_left}
+  release_left_1: {base: release_both, effectors: [left_hand]}
+  step_2: {base: step_forward}
+  push_right_1: {base: push_right, position: [0.50, -0.10, 1.05]}
+  release_right_1: {base: release_both, effectors: [right_hand]}
+  step_3: {base: step_forward, midway_init: true}
+  push_left_2: {base: push_left, position: [0.50, 0.10, 1.05], distance: 0.20}
+  release_left_2: {base: release_both, effectors: [left_hand]}
+  step_4: {base: step_forward}
+  push_right_2: {base: push_right, position: [0.45, 0.05, 1.05], distance: 0.25}
+  release_right_2: {base: release_both}
+
+  arms_in:
+    description: tuck the arms to pass the doorway
+    type: posture
+    joints_deg: {left_shoulder_roll: 10.0, right_shoulder_roll: -10.0, left_elbow: -60.0, right_elbow: -60.0}
+    duration: 1.0
+    midway_init: true
+    reward: {fall: {weight: -5.0}}
+
+  walk_through:
+    base: step_forward
+    dx: 0.9
+    done: {any: [{converged: 0.03}, {timeout: 12.0}]}
+    reward:
+      progress: {axis: x, weight: 2.0}
+      success: {weight: 10.0}
+      fall: {weight: -5.0}
+    terminal: true
+
+success:
+  all:
+    - {door_angle: {prop: door, min_deg: 60.0}}
+    - {past: {prop: door, min_distance: 0.3}}
+    - not: fallen
+failure: {any: [fallen, {elapsed: 90.0}]}
+episode: {max_time: 120.0, max_stages: 40}
+
+training:
+  replay: {priority: fsm}
+  midway_init: {p0: 0.5, decay_steps: 2000}
