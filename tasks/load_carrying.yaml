@@ -16,7 +16,7 @@ scene:
   box:
     type: box
     position: [0.5, 0.0, 0.7]        # paper default: (0.5, 0, 0.7)
-    on: table                        # rests on the table top
+    rests_on: table                  # z follows the table top
     size: [0.2, 0.2, 0.2]
     mass: 3.0
     friction: 1.0

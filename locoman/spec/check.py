@@ -520,6 +520,9 @@ class _Checker:
     def _check_prop_ref(self, value: str, path: Path_) -> None:
         prop_name, _, part = value.partition(".")
         scene = self.spec.scene
+        raw_scene = self.raw.get("scene")
+        if prop_name not in scene and isinstance(raw_scene, SourceMap) and prop_name in raw_scene:
+            return  # the prop itself is invalid, and reported as such
         if prop_name not in scene:
             hint = did_you_mean(prop_name, scene)
             listed = f" (scene props: {', '.join(scene)})" if scene else " (the scene has no props)"
@@ -690,9 +693,7 @@ class _Checker:
             if not stage.midway_init:
                 continue
             where = ("stages", name, "midway_init")
-            if stage.terminal:
-                self.error(where, f"stage {name!r} is terminal: mid-way init there leaves nothing to do", key=True)
-            elif not type(stage).midway_ok:
+            if not type(stage).midway_ok:
                 self.error(where, f"stage type {stage.type!r} does not start from a stable state, so it "
                            "cannot be a mid-way init stage", key=True)
 

@@ -58,7 +58,7 @@ class Box(Prop):
 
     type: Literal["box"]
     position: Vec3 = Field([0.5, 0.0, 0.7], description="centre, m (paper: 0.5, 0, 0.7)")
-    on: Optional[PropRef] = Field(None, description="rests on this prop's top: z is then the top's "
+    rests_on: Optional[PropRef] = Field(None, description="rests on this prop's top: z is then the top's "
                                   "height plus half the box's height, whatever `position` says")
     yaw_deg: Real = 0.0
     size: PositiveVec3 = Field([0.2, 0.2, 0.2], description="x y z extent, m (paper: 0.2)")

@@ -38,4 +38,20 @@ def task_json_schema() -> dict[str, Any]:
                 # `fallen:` / `fallen: true` / `fallen: {}` all mean the default parameters
                 field.setdefault("anyOf", [])
                 field["anyOf"].append({"const": True})
+    stages = schema["properties"]["stages"]
+    for key in ("patternProperties", "additionalProperties"):
+        node = stages.get(key)
+        if isinstance(node, dict):
+            targets = node.items() if key == "patternProperties" else [(None, node)]
+            for pattern, stage_schema in list(targets):
+                # A stage with `base:` is completed by its base before validation, so on its own
+                # it may lack `type` and required targets.
+                derived = {"anyOf": [
+                    {"type": "object", "required": ["base"], "properties": {"base": {"type": "string"}}},
+                    stage_schema,
+                ]}
+                if pattern is None:
+                    stages[key] = derived
+                else:
+                    node[pattern] = derived
     return schema

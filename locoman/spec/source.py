@@ -142,7 +142,9 @@ class _Builder:
                                       "use 'base:' to inherit a stage definition")
                 if not isinstance(key_node, yaml.ScalarNode):
                     raise YamlProblem(key_position, "mapping keys must be plain scalars")
-                key = self._scalar(key_node, key_position)
+                self._scalar(key_node, key_position)  # checks the tag
+                # Keys are names: `on:` or `yes:` stay text (YAML 1.1 would read booleans).
+                key = key_node.value
                 if key in mapping:
                     first = mapping.key_positions[key]
                     raise YamlProblem(key_position, f"duplicate key {key!r} (first defined at line "
