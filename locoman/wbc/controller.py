@@ -30,7 +30,7 @@ from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan
 Side = Literal["left", "right"]
 
 #: Task weights (soft tasks of one QP). Feet dominate so the support never slides in the model.
-WEIGHTS = {"foot": 1000.0, "com": 100.0, "trunk": 10.0, "hand": 10.0, "hand_orientation": 1.0, "posture": 0.05}
+WEIGHTS = {"foot": 1000.0, "com": 100.0, "trunk": 10.0, "hand": 100.0, "hand_orientation": 10.0, "posture": 0.001}
 
 
 @dataclass
@@ -140,8 +140,6 @@ class WholeBodyController:
         self._posture_task.set_joints({n: float(r.get_joint(n)) for n in self.joint_names})
         self._posture_task.configure("posture", "soft", WEIGHTS["posture"])
         if self.solver_kind == "dynamics":
-            for t in [self._com_task, self._trunk_task, self._posture_task] + [f["task"] for f in self._feet.values()]:
-                pass
             for side in ("left", "right"):
                 self.add_contact(f"{side}_foot")
         else:
@@ -229,12 +227,11 @@ class WholeBodyController:
 
     def add_contact(self, name: str) -> None:
         """Declare a contact ('left_foot', 'right_foot'; hands for the dynamics solver): it holds still."""
-        self._require_ready() if hasattr(self, "solver") else None
         side = name.split("_")[0]
         if name.endswith("_foot"):
             f = self._feet[side]
             f["traj"] = None
-            f["task"].T_world_frame = self.robot.get_T_world_frame(f["frame"]) if self.solver_kind == "kinematics" else f["task"].T_world_frame
+            f["task"].T_world_frame = self.robot.get_T_world_frame(f["frame"])
             if self.solver_kind == "dynamics" and not self._contacts.get(name):
                 c = self.solver.add_planar_contact(f["task"])
                 c.length, c.width = self.foot_size
@@ -309,6 +306,11 @@ class WholeBodyController:
             self._feet["left"]["task"].T_world_frame = w.T_left
             self._feet["right"]["task"].T_world_frame = w.T_right
             self._trunk_task.R_world_frame = w.R_trunk
+            if self.solver_kind == "dynamics":  # the swing foot is no contact
+                for side, on in (("left", w.left_in_contact), ("right", w.right_in_contact)):
+                    contact = self._contacts.get(f"{side}_foot")
+                    if contact not in (None, True):
+                        contact.active = bool(on)
             omega = self._walk.omega
             if self._walk.done(t):  # hold the end of the walk
                 self._com_traj = MinJerkVector(w.com, w.com, t, 0.0)

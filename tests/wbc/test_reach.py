@@ -1,0 +1,36 @@
+"""Each hand reaches a target within 2 cm (measured in physics) while the robot balances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from locoman.robot.models import mujoco_frame_pose
+
+
+@pytest.mark.parametrize("side, target", [("left", [0.35, 0.25, 1.00]), ("right", [0.38, -0.20, 0.90])])
+def test_hand_reaches_target_while_balancing(loop, side, target):
+    loop.controller.set_hand_target(side, target, duration=1.5, orientation=False)
+    result = loop.run(0.5, until_idle=True)
+    assert result.ok, result.reason
+    sim = loop.sim
+    hand = mujoco_frame_pose(sim.model, sim.data, f"{side}_hand")[:3, 3]
+    assert np.linalg.norm(hand - target) < 0.02
+    state = sim.state()
+    assert state.tilt < 0.05 and state.base_position[2] > 0.75
+    other = "right" if side == "left" else "left"
+    assert loop.controller.hand_target(other) is None
+
+
+def test_hand_pose_with_orientation(loop):
+    # palm turned to face forward (door pushing): rotate the hand -90 deg about z
+    from locoman.wbc.controller import pose, rpy_matrix
+
+    goal = pose([0.40, -0.22, 1.05], rpy_matrix(0.0, -1.2, 0.0))
+    loop.controller.set_hand_target("right", goal, duration=1.5)
+    result = loop.run(0.5, until_idle=True)
+    assert result.ok, result.reason
+    T = mujoco_frame_pose(loop.sim.model, loop.sim.data, "right_hand")
+    assert np.linalg.norm(T[:3, 3] - goal[:3, 3]) < 0.02
+    angle = np.arccos(np.clip((np.trace(T[:3, :3].T @ goal[:3, :3]) - 1) / 2, -1, 1))
+    assert angle < 0.1

@@ -1,0 +1,49 @@
+"""Standing under the whole-body controller: the robot stays up, also when pushed sideways."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def test_stands_10_s_with_a_lateral_push(loop):
+    start = loop.sim.state()
+    loop.sim.push([0.0, 100.0, 0.0], duration=0.2, start=3.0)  # 20 N·s sideways at the trunk
+    tilts = []
+    result = loop.run(10.0, on_tick=lambda lp: tilts.append(lp.sim.state().tilt))
+    end = loop.sim.state()
+    assert result.ok, result.reason
+    assert end.base_position[2] > start.base_position[2] - 0.02  # trunk height kept
+    assert max(tilts) < 0.15  # rad, never close to falling
+    assert end.tilt < 0.03
+    feet = loop.sim.state().foot_force
+    assert feet["left"][2] > 150 and feet["right"][2] > 150  # back on both feet
+
+
+def test_com_shift_is_tracked_by_the_measured_com(loop):
+    com0 = loop.sim.state().com
+    target = com0 + np.array([0.0, 0.05, -0.03])
+    loop.controller.set_com_target(target, duration=1.0)
+    result = loop.run(1.0, until_idle=True)
+    assert result.ok, result.reason
+    assert np.linalg.norm(loop.sim.state().com - target) < 0.01
+
+
+def test_a_hard_shove_is_reported_as_a_fall_naming_the_stage(loop):
+    loop.controller.set_context(task="stand", stage="hold")
+    loop.sim.push([0.0, 1500.0, 0.0], duration=0.2)
+    result = loop.run(4.0)
+    assert not result.ok
+    assert "fall" in result.reason and "stand/hold" in result.reason
+
+
+@pytest.mark.slow
+def test_dynamics_solver_also_stands_and_shifts_its_com(make_loop):
+    loop = make_loop("dynamics")
+    com0 = loop.sim.state().com
+    loop.controller.set_com_target(com0 + [0.0, 0.04, 0.0], duration=1.0)
+    result = loop.run(2.0)
+    assert result.ok, result.reason
+    end = loop.sim.state()
+    assert abs(end.com[1] - (com0[1] + 0.04)) < 0.01
+    assert end.tilt < 0.03
