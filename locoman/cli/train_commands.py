@@ -1,0 +1,176 @@
+"""`locoman train` and `locoman eval`: thin shells over locoman.rl (torch imported inside).
+
+Exit codes: 0 ok, 1 the run failed (or was interrupted: resume it with --resume), 2 usage error.
+Errors are one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+import click
+
+from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides
+
+
+def _fail(message: str, code: int) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def _warn(message: str) -> None:
+    click.echo(message, err=True)
+
+
+class _ProgressLine:
+    """One status line on stderr: rewritten in place on a terminal, every 30 s otherwise."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+
+    def __call__(self, progress) -> None:
+        import time
+
+        gain = "--" if progress.episode_gain is None else f"{progress.episode_gain:.1f}"
+        success = "--" if progress.success_rate is None else f"{100 * progress.success_rate:.0f}%"
+        evaluation = "--" if progress.eval_return is None else f"{progress.eval_return:.1f}"
+        line = (f"env {progress.env_steps}/{progress.total_steps} ({progress.env_steps_per_s:.0f}/s) | "
+                f"learner {progress.learner_steps} ({progress.learner_steps_per_s:.1f}/s) | "
+                f"episode gain {gain} | success {success} | eval {evaluation}")
+        if self.tty:
+            click.echo("\r" + line.ljust(110), err=True, nl=False)
+        elif time.monotonic() - self._last >= 30 or progress.env_steps >= progress.total_steps:
+            self._last = time.monotonic()
+            click.echo(line, err=True)
+
+    def close(self) -> None:
+        if self.tty:
+            click.echo("", err=True)
+
+
+def _base_spec(target: str) -> TrainingSpec:
+    """The task file's `training:` section (when the task language provides it), else the defaults."""
+    from locoman.rl.envs import is_task_file
+
+    if is_task_file(target):
+        import locoman.spec as task_language
+
+        loader = getattr(task_language, "load_task", None)
+        if loader is not None:
+            training = getattr(loader(target), "training", None)
+            if isinstance(training, TrainingSpec):
+                return training
+    return TrainingSpec()
+
+
+def _interrupt(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit 1
+    raise KeyboardInterrupt
+
+
+@click.command()
+@click.argument("target")
+@click.option("--steps", type=click.IntRange(min=1), default=None, help="Environment steps in total [default: 100000, or the resumed run's].")
+@click.option("--actors", type=click.IntRange(min=0), default=None, help="Actor processes K (0: in the learner process) [default: number of cores].")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides training.seed).")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run directory [default: runs/<target>].")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its latest complete checkpoint.")
+@click.option("--config", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a training setting, e.g. replay.priority=td (repeatable).")
+def train(target: str, steps: int | None, actors: int | None, seed: int | None, out: Path | None, resume: bool,
+          overrides: tuple[str, ...]) -> None:
+    """Train D4PG on TARGET: a task file or gym:ENV_ID (a Gymnasium task with a Box action)."""
+    out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
+    try:
+        from locoman.rl.envs import TargetError, make_env
+        from locoman.rl.train import TrainingError, read_run_config
+        from locoman.rl.train import train as run_training
+    except ImportError as error:
+        _fail(f"training needs torch and gymnasium: {error}", 1)
+    try:
+        if resume:
+            config = read_run_config(out)
+            if config["target"] != target:
+                _fail(f"--resume: {out} trains {config['target']}, not {target}", 2)
+            spec = TrainingSpec.model_validate(config["training"])
+            steps = steps or config["steps"]
+            actors = config["actors"] if actors is None else actors
+        else:
+            if (out / "config.json").exists():
+                _fail(f"{out} already holds a run: continue it with --resume, or choose another --out", 2)
+            spec = _base_spec(target)
+            steps = steps or 100_000
+        if seed is not None:
+            overrides = (*overrides, f"seed={seed}")
+        spec = apply_overrides(spec, list(overrides))
+        make_env(target).close()  # a bad TARGET is a usage error, before any process starts
+    except TrainingConfigError as error:
+        _fail(str(error), 2)
+    except TargetError as error:
+        _fail(str(error), 2)
+    except TrainingError as error:
+        _fail(str(error), 2)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    progress = _ProgressLine()
+    try:
+        summary = run_training(target, out, steps, spec, actors=actors, resume=resume, report=progress, warn=_warn)
+    except KeyboardInterrupt:
+        progress.close()
+        _fail(f"interrupted; continue with: locoman train {target} --out {out} --resume", 1)
+    except (TrainingError, TargetError) as error:
+        progress.close()
+        _fail(str(error), 1)
+    except Exception as error:  # noqa: BLE001 - one line, never a traceback
+        progress.close()
+        _fail(f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}", 1)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    progress.close()
+    click.echo(json.dumps({"run_dir": str(out), **summary}))
+
+
+@click.command("eval")
+@click.argument("target")
+@click.argument("run", metavar="RUN_DIR_OR_CHECKPOINT", type=click.Path(path_type=Path))
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True, help="Evaluation episodes.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the first episode.")
+@click.option("--checkpoint", "which", type=click.Choice(["best", "latest"]), default="best", show_default=True,
+              help="Which checkpoint of a run directory.")
+@click.option("--json", "as_json", is_flag=True, help="Print mean_return, success_rate and per-episode returns as JSON.")
+def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json: bool) -> None:
+    """Evaluate a trained policy deterministically (no exploration noise) on TARGET."""
+    try:
+        from locoman.rl.actor import evaluate
+        from locoman.rl.checkpoint import CheckpointError
+        from locoman.rl.envs import TargetError, make_env, observation_layout
+        from locoman.rl.policy import load_policy
+    except ImportError as error:
+        _fail(f"evaluation needs torch and gymnasium: {error}", 1)
+    try:
+        policy = load_policy(run, which=which)
+        env = make_env(target)
+    except (CheckpointError, ValueError) as error:
+        _fail(str(error), 2)
+    except TargetError as error:
+        _fail(str(error), 2)
+    except Exception as error:  # noqa: BLE001 - e.g. an unreadable file
+        _fail(f"{run}: cannot load the policy ({type(error).__name__}: {error})", 2)
+    layout = observation_layout(env.observation_space)
+    if layout != policy.layout:
+        _fail(f"{run} was trained on observations {policy.layout}, {target} gives {layout}", 2)
+    try:
+        result = evaluate(policy.network, env, episodes, seed)
+    except Exception as error:  # noqa: BLE001
+        _fail(f"evaluation failed: {type(error).__name__}: {error}", 1)
+    finally:
+        env.close()
+    if as_json:
+        click.echo(json.dumps(result))
+    else:
+        success = "" if result["success_rate"] is None else f", success rate {100 * result['success_rate']:.0f}%"
+        click.echo(f"mean return {result['mean_return']:.2f} over {episodes} episodes{success}")
+
+
+COMMANDS = [train, eval_]

@@ -1,0 +1,199 @@
+"""Actors (Algorithm 1, actor lines 1-7) and the deterministic evaluation of a policy.
+
+An `ActorLoop` explores with a = pi_theta(s) + sigma N(0, 1) (clipped to [-1, 1]), builds N-step
+transitions with their eq. 6 input `distance_to_goal`, and reports finished episodes. It runs in
+its own process (`actor_process`, K of them) or inside the learner (`actors: 0`).
+
+Rate limiting: before each environment step an actor takes a permit from `SharedCounters`; the
+learner grants permits so that inserts never run more than a small buffer ahead of
+`learner_steps * batch / samples_per_insert`, whatever the speed of the machine.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from locoman.rl.envs import ActionScaler, as_dict, episode_success, is_task_file, make_env
+from locoman.rl.replay import NStepBuilder, Transition
+from locoman.spec.training import TrainingSpec
+
+
+@dataclass
+class Episode:
+    actor: int
+    episode_return: float  # unscaled
+    length: int
+    success: bool | None
+
+
+class RateLimit:
+    """Permits for environment steps: min_replay + learner_steps * batch / spi + buffer."""
+
+    def __init__(self, spec: TrainingSpec, actors: int):
+        self.min_replay = spec.min_replay
+        self.inserts_per_step = spec.batch_size / spec.samples_per_insert
+        # Transitions lag env steps by up to n_step - 1 per actor; a larger buffer cannot deadlock.
+        self.buffer = max(1, actors) * spec.n_step + math.ceil(self.inserts_per_step) + 1
+
+    def env_steps_allowed(self, learner_steps: int) -> int:
+        return self.min_replay + math.ceil(learner_steps * self.inserts_per_step) + self.buffer
+
+    def learner_may_step(self, learner_steps: int, inserted: int) -> bool:
+        return inserted >= self.min_replay and learner_steps * self.inserts_per_step <= inserted - self.min_replay
+
+
+class ActorLoop:
+    """One exploring actor: its environment, its policy copy, its N-step builder."""
+
+    def __init__(self, target: str, spec: TrainingSpec, actor_id: int, seed: int, policy, env=None):
+        import torch
+
+        self.spec, self.actor_id, self.policy = spec, actor_id, policy
+        self.env = env if env is not None else make_env(target)
+        self.scaler = ActionScaler(self.env.action_space.low, self.env.action_space.high)
+        self.task_env = is_task_file(target)
+        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.builder = NStepBuilder(spec.n_step, spec.discount, spec.reward_scale)
+        self.obs: dict[str, np.ndarray] | None = None
+        self.episode_return, self.length = 0.0, 0
+        self.reset_count = 0
+        self._torch = torch
+
+    def reset(self, learner_steps: int) -> None:
+        options = None
+        if self.task_env:  # paper §4.2: the env starts at a recorded mid-way stage with this probability
+            options = {"midway_init_probability": self.spec.midway_init.probability(learner_steps)}
+        seed = self.seed if self.reset_count == 0 else None  # seed once; the env's RNG goes on from there
+        obs, _ = self.env.reset(seed=seed, options=options)
+        self.reset_count += 1
+        self.obs = as_dict(obs)
+        self.builder.reset(self.obs)
+        self.episode_return, self.length = 0.0, 0
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        torch = self._torch
+        with torch.no_grad():
+            batch = {key: torch.from_numpy(value)[None] for key, value in obs.items()}
+            action = self.policy(batch)[0].numpy().astype(np.float64)
+        noise = self.spec.sigma * self.rng.standard_normal(action.shape)  # actor line 3
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+    def step(self, learner_steps: int) -> tuple[list[Transition], Episode | None]:
+        if self.obs is None:
+            self.reset(learner_steps)
+        action = self.act(self.obs)
+        next_obs, reward, terminated, truncated, info = self.env.step(self.scaler(action))  # actor line 4
+        next_obs = as_dict(next_obs)
+        if self.spec.replay.priority == "fsm" and "distance_to_goal" not in info:
+            raise RuntimeError("replay.priority 'fsm' needs info['distance_to_goal'] from the environment (eq. 6)")
+        distance = float(info.get("distance_to_goal", 0.0))  # actor line 5: eq. 6 is applied by the replay
+        transitions = self.builder.step(action, float(reward), next_obs, bool(terminated), bool(truncated), distance)
+        self.episode_return += float(reward)
+        self.length += 1
+        self.obs = next_obs
+        episode = None
+        if terminated or truncated:
+            episode = Episode(self.actor_id, self.episode_return, self.length, episode_success(info))
+            self.obs = None
+        return transitions, episode
+
+    def close(self) -> None:
+        self.env.close()
+
+
+@dataclass
+class SharedCounters:
+    """Counters shared by the learner and the actor processes (multiprocessing Values)."""
+
+    env_steps: Any  # permits taken (environment steps started) by all actors
+    learner_steps: Any
+    weights_version: Any
+    stop: Any  # Event
+    permits: Any  # per actor: permits taken by its current process (returned if it dies)
+
+    def take_permit(self, limit: RateLimit, total_steps: int, actor_id: int) -> bool | None:
+        """True: step now; None: wait; False: the step budget is used up."""
+        with self.env_steps.get_lock():
+            if self.env_steps.value >= total_steps:
+                return False
+            if self.env_steps.value >= limit.env_steps_allowed(self.learner_steps.value):
+                return None
+            self.env_steps.value += 1
+            self.permits[actor_id] += 1
+            return True
+
+
+def actor_process(
+    target: str, spec_json: str, actor_id: int, seed: int, actors: int, total_steps: int,
+    counters: SharedCounters, weights, weights_lock, connection,
+) -> None:
+    """Entry point of one actor process: steps its environment and sends transitions to the learner."""
+    import torch
+
+    torch.set_num_threads(1)
+    spec = TrainingSpec.model_validate_json(spec_json)
+    try:
+        from locoman.rl.networks import Policy
+
+        env = make_env(target)
+        from locoman.rl.envs import observation_layout
+
+        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network)
+        flat = torch.frombuffer(weights, dtype=torch.float32)
+        version = -1
+        loop = ActorLoop(target, spec, actor_id, seed, policy, env=env)
+        limit = RateLimit(spec, actors)
+        while not counters.stop.is_set():
+            if counters.weights_version.value != version:  # actor line 1: the latest pushed weights
+                with weights_lock:
+                    version = counters.weights_version.value
+                    torch.nn.utils.vector_to_parameters(flat.clone(), policy.parameters())
+            permit = counters.take_permit(limit, total_steps, actor_id)
+            if permit is None:
+                time.sleep(0.0005)
+                continue
+            if permit is False:
+                break
+            transitions, episode = loop.step(counters.learner_steps.value)
+            connection.send(("data", transitions, episode))
+        connection.send(("done", actor_id))
+    except BaseException as error:  # report, then die: the learner restarts the actor
+        try:
+            line = f"{type(error).__name__}: {error}".splitlines()[0]
+            connection.send(("error", line, traceback.format_exc()))
+        except Exception:
+            pass
+        raise SystemExit(1) from None
+
+
+def evaluate(policy, env, episodes: int, seed: int) -> dict[str, Any]:
+    """Deterministic returns of `policy` (no noise) on `episodes` episodes seeded seed, seed+1, ..."""
+    import torch
+
+    scaler = ActionScaler(env.action_space.low, env.action_space.high)
+    returns, successes = [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, total, info = False, 0.0, {}
+        while not done:
+            with torch.no_grad():
+                batch = {key: torch.from_numpy(value)[None] for key, value in as_dict(obs).items()}
+                action = policy(batch)[0].numpy()
+            obs, reward, terminated, truncated, info = env.step(scaler(action))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+        successes.append(episode_success(info))
+    known = [s for s in successes if s is not None]
+    return {
+        "mean_return": float(np.mean(returns)),
+        "success_rate": float(np.mean(known)) if known else None,
+        "returns": returns,
+    }

@@ -1,0 +1,151 @@
+"""The D4PG learner step, readable top to bottom as the paper's Algorithm 1 (learner, lines 6-10).
+
+Barth-Maron et al. 2018 (D4PG) with the categorical critic of Bellemare et al. 2017 (C51). The
+depth encoder is part of the policy module; the critic loss and the actor loss both train it
+(line 1). One backward pass serves both losses: the critic head is frozen while the actor loss is
+built, so the actor loss moves only the policy head and the encoder (the DPG gradient needs
+dQ/da only, so the critic sees the encoder features detached on that path).
+"""
+
+from __future__ import annotations
+
+import copy
+import ctypes
+import sys
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from locoman.rl.networks import ActorCritic, ObservationLayout
+from locoman.spec.training import TrainingSpec
+
+
+def categorical_projection(
+    next_probs: torch.Tensor, returns: torch.Tensor, discounts: torch.Tensor, atoms: torch.Tensor
+) -> torch.Tensor:
+    """Project the distribution of R + discount * Z (atoms z_j, probs p_j) onto the fixed atoms.
+
+    Each shifted atom Tz_j = clip(R + discount * z_j, v_min, v_max) gives its mass to the two atoms
+    around it, in proportion to closeness: weight(i <- j) = max(0, 1 - |Tz_j - z_i| / dz). A Tz_j
+    exactly on an atom gives all of its mass to that atom; the mass of each row is conserved and,
+    when nothing is clipped, so is the mean (linear interpolation is exact for a linear function).
+    """
+    delta = atoms[1] - atoms[0]
+    shifted = (returns[:, None] + discounts[:, None] * atoms[None, :]).clamp(atoms[0], atoms[-1])
+    weight = (1.0 - (shifted[:, :, None] - atoms[None, None, :]).abs() / delta).clamp(min=0.0)
+    return torch.einsum("bj,bji->bi", next_probs, weight)
+
+
+def tune_malloc() -> bool:
+    """Keep freed activation memory in glibc's heap instead of returning it to the OS every step.
+
+    DESIGN.md §6: ~40 % of a Fig. 4 update went to page faults from glibc unmapping the ~100 MB
+    activations after each step. Linux/glibc only; a no-op (False) elsewhere.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4
+    ok = libc.mallopt(m_mmap_max, 0)  # large blocks from the heap, not mmap (freed by munmap at once)
+    ok &= libc.mallopt(m_trim_threshold, 1 << 30)  # do not give the heap top back below 1 GiB
+    return bool(ok)
+
+
+def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Replay fields ("obs/depth", "action", ...) as tensors; obs and next_obs as dicts."""
+    out: dict[str, Any] = {"obs": {}, "next_obs": {}}
+    for name, array in batch.items():
+        tensor = torch.from_numpy(np.ascontiguousarray(array))
+        group, _, key = name.partition("/")
+        if key:
+            out[group][key] = tensor.float()
+        else:
+            out[name] = tensor.float()
+    return out
+
+
+class D4PGLearner:
+    """Networks, target networks, optimiser and the update of Algorithm 1."""
+
+    def __init__(self, layout: ObservationLayout, action_dim: int, spec: TrainingSpec):
+        self.spec = spec
+        torch.manual_seed(spec.seed)
+        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network)  # line 1-2
+        self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
+        self.atoms = torch.linspace(*spec.support(), spec.atoms)
+        encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
+        self.groups = {"encoder": list(encoder.parameters()), "policy": list(policy_head.parameters()),
+                       "critic": list(critic.parameters())}
+        self.optimizer = torch.optim.Adam(
+            [
+                {"params": self.groups["policy"], "lr": spec.policy_lr},  # alpha_t
+                {"params": self.groups["critic"], "lr": spec.critic_lr},  # beta_t
+                {"params": self.groups["encoder"], "lr": spec.critic_lr},
+            ]
+        )
+        self.steps = 0
+
+    def update(self, batch: dict[str, Any], weights: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
+        """One learner step on a sampled batch (line 6 done by the caller). Returns metrics, TD errors."""
+        obs, next_obs, action = batch["obs"], batch["next_obs"], batch["action"]
+        reward, discount = batch["reward"], batch["discount"]  # sum_n gamma^n r_{i+n}; gamma^N or 0
+
+        # Line 7: Y_i = sum_n gamma^n r_{i+n} + gamma^N Z_w'(s_{i+N}, pi_theta'(s_{i+N})), projected on the atoms.
+        with torch.no_grad():
+            next_features = self.target.policy.encoder(next_obs)
+            next_action = self.target.policy.head(next_features)
+            next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
+            target_probs = categorical_projection(next_probs, reward, discount, self.atoms)
+
+        # Line 8, delta_w: critic loss d(Y_i, Z_w(s_i, a_i)) = cross-entropy, weighted by (R p_i)^-1
+        # (the importance weights; all 1 for uniform replay).
+        features = self.net.policy.encoder(obs)
+        logits = self.net.critic(features, action)
+        log_probs = F.log_softmax(logits, dim=1)
+        critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
+
+        # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
+        policy_action = self.net.policy.head(features)
+        self.net.critic.requires_grad_(False)
+        q_policy = (F.softmax(self.net.critic(features.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
+        self.net.critic.requires_grad_(True)
+        actor_loss = -q_policy.mean()
+
+        # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam).
+        self.optimizer.zero_grad(set_to_none=True)
+        (critic_loss + actor_loss).backward()
+        if self.spec.grad_clip is not None:
+            for params in self.groups.values():
+                torch.nn.utils.clip_grad_norm_(params, self.spec.grad_clip)
+        self.optimizer.step()
+
+        # Line 10: target networks, soft (Polyak, tau) every step or hard copy every t_target steps.
+        self.steps += 1
+        online, target = list(self.net.parameters()), list(self.target.parameters())
+        with torch.no_grad():
+            if self.spec.target_update == "soft":
+                torch._foreach_lerp_(target, online, self.spec.tau)
+            elif self.steps % self.spec.target_period == 0:
+                torch._foreach_copy_(target, online)
+
+        with torch.no_grad():
+            q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
+            td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
+        metrics = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q_mean": q_taken.mean().item()}
+        return metrics, td_error.numpy()
+
+    # -- checkpoints ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {"net": self.net.state_dict(), "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "steps": self.steps}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.net.load_state_dict(state["net"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.steps = int(state["steps"])

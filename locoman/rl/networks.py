@@ -1,0 +1,126 @@
+"""Actor and critic networks: an MLP for vector observations, the paper's Fig. 4 for depth images.
+
+Observations are always dicts of arrays inside locoman.rl (a Box observation is `{"obs": x}`), and
+the `ObservationLayout` (key -> shape) says how to build the networks. A key whose shape has two
+or three dimensions is an image (H, W) or (C, H, W) and goes through the depth encoder; all other
+keys are flattened and concatenated in key order (e.g. proprio (47,), stage one-hot (n,)).
+
+The depth encoder belongs to the policy module, and the critic reads the same encoder's features,
+so both losses train it (Algorithm 1 line 1, paper §3.3).
+
+Output: tanh, so the action is in [-1, 1]. The paper's Fig. 4 caption says ReLU on the last layer;
+a deterministic policy needs both signs (a stage target is moved either way from its default, w = w0
++ scale * a) and a bounded range (the action mapping's `scale` is then the largest adjustment, and
+the policy gradient cannot push the output past a clipping box where its gradient vanishes). ReLU is
+used on every hidden layer.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from locoman.spec.training import NetworkSpec
+
+ObservationLayout = dict[str, tuple[int, ...]]
+
+
+def image_keys(layout: ObservationLayout) -> list[str]:
+    return [key for key in sorted(layout) if len(layout[key]) in (2, 3)]
+
+
+def vector_keys(layout: ObservationLayout) -> list[str]:
+    return [key for key in sorted(layout) if len(layout[key]) not in (2, 3)]
+
+
+def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for index, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(fan_in, fan_out))
+        if index < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if out_activation is not None:
+        layers.append(out_activation)
+    return nn.Sequential(*layers)
+
+
+class DepthEncoder(nn.Module):
+    """Fig. 4: conv (32 filters 8x8) -> ReLU -> max-pool -> flatten -> 64 units -> ReLU."""
+
+    def __init__(self, image_shape: tuple[int, ...], spec: NetworkSpec):
+        super().__init__()
+        channels = 1 if len(image_shape) == 2 else image_shape[0]
+        self.conv = nn.Conv2d(channels, spec.conv_filters, spec.conv_kernel, stride=spec.conv_stride)
+        self.pool = nn.MaxPool2d(spec.pool)
+        height, width = image_shape[-2:]
+        conv_h = (height - spec.conv_kernel) // spec.conv_stride + 1
+        conv_w = (width - spec.conv_kernel) // spec.conv_stride + 1
+        if conv_h < spec.pool or conv_w < spec.pool:
+            raise ValueError(f"depth image {image_shape} is too small for kernel {spec.conv_kernel}, pool {spec.pool}")
+        flat = spec.conv_filters * (conv_h // spec.pool) * (conv_w // spec.pool)
+        self.fc = nn.Linear(flat, spec.latent)
+        self.out_features = spec.latent
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        if image.dim() == 3:  # (B, H, W): one depth channel
+            image = image.unsqueeze(1)
+        features = self.pool(torch.relu(self.conv(image)))
+        return torch.relu(self.fc(features.flatten(1)))
+
+
+class ObservationEncoder(nn.Module):
+    """Dict observation -> feature vector: depth latent(s) concatenated with the flat vector terms."""
+
+    def __init__(self, layout: ObservationLayout, spec: NetworkSpec):
+        super().__init__()
+        self.images = image_keys(layout)
+        self.vectors = vector_keys(layout)
+        self.depth = nn.ModuleDict({key: DepthEncoder(layout[key], spec) for key in self.images})
+        self.out_features = sum(self.depth[key].out_features for key in self.images) + sum(
+            math.prod(layout[key]) for key in self.vectors
+        )
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        parts = [self.depth[key](obs[key]) for key in self.images]
+        parts += [obs[key].flatten(1) for key in self.vectors]
+        return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+
+
+class Policy(nn.Module):
+    """The deterministic actor pi_theta(s) in [-1, 1]^action_dim (with the shared encoder)."""
+
+    def __init__(self, layout: ObservationLayout, action_dim: int, spec: NetworkSpec):
+        super().__init__()
+        self.encoder = ObservationEncoder(layout, spec)
+        hidden = spec.visual_layers if self.encoder.images else spec.policy_layers
+        self.head = mlp([self.encoder.out_features, *hidden, action_dim], nn.Tanh())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.head(self.encoder(obs))
+
+
+class Critic(nn.Module):
+    """The categorical critic Z_w(s, a): logits over the atoms, from encoder features and the action."""
+
+    def __init__(self, features: int, action_dim: int, atoms: int, hidden: list[int]):
+        super().__init__()
+        self.head = mlp([features + action_dim, *hidden, atoms])
+
+    def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([features, action], dim=1))
+
+
+class ActorCritic(nn.Module):
+    """Policy (with the encoder) and critic; the critic reads the policy's encoder features."""
+
+    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec):
+        super().__init__()
+        self.policy = Policy(layout, action_dim, spec)
+        hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers
+        self.critic = Critic(self.policy.encoder.out_features, action_dim, atoms, hidden)
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(parameter.numel() for parameter in module.parameters())

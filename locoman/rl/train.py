@@ -1,0 +1,431 @@
+"""A D4PG training run: K actor processes, the learner loop, evaluation, checkpoints, resume.
+
+`train(target, run_dir, steps, spec, ...)` is what `locoman train` calls. The learner loop lives in
+this (the main) process; actors are `spawn`ed processes that receive the policy weights through
+shared memory every `actor_update_period` learner steps and send one message per environment
+step through their own pipe (a killed actor cannot corrupt another's channel). A dead actor is
+restarted with a new seed; one that keeps dying stops the run with its error.
+
+Rate limiting (samples per insert): the learner may take step L+1 only when the environment steps
+received R satisfy L * batch / spi <= R - min_replay; actors may start a step only while the steps
+started E < min_replay + L * batch / spi + buffer. So the ratio of learner steps to environment
+steps is the configured one on any machine, and only the small buffer depends on timing.
+
+Resume: the newest verified checkpoint restores networks, targets, optimiser, replay table (when
+saved), counters and RNGs; episodes in progress at the kill are lost and their steps redone.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait as wait_connections
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from locoman import __version__
+from locoman.rl import checkpoint
+from locoman.rl.actor import ActorLoop, Episode, RateLimit, SharedCounters, actor_process, evaluate
+from locoman.rl.envs import make_env, observation_layout
+from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
+from locoman.rl.metrics import MetricsLog
+from locoman.rl.networks import Policy
+from locoman.rl.policy import policy_meta
+from locoman.rl.replay import Replay
+from locoman.spec.training import TrainingSpec
+
+MAX_RESTARTS = 10  # per actor slot; beyond that the run fails with the actor's error
+EVAL_SEED_OFFSET = 1_000_000  # evaluation episodes never share seeds with exploration
+
+
+class TrainingError(Exception):
+    """The run cannot go on; the message is one line for the CLI (exit code 1)."""
+
+
+def default_actors() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+@dataclass
+class Progress:
+    env_steps: int
+    total_steps: int
+    learner_steps: int
+    env_steps_per_s: float
+    learner_steps_per_s: float
+    episode_gain: float | None  # mean return of the last 20 exploring episodes
+    success_rate: float | None
+    eval_return: float | None
+
+
+@dataclass
+class _ActorSlot:
+    process: Any = None
+    connection: Any = None
+    generation: int = 0
+    restarts: int = 0
+    done: bool = False
+    received: int = 0  # environment steps received from the current process
+    last_error: str = ""
+
+
+@dataclass
+class _State:
+    learner_steps: int = 0
+    env_steps: int = 0  # environment steps whose data reached the learner (R)
+    episodes: int = 0
+    best_return: float | None = None
+    last_eval: float | None = None
+    elapsed: float = 0.0
+    generations: list[int] = field(default_factory=list)
+
+
+def read_run_config(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise TrainingError(f"{run_dir}: not a locoman run directory (no config.json)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise TrainingError(f"{path}: unreadable ({error})") from None
+
+
+class Trainer:
+    def __init__(self, target: str, run_dir: Path, total_steps: int, spec: TrainingSpec, actors: int,
+                 resume: bool = False, report: Callable[[Progress], None] | None = None,
+                 warn: Callable[[str], None] | None = None):
+        self.target, self.run_dir, self.total_steps, self.spec = target, Path(run_dir), total_steps, spec
+        self.actors, self.report = actors, report
+        self.warn = warn or (lambda message: None)
+        tune_malloc()
+        self.eval_env = make_env(target)
+        self.layout = observation_layout(self.eval_env.observation_space)
+        self.action_space = self.eval_env.action_space
+        self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec)
+        self.replay = Replay(spec.replay, seed=spec.seed)
+        self.limit = RateLimit(spec, actors)
+        self.state = _State(generations=[0] * max(1, actors))
+        self.episode_returns: deque[float] = deque(maxlen=20)
+        self.episode_successes: deque[bool] = deque(maxlen=20)
+        resume_step = self._restore() if resume else None
+        self.metrics = MetricsLog(self.run_dir, resume_step=resume_step)
+        self._session_start = time.monotonic()
+        self._last_report = (0.0, self.state.env_steps, self.state.learner_steps)
+        self._rates = (0.0, 0.0)
+
+    # -- persistence ------------------------------------------------------------------------------
+    def _restore(self) -> int:
+        try:
+            payload, replay, info = checkpoint.load_latest(self.run_dir, with_replay=True, warn=self.warn)
+        except checkpoint.CheckpointError as error:
+            raise TrainingError(str(error)) from None
+        self.learner.load_state_dict(payload["learner"])
+        counters = payload["counters"]
+        self.state.learner_steps = counters["learner_steps"]
+        self.state.env_steps = counters["env_steps"]
+        self.state.episodes = counters["episodes"]
+        self.state.best_return = counters["best_return"]
+        self.state.last_eval = counters["last_eval"]
+        self.state.elapsed = counters["elapsed"]
+        saved = list(counters["generations"]) + [0] * len(self.state.generations)
+        self.state.generations = [g + 1 for g in saved[: len(self.state.generations)]]  # fresh seeds
+        torch.set_rng_state(payload["torch_rng"])
+        if replay is not None:
+            self.replay.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in replay.items()})
+        else:
+            self.warn("warning: the checkpoint has no replay table; learning resumes from an empty replay")
+        return self.state.learner_steps
+
+    def _payload(self) -> dict[str, Any]:
+        return {
+            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target),
+            "policy": self.learner.net.policy.state_dict(),
+        }
+
+    def save_checkpoint(self) -> None:
+        state = self.state
+        payload = self._payload()
+        payload["learner"] = self.learner.state_dict()
+        payload["counters"] = {
+            "learner_steps": state.learner_steps, "env_steps": state.env_steps, "episodes": state.episodes,
+            "best_return": state.best_return, "last_eval": state.last_eval, "elapsed": self._elapsed(),
+            "generations": list(state.generations),
+        }
+        payload["torch_rng"] = torch.get_rng_state()
+        payload["spec"] = self.spec.model_dump_json()
+        replay = None
+        if self.spec.checkpoint_replay:
+            replay = {k: (torch.from_numpy(np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v)
+                      for k, v in self.replay.state_dict().items()}
+        info = {"env_steps": state.env_steps, "eval_return": state.last_eval, "target": self.target}
+        checkpoint.save(self.run_dir, state.learner_steps, payload, replay, info)
+        self._record("checkpoint", step=state.learner_steps)
+
+    # -- bookkeeping ------------------------------------------------------------------------------
+    def _elapsed(self) -> float:
+        return self.state.elapsed + time.monotonic() - self._session_start
+
+    def _record(self, kind: str, **values: Any) -> None:
+        self.metrics.write(kind, self.state.learner_steps, self.state.env_steps, self._elapsed(), **values)
+
+    def _on_episode(self, episode: Episode) -> None:
+        self.state.episodes += 1
+        self.episode_returns.append(episode.episode_return)
+        if episode.success is not None:
+            self.episode_successes.append(episode.success)
+        self._record("episode", actor=episode.actor, episode_return=episode.episode_return,
+                     length=episode.length, success=episode.success)
+
+    def _progress(self, force: bool = False) -> None:
+        now = time.monotonic()
+        then, env_then, learner_then = self._last_report
+        if not force and now - then < 1.0:
+            return
+        if then:
+            span = now - then
+            self._rates = ((self.state.env_steps - env_then) / span, (self.state.learner_steps - learner_then) / span)
+        self._last_report = (now, self.state.env_steps, self.state.learner_steps)
+        if self.report is not None:
+            self.report(Progress(
+                self.state.env_steps, self.total_steps, self.state.learner_steps, *self._rates,
+                float(np.mean(self.episode_returns)) if self.episode_returns else None,
+                float(np.mean(self.episode_successes)) if self.episode_successes else None,
+                self.state.last_eval,
+            ))
+
+    # -- learning ---------------------------------------------------------------------------------
+    def _may_learn(self) -> bool:
+        return len(self.replay) > 0 and self.limit.learner_may_step(self.state.learner_steps, self.state.env_steps)
+
+    def _learn_step(self, push: Callable[[], None]) -> None:
+        spec = self.spec
+        index, fields, weights = self.replay.sample(spec.batch_size, self.state.learner_steps)  # line 6
+        metrics, td_error = self.learner.update(to_tensors(fields), torch.from_numpy(weights))  # lines 7-10
+        self.replay.update_td(index, td_error)
+        self.state.learner_steps = step = self.learner.steps
+        if step % spec.actor_update_period == 0:
+            push()  # line 11
+        if step % spec.log_period == 0:
+            self._record("train", **metrics, env_steps_per_s=self._rates[0], learner_steps_per_s=self._rates[1])
+        if step % spec.eval_period == 0:
+            self.evaluate()
+        if step % spec.checkpoint_period == 0:
+            self.save_checkpoint()
+
+    def evaluate(self) -> dict[str, Any]:
+        policy = self.learner.net.policy
+        policy.eval()
+        result = evaluate(policy, self.eval_env, self.spec.eval_episodes, self.spec.seed + EVAL_SEED_OFFSET)
+        policy.train()
+        self.state.last_eval = result["mean_return"]
+        self._record("eval", **result)
+        if self.state.best_return is None or result["mean_return"] > self.state.best_return:
+            self.state.best_return = result["mean_return"]
+            checkpoint.save_best(self.run_dir, self._payload(),
+                                 {"learner_step": self.state.learner_steps, "env_steps": self.state.env_steps,
+                                  "eval_return": result["mean_return"], "success_rate": result["success_rate"],
+                                  "target": self.target})
+        return result
+
+    def _learner_finished(self) -> bool:
+        return self.state.env_steps >= self.total_steps and not self._may_learn()
+
+    # -- the run ----------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        try:
+            try:
+                if self.state.env_steps < self.total_steps or self.state.learner_steps == 0:
+                    self._run_in_process() if self.actors == 0 else self._run_processes()
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep the work done so far, then stop
+                if self.state.learner_steps > 0:
+                    self.save_checkpoint()
+                raise
+            if self.state.learner_steps % self.spec.eval_period != 0 or self.state.last_eval is None:
+                self.evaluate()
+            self.save_checkpoint()
+            self._progress(force=True)
+            summary = {"learner_steps": self.state.learner_steps, "env_steps": self.state.env_steps,
+                       "episodes": self.state.episodes, "final_eval_return": self.state.last_eval,
+                       "best_eval_return": self.state.best_return, "time_s": round(self._elapsed(), 1)}
+            self._record("end", **{k: v for k, v in summary.items() if k not in ("learner_steps", "env_steps")})
+            return summary
+        finally:
+            self.metrics.close()
+            self.eval_env.close()
+
+    def _run_in_process(self) -> None:
+        """`actors: 0`: one actor interleaved with the learner by the same rate limit (reproducible)."""
+        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network)
+        policy.load_state_dict(self.learner.net.policy.state_dict())
+        seed = self.spec.seed + 1 + 1000 * self.state.generations[0]
+        loop = ActorLoop(self.target, self.spec, 0, seed, policy)
+        push = lambda: policy.load_state_dict(self.learner.net.policy.state_dict())  # noqa: E731
+        try:
+            while not self._learner_finished():
+                if self._may_learn():
+                    self._learn_step(push)
+                elif self.state.env_steps < self.total_steps:
+                    transitions, episode = loop.step(self.state.learner_steps)
+                    self.replay.add(transitions)
+                    self.state.env_steps += 1
+                    if episode is not None:
+                        self._on_episode(episode)
+                else:
+                    break
+                self._progress()
+        finally:
+            loop.close()
+
+    def _run_processes(self) -> None:
+        context = multiprocessing.get_context("spawn")
+        policy_params = list(self.learner.net.policy.parameters())
+        size = sum(p.numel() for p in policy_params)
+        self._weights = context.RawArray("f", size)
+        self._weights_lock = context.Lock()
+        self._flat = torch.frombuffer(self._weights, dtype=torch.float32)
+        self.counters = SharedCounters(
+            env_steps=context.Value("q", self.state.env_steps), learner_steps=context.RawValue("q", self.state.learner_steps),
+            weights_version=context.RawValue("q", 0), stop=context.Event(),
+            permits=context.RawArray("q", self.actors),
+        )
+        self._context = context
+        self._spec_json = self.spec.model_dump_json()
+        self._push_weights()
+        self.slots = [_ActorSlot() for _ in range(self.actors)]
+        try:
+            for index in range(self.actors):
+                self._start_actor(index)
+            while not self._learner_finished():
+                self._receive(timeout=0.0 if self._may_learn() else 0.01)
+                self._supervise()
+                if self._may_learn():
+                    self._learn_step(self._push_weights)
+                    self.counters.learner_steps.value = self.state.learner_steps
+                elif all(slot.done for slot in self.slots):
+                    break
+                self._progress()
+        finally:
+            self._stop_actors()
+
+    def _push_weights(self) -> None:
+        vector = torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach()
+        with self._weights_lock:
+            self._flat.copy_(vector)
+            self.counters.weights_version.value += 1
+
+    def _start_actor(self, index: int) -> None:
+        slot = self.slots[index]
+        receiver, sender = self._context.Pipe(duplex=False)
+        seed = self.spec.seed + 1 + index + 1000 * self.state.generations[index]
+        self.state.generations[index] += 1
+        process = self._context.Process(
+            target=actor_process, name=f"locoman-actor-{index}", daemon=True,
+            args=(self.target, self._spec_json, index, seed, self.actors, self.total_steps, self.counters,
+                  self._weights, self._weights_lock, sender),
+        )
+        process.start()
+        sender.close()  # the child holds the only write end: its death gives EOF here
+        slot.process, slot.connection, slot.received, slot.done = process, receiver, 0, False
+
+    def _receive(self, timeout: float) -> None:
+        connections = [slot.connection for slot in self.slots if slot.connection is not None]
+        if not connections:
+            time.sleep(timeout)
+            return
+        ready = set(wait_connections(connections, timeout=timeout))
+        for slot in self.slots:
+            while slot.connection is not None and slot.connection in ready and slot.connection.poll():
+                try:
+                    message = slot.connection.recv()
+                except (EOFError, OSError):
+                    slot.connection.close()
+                    slot.connection = None
+                    break
+                self._handle(slot, message)
+
+    def _handle(self, slot: _ActorSlot, message: tuple) -> None:
+        if message[0] == "data":
+            _, transitions, episode = message
+            self.replay.add(transitions)
+            self.state.env_steps += 1
+            slot.received += 1
+            if episode is not None:
+                self._on_episode(episode)
+        elif message[0] == "done":
+            slot.done = True
+        elif message[0] == "error":
+            slot.last_error = message[1]
+
+    def _supervise(self) -> None:
+        for index, slot in enumerate(self.slots):
+            if slot.done or slot.process.is_alive():
+                continue
+            if slot.connection is not None:  # read what it sent before it died
+                self._receive(timeout=0.0)
+                if slot.done:
+                    continue
+            slot.process.join()
+            # The dead process's permits for steps that never arrived go back to the budget.
+            with self.counters.env_steps.get_lock():
+                self.counters.env_steps.value -= self.counters.permits[index] - slot.received
+                self.counters.permits[index] = 0
+            slot.restarts += 1
+            error = slot.last_error or f"exit code {slot.process.exitcode}"
+            self._record("actor_restart", actor=index, exitcode=slot.process.exitcode, error=error,
+                         restarts=slot.restarts)
+            self.warn(f"warning: actor {index} died ({error}); restarting it")
+            if slot.restarts > MAX_RESTARTS:
+                raise TrainingError(f"actor {index} died {slot.restarts} times; last error: {error}")
+            if slot.connection is not None:
+                slot.connection.close()
+                slot.connection = None
+            slot.last_error = ""
+            self._start_actor(index)
+
+    def _stop_actors(self) -> None:
+        self.counters.stop.set()
+        deadline = time.monotonic() + 5.0
+        for slot in self.slots:
+            if slot.process is None:
+                continue
+            while slot.process.is_alive() and time.monotonic() < deadline:
+                if slot.connection is not None and slot.connection.poll(0.01):  # unblock a full pipe
+                    try:
+                        slot.connection.recv()
+                    except (EOFError, OSError):
+                        slot.connection = None
+                slot.process.join(0.01)
+            if slot.process.is_alive():
+                slot.process.terminate()
+                slot.process.join(1.0)
+            if slot.connection is not None:
+                slot.connection.close()
+
+
+def write_run_config(run_dir: Path, target: str, steps: int, actors: int, spec: TrainingSpec) -> None:
+    config = {"target": target, "steps": steps, "actors": actors, "locoman": __version__,
+              "training": spec.model_dump(mode="json")}
+    path = Path(run_dir) / "config.json"
+    temporary = path.with_name("config.json.tmp")
+    temporary.write_text(json.dumps(config, indent=1))
+    os.replace(temporary, path)
+
+
+def train(target: str, run_dir: Path, steps: int, spec: TrainingSpec, actors: int | None = None,
+          resume: bool = False, report: Callable[[Progress], None] | None = None,
+          warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`."""
+    run_dir = Path(run_dir)
+    actors = spec.actors if actors is None else actors
+    actors = default_actors() if actors is None else actors
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_run_config(run_dir, target, steps, actors, spec)
+    trainer = Trainer(target, run_dir, steps, spec, actors, resume=resume, report=report, warn=warn)
+    return trainer.run()
