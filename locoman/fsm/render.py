@@ -11,6 +11,7 @@ its edges separate tracks, and a label reserves its width on its track.
 
 from __future__ import annotations
 
+import functools
 import math
 import pathlib
 import re
@@ -369,9 +370,10 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
         ca, cb = col_of[t.source], col_of[t.target]
         left_cost = ca + cb + 0.5
         right_cost = 2 * (ncols - 1) - ca - cb
-        crosses_start = start_on_left and min(route.exit_channel, route.entry_channel) == 0
-        if crosses_start:
-            left_cost += ncols  # keep the initial stage's entry arrow clear
+        start_row = row_of[graph.initial] if start_on_left else -1
+        if min(route.exit_channel, route.entry_channel) <= start_row < max(route.exit_channel,
+                                                                           route.entry_channel):
+            left_cost = math.inf  # keep the initial stage's entry arrow clear
         route.gutter = "left" if left_cost < right_cost else "right"
     gutter_tracks = {"left": 0, "right": 0}
     for side in ("left", "right"):
@@ -406,8 +408,15 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
         src_cx = col_x(col_of[t.source]) + node_w / 2
         dst_cx = col_x(col_of[t.target]) + node_w / 2
         if route.gutter:
-            far = -1e6 if route.gutter == "left" else 1e6
-            out_key, in_key = far, far
+            # Nest the edges bound for one gutter so that they do not cross: the one on the outer
+            # gutter track takes the port nearest the gutter where the box's and the gutter's
+            # vertical lines leave the channel on opposite sides, the farthest one otherwise.
+            side = 1 if route.gutter == "right" else -1
+            down = route.entry_channel > route.exit_channel
+            exit_same = (route.exit_side == "top") == down
+            entry_same = not down
+            out_key = side * (1e6 + (-1 if exit_same else 1) * route.gutter_track)
+            in_key = side * (1e6 + (-1 if entry_same else 1) * route.gutter_track)
         else:
             out_key, in_key = dst_cx, src_cx
             if t.source == t.target:
@@ -452,9 +461,9 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
             segments.setdefault(route.entry_channel, []).append((route, gx, route.entry_x))
     channel_tracks: dict[int, list[float]] = {}  # channel -> height of each track
     for channel, items in segments.items():
-        taken: list[list[tuple[float, float]]] = []
         heights: list[float] = []
-        for route, a, b in sorted(items, key=lambda item: min(item[1], item[2])):
+        placed: list[tuple[float, float, int]] = []
+        for route, a, b in _stack_order(items, channel):
             lo, hi = min(a, b), max(a, b)
             lines = label_lines.get(route.index)
             labelled = bool(lines) and route.label_segment < 0
@@ -470,17 +479,26 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
                     verticals.append(b)
                 route.label_x = _label_centre(lo, hi, a, width, verticals)
                 lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
-            track = _free_track(taken, (lo - 5, hi + 5))
+            # Below every overlapping segment stacked before it, so the stacking order holds.
+            lo, hi = lo - 5, hi + 5
+            track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)), default=-1)
+            placed.append((lo, hi, track))
             route.tracks[channel] = track
-            if track == len(heights):
+            while track >= len(heights):
                 heights.append(TRACK_STEP)
             if labelled:
                 heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
         channel_tracks[channel] = heights
 
     # y positions.
+    # An initial stage that is not first in its row gets its start dot just above its box,
+    # below the tracks of the channel there.
+    start_above = None if start_on_left or graph.initial not in order else row_of[graph.initial]
+
     def channel_height(channel: int) -> float:
         used = sum(channel_tracks.get(channel, [])) + (14.0 if channel in channel_tracks else 0.0)
+        if channel == start_above:
+            used += 22.0
         if 0 < channel < nrows:
             return max(CHANNEL_MIN, used)
         return used
@@ -568,12 +586,39 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
         if start_on_left:
             start = ((grid_x - left_gutter - START_ZONE + 8, box.cy), (box.x, box.cy))
         else:
-            start = ((box.x + 14, box.y - 22), (box.x + 14, box.y))
+            start = ((box.x + 12, box.y - 20), (box.x + 12, box.y))
     width = grid_right + right_gutter + MARGIN
     legend, legend_h = _legend(sorted(set(kinds), key=list(EDGE_STYLE).index), MARGIN,
                                grid_bottom + 8, width - 2 * MARGIN)
     height = grid_bottom + 8 + legend_h + MARGIN
     return Layout(graph.task, width, height, ncols, nodes, edges, start, legend)
+
+
+def _stack_order(items: list[tuple[_Route, float, float]], channel: int) -> list:
+    """The segments of one channel from top track to bottom, ordered so that few vertical
+    lines cross another segment: a line leaving a track downwards should not have a segment
+    below it that spans its x, nor one leaving upwards a segment above it."""
+
+    def ends(item) -> list[tuple[float, bool]]:  # (x, whether its vertical goes down)
+        route, a, b = item
+        if route.gutter is None:
+            return [(a, route.exit_side == "top"), (b, True)]
+        if channel == route.exit_channel:
+            return [(a, route.exit_side == "top"), (b, route.entry_channel > route.exit_channel)]
+        return [(a, route.exit_channel > route.entry_channel), (b, True)]
+
+    def crossings(upper, lower) -> int:
+        (ulo, uhi), (llo, lhi) = sorted(upper[1:]), sorted(lower[1:])
+        return (sum(1 for x, down in ends(upper) if down and llo < x < lhi)
+                + sum(1 for x, down in ends(lower) if not down and ulo < x < uhi))
+
+    def compare(p, q) -> int:
+        difference = crossings(p, q) - crossings(q, p)
+        if difference:
+            return difference
+        return (min(p[1], p[2]) > min(q[1], q[2])) - (min(p[1], p[2]) < min(q[1], q[2]))
+
+    return sorted(items, key=functools.cmp_to_key(compare))
 
 
 def _free_track(taken: list[list[tuple[float, float]]], span: tuple[float, float]) -> int:

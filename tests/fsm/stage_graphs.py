@@ -114,3 +114,41 @@ def door_opening() -> StageGraph:
     ]
     return StageGraph(task="door_opening", initial="reach_handle", stages=names,
                       transitions=transitions)
+
+
+def odd_cases() -> StageGraph:
+    """An initial stage in mid-row, two transitions between one pair, a self loop, a long flow
+    label, non-ASCII and over-long names."""
+    squat, wide, warm = "squat_down_to_reach_the_box_on_the_floor", "W" * 32, "schön größe °C"
+    return StageGraph(
+        task="odd cases",
+        initial=squat,
+        stages=[
+            StageNode("stand", "posture"),
+            StageNode(squat, "com_shift", action_dims=(0, 1, 2, 3, 4, 5, 6, 7, 9, 11, 12, 13)),
+            StageNode(wide, "reach", action_dims=(0,)),
+            StageNode("x", "release", terminal=True),
+            StageNode(warm, "walk", midway_init=True),
+            StageNode("lonely", "posture", terminal=True, midway_init=True),
+        ],
+        transitions=[
+            Transition("stand", squat),
+            Transition(squat, wide, "com within the support polygon by 2 cm and speed < 0.05 m/s"),
+            Transition(squat, wide, "timeout 5 s"),
+            Transition(wide, "x"),
+            Transition(wide, "stand", "fell"),
+            Transition("x", warm, "again"),
+            Transition(warm, "lonely"),
+            Transition(warm, warm, "loop"),
+        ],
+    )
+
+
+def back_to_start() -> StageGraph:
+    """Back edges from every row to the initial stage (they must not cross its entry arrow)."""
+    stages = [StageNode(f"s{i}", "walk") for i in range(12)]
+    transitions = [Transition(f"s{i}", f"s{i + 1}") for i in range(11)]
+    transitions += [Transition(f"s{i}", "s0", f"fall {i}") for i in (4, 8, 11)]
+    return StageGraph(task="back_to_start", initial="s0",
+                      stages=stages[:-1] + [StageNode("s11", "walk", terminal=True)],
+                      transitions=transitions)

@@ -23,7 +23,16 @@ from locoman.fsm.render import (
     wrap_text,
     write_diagram,
 )
-from stage_graphs import NASTY, branching, door_opening, linear3, long_chain, special_names
+from stage_graphs import (
+    NASTY,
+    back_to_start,
+    branching,
+    door_opening,
+    linear3,
+    long_chain,
+    odd_cases,
+    special_names,
+)
 
 SVG = "{http://www.w3.org/2000/svg}"
 GRAPHS = {
@@ -33,6 +42,8 @@ GRAPHS = {
     "chain30": long_chain,
     "chain40": lambda: long_chain(40),
     "special": special_names,
+    "odd": odd_cases,
+    "back_to_start": back_to_start,
 }
 
 
@@ -212,6 +223,24 @@ def test_edges_do_not_share_vertical_lines(graph):
     for (i, xa, a0, a1), (j, xb, b0, b1) in itertools.combinations(verticals, 2):
         if i != j and abs(xa - xb) < 3:
             assert a1 <= b0 or b1 <= a0, (layout.edges[i].transition, layout.edges[j].transition)
+
+
+def test_start_marker_enters_the_initial_stage_clear_of_edges(graph):
+    layout = compute_layout(graph)
+    (dx, dy), (tx, ty) = layout.start
+    box = layout.nodes[graph.initial].box
+    assert _on_border((tx, ty), box)
+    assert not any(node.box.crossed_by((dx, dy), (tx, ty)) for node in layout.nodes.values())
+    for edge in layout.edges:
+        for (x1, y1), (x2, y2) in edge.segments():
+            if y1 == y2 and dy == ty:  # both horizontal: must not lie on one another
+                assert abs(y1 - dy) > 2 or max(x1, x2) < min(dx, tx) or min(x1, x2) > max(dx, tx)
+            elif dy == ty:  # the marker is horizontal: no vertical may cross it
+                crosses = min(y1, y2) <= dy <= max(y1, y2) and min(dx, tx) <= x1 <= max(dx, tx)
+                assert not crosses, edge.transition
+            elif y1 == y2:  # the marker is vertical: no edge may cross it
+                crosses = min(x1, x2) <= dx <= max(x1, x2) and min(dy, ty) - 8 <= y1 <= max(dy, ty)
+                assert not crosses, edge.transition
 
 
 def test_text_fits_its_box(graph):
