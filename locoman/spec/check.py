@@ -247,12 +247,16 @@ def _data_path(raw: Any, loc: Path_) -> Path_:
 
 
 def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_,
-                      annotation: Any) -> list[Problem]:
-    """Turn a ValidationError for the data at `prefix` into positioned, hinted problems."""
+                      annotation: Any, skip: Iterable[Path_] = ()) -> list[Problem]:
+    """Turn a ValidationError for the data at `prefix` into positioned, hinted problems
+    (none for data under a `skip` prefix: already reported another way)."""
     problems: list[Problem] = []
     seen: set[tuple[Position, str]] = set()
+    skip = list(skip)
     for item in error.errors(include_url=False):
         loc = tuple(item["loc"])
+        if any((prefix + loc)[: len(s)] == s for s in skip):
+            continue
         kind = item["type"]
         full = prefix + loc
         if loc and loc[-1] == "[key]":
@@ -311,6 +315,7 @@ class _Checker:
         self.raw = raw
         self.robot_check = robot_check
         self.problems: list[Problem] = []
+        self.broken_bases: set[str] = set()
 
     def error(self, path: Path_, message: str, *, key: bool = False) -> None:
         self.problems.append(Problem(self.file, locate(self.raw, path, key=key), message))
@@ -326,7 +331,8 @@ class _Checker:
         try:
             spec = model.model_validate(self.raw)
         except ValidationError as error:
-            self.problems += pydantic_problems(self.file, self.raw, error, (), model)
+            self.problems += pydantic_problems(self.file, self.raw, error, (), model,
+                                               skip=[("stages", n) for n in self.broken_bases])
         except RecursionError:
             self.error((), "the file is nested too deeply to check")
             return self._result(None)
@@ -400,6 +406,7 @@ class _Checker:
             if base in chain:
                 cycle = " -> ".join(chain + (base,))
                 self.error(path, f"'base' inheritance cycle: {cycle}")
+                self.broken_bases.add(name if kind == "stages" else chain[0])
                 return node
             if base in templates and isinstance(templates[base], SourceMap):
                 parent = resolve("templates", base, templates[base], chain + (base,))
@@ -408,6 +415,7 @@ class _Checker:
             else:
                 choices = list(templates) + [s for s in stages if s != name]
                 self.error(path, f"unknown base {base!r}: not a template or stage" + did_you_mean(base, choices))
+                self.broken_bases.add(chain[0])
                 return node
             return _merge(parent, node)
 

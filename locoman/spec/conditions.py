@@ -227,7 +227,7 @@ def condition_model() -> type[SpecModel]:
     def exactly_one(self: Any) -> Any:
         given = [name for name in self.model_fields_set]
         if len(given) != 1:
-            keys = ", ".join(sorted(self.model_fields[n].alias or n for n in given)) or "none"
+            keys = ", ".join(sorted(type(self).model_fields[n].alias or n for n in given)) or "none"
             raise ValueError(f"a condition has exactly one key (all, any, not or a predicate); got {keys}")
         return self
 
@@ -249,7 +249,7 @@ def condition_model() -> type[SpecModel]:
 def condition_key(condition: Any) -> str:
     """The one key of a validated condition: 'all', 'any', 'not' or a predicate name."""
     (name,) = condition.model_fields_set
-    return condition.model_fields[name].alias or name
+    return type(condition).model_fields[name].alias or name
 
 
 def condition_value(condition: Any) -> Any:
