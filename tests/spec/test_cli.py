@@ -34,7 +34,7 @@ def test_validate_invalid_file_exit_1_with_file_line_col(tmp_path):
     bad.write_text(MINIMAL.replace("dx: 0.2", "dx: 0.2\n    bogus: 1"))
     result = run("validate", str(DOOR), str(bad))
     assert result.exit_code == 1
-    assert f"{bad}:14:5: error: unknown key 'bogus'" in result.output
+    assert f"{bad}:15:5: error: unknown key 'bogus'" in result.output
     assert "door_opening.yaml: ok" in result.output
 
 
