@@ -45,12 +45,14 @@ def render(graph: StageGraph, fmt: str, *, columns: int | None = None) -> str:
     if fmt not in SUPPORTED_FORMATS:
         raise ValueError(f"unknown diagram format {fmt!r}; supported: {', '.join(SUPPORTED_FORMATS)}")
     if fmt == "svg":
-        return _svg(compute_layout(graph, columns=columns))
-    if fmt == "html":
-        return _html(graph, compute_layout(graph, columns=columns))
-    if fmt == "mmd":
-        return _template("diagram.mmd.j2").render(**_text_context(graph, _mermaid_text)) + "\n"
-    return _template("diagram.dot.j2").render(**_text_context(graph, _dot_string)) + "\n"
+        text = _svg(compute_layout(graph, columns=columns))
+    elif fmt == "html":
+        text = _html(graph, compute_layout(graph, columns=columns))
+    elif fmt == "mmd":
+        text = _template("diagram.mmd.j2").render(**_text_context(graph, _mermaid_text))
+    else:
+        text = _template("diagram.dot.j2").render(**_text_context(graph, _dot_string))
+    return text.rstrip("\n") + "\n"
 
 
 def write_diagram(graph: StageGraph, path: pathlib.Path, *, columns: int | None = None) -> str:
@@ -117,28 +119,27 @@ def text_width(text: str, size: float, *, bold: bool = False) -> float:
 
 
 def wrap_text(text: str, width: float, size: float, *, bold: bool = False) -> list[str]:
-    """Break `text` into lines no wider than `width`: after spaces, '_', '-', '.', '/' or, for a
-    word longer than a line, anywhere."""
+    """Break `text` into lines no wider than `width`: at a space, after '_', '-', '/', ',' or a
+    '.' that is not a decimal point, or, for a word longer than a line, anywhere."""
     text = " ".join(text.split())
-    if not text:
-        return [""]
-    tokens = re.findall(r"[^ _\-./]*[ _\-./]?", text)
+    tokens = re.findall(r" |[^ ]+?(?:[_\-/,]|\.(?!\d)|(?= )|$)", text)
     lines: list[str] = []
     line = ""
-    for token in filter(None, tokens):
+    for token in tokens:
+        if not line and token == " ":
+            continue
         if text_width((line + token).rstrip(), size, bold=bold) <= width:
             line += token
             continue
-        if line:
+        if line.strip():
             lines.append(line.rstrip())
-            line = ""
-        while text_width(token.rstrip(), size, bold=bold) > width and len(token) > 1:
-            cut = max(1, max(k for k in range(1, len(token) + 1)
-                             if k == 1 or text_width(token[:k], size, bold=bold) <= width))
-            lines.append(token[:cut])
-            token = token[cut:]
-        line = token
-    if line.strip():
+        line = "" if token == " " else token
+        while text_width(line, size, bold=bold) > width and len(line) > 1:
+            fits = [k for k in range(2, len(line)) if text_width(line[:k], size, bold=bold) <= width]
+            cut = max(fits, default=1)
+            lines.append(line[:cut])
+            line = line[cut:]
+    if line.strip() or not lines:
         lines.append(line.rstrip())
     return lines
 
@@ -158,7 +159,7 @@ TITLE_HEIGHT = 30.0
 START_ZONE = 34.0  # room left of the grid for the initial stage's start dot
 TRACK_STEP = 9.0  # between two unlabelled tracks of a channel or gutter
 CHANNEL_MIN = 30.0  # the least gap between two rows
-LABEL_MAX_WIDTH = 190.0
+LABEL_MAX_WIDTH = 240.0
 
 EDGE_STYLE = {
     # kind: (colour, dash, legend text)
@@ -724,7 +725,7 @@ def _svg(layout: Layout, *, links: bool = False) -> str:
     return _template("diagram.svg.j2").render(
         layout=layout, styles=EDGE_STYLE, midway_fill=MIDWAY_FILL, midway_stroke=MIDWAY_STROKE,
         links=links, anchor=_anchor, describe=_describe,
-    ) + "\n"
+    )
 
 
 def _html(graph: StageGraph, layout: Layout) -> str:
@@ -745,7 +746,7 @@ def _html(graph: StageGraph, layout: Layout) -> str:
     return _template("diagram.html.j2").render(
         graph=graph, rows=rows, svg=Markup(svg), midway_fill=MIDWAY_FILL,
         transitions=len(graph.transitions),
-    ) + "\n"
+    )
 
 
 def _anchor(name: str) -> str:
