@@ -253,9 +253,20 @@ def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_
     problems: list[Problem] = []
     seen: set[tuple[Position, str]] = set()
     skip = list(skip)
-    for item in error.errors(include_url=False):
+    errors = error.errors(include_url=False)
+    # A misspelt required key gives "unknown key" and "missing key": report only the first.
+    misspelt: set[tuple] = set()
+    for item in errors:
+        if item["type"] == "extra_forbidden":
+            loc = tuple(item["loc"])
+            fields = _model_fields_at(annotation, loc[:-1]) or []
+            for close in difflib.get_close_matches(str(loc[-1]), fields, n=1, cutoff=0.6):
+                misspelt.add(loc[:-1] + (close,))
+    for item in errors:
         loc = tuple(item["loc"])
         if any((prefix + loc)[: len(s)] == s for s in skip):
+            continue
+        if item["type"] == "missing" and loc in misspelt:
             continue
         kind = item["type"]
         full = prefix + loc

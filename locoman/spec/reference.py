@@ -1,0 +1,117 @@
+"""The task-language reference, generated from the models and registries.
+
+`python -m locoman.spec.reference > docs/task-language-reference.md` regenerates the page; a test
+fails when the committed page and the registries drift apart.
+"""
+
+from __future__ import annotations
+
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel
+from pydantic_core import PydanticUndefined
+
+from locoman.spec.conditions import predicates
+from locoman.spec.observation import proprio_terms
+from locoman.spec.rewards import RewardTerm, reward_terms
+from locoman.spec.scene import prop_types
+from locoman.spec.stages import StageType, stage_types
+
+
+def _type_name(annotation: Any, metadata: tuple = ()) -> str:
+    """A short reader's name for a field type: `3 numbers`, `'left' or 'right'`, `Leaf`."""
+    while hasattr(annotation, "__metadata__"):
+        metadata = tuple(annotation.__metadata__) + tuple(metadata)
+        annotation = get_args(annotation)[0]
+    lengths = [getattr(m, "min_length", None) for m in metadata] + [getattr(m, "max_length", None) for m in metadata]
+    for m in metadata:
+        lengths += [getattr(inner, "min_length", None) for inner in getattr(m, "metadata", [])]
+        lengths += [getattr(inner, "max_length", None) for inner in getattr(m, "metadata", [])]
+    origin = get_origin(annotation)
+    if origin is Literal:
+        return " or ".join(repr(a) for a in get_args(annotation))
+    if origin in (Union, UnionType):
+        return " or ".join(_type_name(a) for a in get_args(annotation))
+    if origin is list:
+        (item,) = get_args(annotation)
+        sizes = {n for n in lengths if n is not None}
+        count = f"{sizes.pop()} " if len(sizes) == 1 else ""
+        return f"list of {count}{_type_name(item)}".replace("number", "numbers" if count else "number")
+    if origin is dict:
+        return f"mapping of {_type_name(get_args(annotation)[1])}"
+    names = {float: "number", int: "integer", str: "text", bool: "boolean", type(None): "null"}
+    if annotation in names:
+        return names[annotation]
+    return getattr(annotation, "__name__", str(annotation)).replace("|", "\\|")
+
+
+def _default(info: Any) -> str:
+    if info.is_required():
+        return "**required**"
+    if info.default_factory is not None:
+        value = info.default_factory()
+    else:
+        value = info.default
+    if value is PydanticUndefined:
+        return ""
+    if isinstance(value, BaseModel):
+        return "(defaults)"
+    return f"`{value!r}`".replace("|", "\\|")
+
+
+def _fields_table(model: type[BaseModel], skip: tuple[str, ...] = ()) -> list[str]:
+    rows = ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
+    for name, info in model.model_fields.items():
+        if name in skip:
+            continue
+        key = info.alias or name
+        description = (info.description or "").replace("|", "\\|")
+        rows.append(f"| `{key}` | {_type_name(info.annotation, tuple(info.metadata))} | {_default(info)} | {description} |")
+    return rows
+
+
+def render_reference() -> str:
+    out = [
+        "# Task-language reference",
+        "",
+        "Generated from the registries by `python -m locoman.spec.reference`; do not edit by hand.",
+        "The guide is [task-language.md](task-language.md).",
+        "",
+        "## Stage types",
+        "",
+        "Every stage also has the FSM keys `base`, `description`, `action`, `done`, `next`, "
+        "`terminal`, `reward` and `midway_init` (see the guide).",
+        "",
+    ]
+    for name, model in stage_types.items():
+        out += [f"### `{name}`", "", (model.__doc__ or "").strip(), "",
+                f"Targets the action may move: {', '.join(f'`{t}`' for t in model.targets) or 'none'}.", ""]
+        out += _fields_table(model, skip=("type",)) + [""]
+    out += ["## Predicates", "",
+            "Scopes: `stage` (a stage's `done` and transitions), `task` (`success`, `failure`).", ""]
+    for name, predicate in predicates.items():
+        scopes = ", ".join(sorted(predicate.scopes))
+        shorthand = f" Shorthand: `{name}: <{predicate.shorthand}>`." if predicate.shorthand else ""
+        out += [f"### `{name}` ({scopes})", "", predicate.description + shorthand, ""]
+        if predicate.params.model_fields:
+            out += _fields_table(predicate.params) + [""]
+    out += ["## Reward terms", "", "Every term has `weight` (default 1.0).", ""]
+    for name, term in reward_terms.items():
+        out += [f"### `{name}` [{term.unit}]", "", term.description, ""]
+        extra = [n for n in term.params.model_fields if n not in RewardTerm.model_fields]
+        if extra:
+            out += _fields_table(term.params, skip=tuple(RewardTerm.model_fields)) + [""]
+    out += ["## Proprioceptive terms", "", "| term | size | unit | meaning |", "| --- | --- | --- | --- |"]
+    for name, term in proprio_terms.items():
+        out.append(f"| `{name}` | {term.size} | {term.unit} | {term.description} |")
+    out += ["", "## Scene props", ""]
+    for name, model in prop_types.items():
+        parts = f" Parts: {', '.join(f'`{p}`' for p in model.parts)}." if model.parts else ""
+        out += [f"### `{name}`", "", (model.__doc__ or "").strip() + parts, ""]
+        out += _fields_table(model, skip=("type",)) + [""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+if __name__ == "__main__":
+    print(render_reference(), end="")
