@@ -7,6 +7,7 @@ warnings, huge accelerations) is reported as a `fault` string, never raised.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -43,12 +44,14 @@ class RobotState:
     @property
     def tilt(self) -> float:
         """Angle between the trunk's z axis and the world's (rad)."""
-        return float(np.arccos(np.clip(self.trunk_rotation[2, 2], -1.0, 1.0)))
+        w, x, y, z = self.base_quat_wxyz
+        r22 = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2] of the unit quaternion
+        return math.acos(min(1.0, max(-1.0, r22)))
 
     @property
     def yaw(self) -> float:
-        R = self.trunk_rotation
-        return float(np.arctan2(R[1, 0], R[0, 0]))
+        w, x, y, z = self.base_quat_wxyz
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class Simulation:
@@ -67,9 +70,17 @@ class Simulation:
         self._push: tuple[float, float, np.ndarray] | None = None  # (t_start, t_end, force)
         self._sensor = {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SENSOR, i): (self.model.sensor_adr[i], self.model.sensor_dim[i])
                         for i in range(self.model.nsensor)}
-        self._sole_site = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, s.site)
-                           for side, s in (("left", self.description.sensors.get("left_foot_ft")),
-                                           ("right", self.description.sensors.get("right_foot_ft"))) if s}
+        # (side, sole site id, force sensor slice) for each foot with a force/torque sensor
+        self._feet = []
+        for side in ("left", "right"):
+            sensor = self.description.sensors.get(f"{side}_foot_ft")
+            if sensor is not None:
+                adr, dim = self._sensor[f"{side}_foot_ft_force"]
+                site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
+                self._feet.append((side, site, slice(adr, adr + dim)))
+        self._imu = {k: np.arange(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")}
+        self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                                      mujoco.mjtWarning.mjWARN_BADQVEL)]
 
     @property
     def timestep(self) -> float:
@@ -116,8 +127,7 @@ class Simulation:
                 t0, t1, f = self._push
                 self.data.xfrc_applied[self.trunk_id, :3] = f if t0 <= self.data.time < t1 else 0.0
             mujoco.mj_step(self.model, self.data)
-        warnings = [w for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-                                mujoco.mjtWarning.mjWARN_BADQVEL) if self.data.warning[w].number > 0]
+        warnings = [mujoco.mjtWarning(w) for w in self._bad if self.data.warning[w].number > 0]
         if warnings or not np.isfinite(self.data.qpos).all():
             self.fault = f"physics instability at t={self.data.time:.3f} s ({', '.join(w.name for w in warnings) or 'NaN'})"
         elif np.abs(self.data.qvel).max() > 100.0:
@@ -130,27 +140,20 @@ class Simulation:
 
     def state(self) -> RobotState:
         d, jm = self.data, self.jmap
-        com_vel = np.zeros(3)
-        # subtree linear momentum of the world body = total momentum (needs mj_subtreeVel)
-        mujoco.mj_subtreeVel(self.model, d)
-        com_vel = d.subtree_linvel[0].copy()
+        mujoco.mj_subtreeVel(self.model, d)  # subtree_linvel[0]: the CoM velocity of everything
         feet = {}
-        for side, site in self._sole_site.items():
-            name = getattr(self.description.sensors.get(f"{side}_foot_ft"), "site", None)
-            if name is None:
-                continue
-            # MuJoCo's force sensor gives the force from the parent (foot) on the sole plate, in the
-            # site frame; rotated to the world and negated it is the load the foot puts on the floor,
-            # i.e. the floor's reaction on the robot points along +z when standing.
-            R = d.site_xmat[site].reshape(3, 3)
-            feet[side] = -R @ self.sensor(f"{side}_foot_ft_force")
-        has_imu = "imu_quat" in self._sensor
+        for side, site, force in self._feet:
+            # MuJoCo's force sensor gives the force of the parent (foot) on the sole plate, in the
+            # site frame; rotated to the world and negated it is the load the sole carries, i.e.
+            # the floor's reaction on the robot, +z when standing.
+            feet[side] = -(d.site_xmat[site].reshape(3, 3) @ d.sensordata[force])
+        imu = self._imu
         return RobotState(
             time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
             base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),
-            q=d.qpos[jm.mj_qpos].copy(), qd=d.qvel[jm.mj_dof].copy(),
-            com=d.subtree_com[0].copy(), com_velocity=com_vel, foot_force=feet,
-            imu_quat_wxyz=self.sensor("imu_quat") if has_imu else None,
-            imu_gyro=self.sensor("imu_gyro") if has_imu else None,
-            imu_acc=self.sensor("imu_acc") if has_imu else None,
+            q=d.qpos[jm.mj_qpos], qd=d.qvel[jm.mj_dof],  # fancy indexing copies
+            com=d.subtree_com[0].copy(), com_velocity=d.subtree_linvel[0].copy(), foot_force=feet,
+            imu_quat_wxyz=d.sensordata[imu["imu_quat"]] if imu else None,
+            imu_gyro=d.sensordata[imu["imu_gyro"]] if imu else None,
+            imu_acc=d.sensordata[imu["imu_acc"]] if imu else None,
         )

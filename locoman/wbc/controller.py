@@ -260,8 +260,8 @@ class WholeBodyController:
     def walk(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, steps: int = 4) -> float:
         """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the walk's duration (s)."""
         self._require_ready()
-        # the plan starts from the model's current CoM, which tracks the reference
-        self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time)
+        self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time,
+                              com_start=self.com_reference())
         return self._walk.duration
 
     @property
@@ -271,11 +271,13 @@ class WholeBodyController:
     def busy(self) -> bool:
         """True while any target is still moving or a walk is under way."""
         t = self.time
-        moving = [not self._com_traj.done(t), not self._trunk_traj.done(t), self._walk is not None]
-        moving += [not h["traj"].done(t) for h in self._hands.values()]
-        moving += [f["traj"] is not None and not f["traj"].done(t) for f in self._feet.values()]
-        moving.append(self._posture_traj is not None and not self._posture_traj.done(t))
-        return any(moving)
+        if self._walk is not None or not self._com_traj.done(t) or not self._trunk_traj.done(t):
+            return True
+        if self._posture_traj is not None and not self._posture_traj.done(t):
+            return True
+        if any(not h["traj"].done(t) for h in self._hands.values()):
+            return True
+        return any(f["traj"] is not None and not f["traj"].done(t) for f in self._feet.values())
 
     # ------------------------------------------------------------------ control
     def _fail(self, reason: str) -> TickResult:
@@ -301,7 +303,7 @@ class WholeBodyController:
         t = self.time
         com_ref, com_vel_ref = self._com_traj.sample(t)
         if self._walk is not None:
-            w = self._walk.sample(t)
+            w = self._walk.sample(t, contacts=self.solver_kind == "dynamics")
             com_ref, com_vel_ref, dcm_ref = w.com, w.com_velocity, w.dcm
             self._feet["left"]["task"].T_world_frame = w.T_left
             self._feet["right"]["task"].T_world_frame = w.T_right

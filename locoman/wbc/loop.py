@@ -13,7 +13,7 @@ class LoopResult:
     sim_time_s: float
     wall_time_s: float
     ticks: int
-    solve_time_s: list[float] = field(default_factory=list)
+    solve_time_s: list[float] = field(default_factory=list, repr=False)
 
 
 class ControlLoop:

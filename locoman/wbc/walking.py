@@ -73,8 +73,9 @@ class WalkPlan:
     """A planned walk, sampled by time since its start."""
 
     def __init__(self, robot: placo.HumanoidRobot, params: WalkParameters, foot_size: tuple[float, float],
-                 dx: float, dy: float, dtheta: float, steps: int, t_start: float):
-        com = robot.com_world()
+                 dx: float, dy: float, dtheta: float, steps: int, t_start: float, com_start=None):
+        # start from the CoM reference, not the model's CoM (which carries the stabiliser's offset)
+        com = np.array(robot.com_world() if com_start is None else com_start, float)
         self.omega = float(np.sqrt(GRAVITY / com[2]))
         self.params = params.to_placo(foot_size[0], foot_size[1], float(com[2]))
         planner = placo.FootstepsPlannerRepetitive(self.params)
@@ -93,21 +94,19 @@ class WalkPlan:
         self.duration = float(self.trajectory.t_end)
         self.footsteps = len(supports)
 
-    def sample(self, t: float) -> WalkSample:
+    def sample(self, t: float, *, contacts: bool = False) -> WalkSample:
+        """References at time t; `contacts` also asks which feet are in support (costs two calls)."""
         tr = self.trajectory
         tau = min(max(t - self.t_start, 0.0), self.duration)
-        both = tr.support_is_both(tau)
-        side = None if both else tr.support_side(tau)
-        return WalkSample(
-            com=np.array(tr.get_p_world_CoM(tau)),
-            com_velocity=np.array(tr.get_v_world_CoM(tau)) if tau < self.duration else np.zeros(3),
-            dcm=np.array(tr.get_p_world_DCM(tau, self.omega)),
-            T_left=np.array(tr.get_T_world_left(tau)),
-            T_right=np.array(tr.get_T_world_right(tau)),
-            R_trunk=np.array(tr.get_R_world_trunk(tau)),
-            left_in_contact=both or side == placo.HumanoidRobot_Side.left,
-            right_in_contact=both or side == placo.HumanoidRobot_Side.right,
-        )
+        com = tr.get_p_world_CoM(tau)
+        com_velocity = tr.get_v_world_CoM(tau) if tau < self.duration else np.zeros(3)
+        left = right = True
+        if contacts and not tr.support_is_both(tau):
+            left = tr.support_side(tau) == placo.HumanoidRobot_Side.left
+            right = not left
+        return WalkSample(com=com, com_velocity=com_velocity, dcm=com + com_velocity / self.omega,
+                          T_left=tr.get_T_world_left(tau), T_right=tr.get_T_world_right(tau),
+                          R_trunk=tr.get_R_world_trunk(tau), left_in_contact=left, right_in_contact=right)
 
     def done(self, t: float) -> bool:
         return t - self.t_start >= self.duration
@@ -134,10 +133,14 @@ class DcmStabiliser:
     def correction(self, com_ref, dcm_ref, com_meas, com_vel_meas, omega: float, dt: float) -> np.ndarray:
         if self._integral is None:
             self.reset()
-        dcm_meas = np.asarray(com_meas[:2]) + np.asarray(com_vel_meas[:2]) / omega
-        self._integral += dt * ((np.asarray(com_ref[:2]) - np.asarray(com_meas[:2])) - self.leak * self._integral)
-        offset = -self.k_dcm * (dcm_meas - np.asarray(dcm_ref[:2])) + self.k_integral * self._integral
-        norm = np.linalg.norm(offset)
+        # plain floats: this runs every tick and numpy's per-call overhead dominates 2-vectors
+        i = self._integral
+        ex, ey = com_ref[0] - com_meas[0], com_ref[1] - com_meas[1]
+        i[0] += dt * (ex - self.leak * i[0])
+        i[1] += dt * (ey - self.leak * i[1])
+        ox = -self.k_dcm * (com_meas[0] + com_vel_meas[0] / omega - dcm_ref[0]) + self.k_integral * i[0]
+        oy = -self.k_dcm * (com_meas[1] + com_vel_meas[1] / omega - dcm_ref[1]) + self.k_integral * i[1]
+        norm = (ox * ox + oy * oy) ** 0.5
         if norm > self.max_offset:
-            offset *= self.max_offset / norm
-        return np.array([offset[0], offset[1], 0.0])
+            ox, oy = ox * self.max_offset / norm, oy * self.max_offset / norm
+        return np.array([ox, oy, 0.0])

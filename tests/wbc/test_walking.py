@@ -5,17 +5,54 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from locoman.robot.models import mujoco_frame_pose
+
+
+class StanceWatch:
+    """Records how far each loaded sole slides and how deep it sinks during its stance."""
+
+    def __init__(self):
+        self.anchor = {"left": None, "right": None}
+        self.slip, self.sink = 0.0, 0.0
+
+    def __call__(self, loop):
+        state = loop.sim.state()
+        for side in ("left", "right"):
+            p = mujoco_frame_pose(loop.sim.model, loop.sim.data, f"{side}_foot")[:3, 3]
+            if state.foot_force[side][2] > 200.0:  # N: this foot carries weight
+                if self.anchor[side] is None:
+                    self.anchor[side] = p.copy()
+                self.slip = max(self.slip, float(np.linalg.norm(p[:2] - self.anchor[side][:2])))
+                self.sink = max(self.sink, float(-p[2]))
+            else:
+                self.anchor[side] = None
+
 
 @pytest.mark.slow
-def test_walks_at_least_2_m_forward(loop):
+def test_walks_at_least_2_m_forward_without_sliding_feet(loop):
     start = loop.sim.state()
     loop.controller.walk(dx=0.2, steps=12)
-    result = loop.run(0.5, until_idle=True)
+    watch = StanceWatch()
+    result = loop.run(0.5, until_idle=True, on_tick=watch)
     end = loop.sim.state()
     assert result.ok, result.reason
     assert end.base_position[0] - start.base_position[0] >= 2.0
     assert abs(end.base_position[1] - start.base_position[1]) < 0.15
     assert end.tilt < 0.05 and end.base_position[2] > 0.75
+    assert watch.slip < 0.01  # m, a loaded sole stays put
+    assert watch.sink < 0.005  # m, MuJoCo's soft contact penetration
+
+
+@pytest.mark.slow
+def test_walk_then_turn_in_sequence(loop):
+    """Two walk stages back to back: the second plans from the first one's end."""
+    loop.controller.walk(dx=0.2, steps=4)
+    assert loop.run(0.3, until_idle=True).ok
+    mid = loop.sim.state()
+    loop.controller.walk(dtheta=0.3, steps=6)
+    result = loop.run(0.3, until_idle=True)
+    assert result.ok, result.reason
+    assert np.degrees((loop.sim.state().yaw - mid.yaw) % (2 * np.pi)) > 60.0
 
 
 @pytest.mark.slow
@@ -25,15 +62,13 @@ def test_turns_in_place_at_least_90_degrees(loop):
     result = loop.run(0.5, until_idle=True)
     end = loop.sim.state()
     assert result.ok, result.reason
-    assert np.degrees(end.yaw - start.yaw) >= 90.0
+    assert np.degrees((end.yaw - start.yaw) % (2 * np.pi)) >= 90.0
     assert np.linalg.norm(end.base_position[:2] - start.base_position[:2]) < 0.15
     assert end.tilt < 0.05
 
 
 def test_feet_do_not_slide_while_standing_in_double_support(loop):
     sim = loop.sim
-    from locoman.robot.models import mujoco_frame_pose
-
     before = mujoco_frame_pose(sim.model, sim.data, "left_foot")[:3, 3].copy()
     loop.controller.shift_com([0.0, 0.05, 0.0], duration=1.0)
     loop.run(1.5)

@@ -1,0 +1,103 @@
+"""Control-loop timings on this machine (one core): raw mj_step, WBC solve (both solvers), a full
+control tick, and the real-time factor of walking.
+
+    python benchmarks/control_loop.py [--walk-steps 12]
+
+Prints medians (and p99 where it matters). Physics 1 kHz, control 250 Hz (4 physics steps a tick).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import mujoco
+import numpy as np
+
+from locoman.sim.simulation import Simulation
+from locoman.wbc.controller import WholeBodyController
+from locoman.wbc.loop import ControlLoop
+
+
+def _us(xs) -> str:
+    xs = np.asarray(xs) * 1e6
+    return f"median {np.median(xs):7.1f} µs   p99 {np.percentile(xs, 99):7.1f} µs"
+
+
+def raw_mj_step(n: int = 4000) -> list[float]:
+    """mj_step of the standing robot with constant servo targets (no controller)."""
+    sim = Simulation()
+    sim.reset()
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        mujoco.mj_step(sim.model, sim.data)
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def standing_with_reach(solver: str, seconds: float = 3.0) -> ControlLoop:
+    sim = Simulation()
+    wbc = WholeBodyController(solver=solver)
+    wbc.reset(sim.reset())
+    loop = ControlLoop(sim, wbc)
+    wbc.shift_com([0.0, 0.03, 0.0], 1.0)
+    wbc.set_hand_target("right", [0.35, -0.25, 1.0], 1.5, orientation=False)
+    loop.result = loop.run(seconds)
+    return loop
+
+
+def walk(solver: str, steps: int) -> dict:
+    """Walk `steps` steps of 0.2 m; times each part of every control tick."""
+    sim = Simulation()
+    wbc = WholeBodyController(solver=solver)
+    wbc.reset(sim.reset())
+    substeps = round(wbc.dt / sim.timestep)
+    wbc.walk(dx=0.2, steps=steps)
+    plan_ms = wbc._walk.plan_time_s * 1e3
+    ticks, physics, solves = [], [], []
+    start_sim, start = sim.time, time.perf_counter()
+    while wbc.busy():
+        t0 = time.perf_counter()
+        result = wbc.tick(sim.state())
+        if not result.ok:
+            print("  walk failed:", result.reason)
+            break
+        sim.set_command(result.q, result.qd)
+        t1 = time.perf_counter()
+        sim.step(substeps)
+        t2 = time.perf_counter()
+        ticks.append(t2 - t0)
+        physics.append(t2 - t1)
+        solves.append(result.solve_time_s)
+    rtf = (sim.time - start_sim) / (time.perf_counter() - start)
+    return {"rtf": rtf, "walked": float(sim.state().base_position[0]), "ticks": ticks, "physics": physics,
+            "solves": solves, "plan_ms": plan_ms, "substeps": substeps}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--walk-steps", type=int, default=12)
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    print("raw mj_step (standing, 1 ms):           ", _us(raw_mj_step()))
+    for solver in ("kinematics", "dynamics"):
+        r = standing_with_reach(solver).result
+        print(f"WBC solve, {solver:10s} (stand + reach):", _us(r.solve_time_s), f"  ok={r.ok}")
+    for solver in ("kinematics", "dynamics"):
+        w = walk(solver, args.walk_steps)
+        ticks, physics, solves = (np.asarray(w[k]) for k in ("ticks", "physics", "solves"))
+        overhead = ticks - physics - solves
+        print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor {w['rtf']:.1f}x,"
+              f" plan {w['plan_ms']:.1f} ms (once, at the stage start)")
+        print(f"  full control tick ({w['substeps']} mj_step + solve + rest):", _us(ticks))
+        print("  mj_step while walking (per step):       ", _us(physics / w["substeps"]))
+        print("  WBC solve while walking:                 ", _us(solves))
+        print(f"  framework overhead (tick - physics - solve): {np.median(overhead) * 1e6:.1f} µs"
+              f" = {100 * np.median(overhead) / np.median(physics + solves):.0f} % of physics + solve")
+
+
+if __name__ == "__main__":
+    main()
