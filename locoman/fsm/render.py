@@ -235,6 +235,9 @@ class NodeLayout:
 class EdgeLabel:
     box: Box
     lines: list[TextLine]
+    #: Whether a white patch behind the text hides lines (not for flow labels: their arrow runs
+    #: between the lines above and below it).
+    background: bool = True
 
 
 @dataclass
@@ -478,7 +481,8 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
                     verticals.append(a)
                 if route.gutter and route.entry_channel < route.exit_channel:
                     verticals.append(b)
-                route.label_x = _label_centre(lo, hi, a, width, verticals)
+                route.label_x = _label_centre(lo, hi, a, width, verticals,
+                                              (MARGIN, grid_right + right_gutter))
                 lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
             # Below every overlapping segment stacked before it, so the stacking order holds.
             lo, hi = lo - 5, hi + 5
@@ -559,6 +563,7 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
                                     LABEL_SIZE, fill=EDGE_STYLE[kind][0])
                            for k, line in enumerate(lines[above:])]
                 label = _label_box(texts_)
+                label.background = False
         else:
             exit_y = src.bottom if route.exit_side == "bottom" else src.y
             y1 = track_y(route.exit_channel, route.tracks[route.exit_channel])
@@ -632,23 +637,29 @@ def _free_track(taken: list[list[tuple[float, float]]], span: tuple[float, float
     return len(taken) - 1
 
 
-def _label_centre(lo: float, hi: float, near: float, width: float, verticals: list[float]) -> float:
-    """Where on the segment lo..hi to centre a label: in a stretch free of the vertical lines
-    that cross this channel, as near to `near` (the end the edge comes from) as fits."""
-    cuts = sorted({x for x in verticals if lo - width < x < hi + width} | {lo, hi})
+def _label_centre(lo: float, hi: float, near: float, width: float, verticals: list[float],
+                  bounds: tuple[float, float]) -> float:
+    """Where to centre a label on the segment lo..hi: clear of the vertical lines that cross its
+    band, next to `near` (the end the edge comes from) or, on a short segment, over its middle;
+    at worst beside an end of the segment, within `bounds` (the picture)."""
     half = width / 2 + 4
-    best, best_score = (lo + hi) / 2, -math.inf
-    for a, b in zip(cuts, cuts[1:]):
-        if b - a >= 2 * half:
-            centre = min(max(near, a + half), b - half)
-            score = 1e6 - abs(centre - near)
-        else:
-            centre = (a + b) / 2
-            score = b - a
-        centre = min(max(centre, lo - half), hi + half)  # at worst beside an end of the line
-        if score > best_score:
-            best, best_score = centre, score
-    return best
+    ideal = (lo + hi) / 2 if hi - lo < 2 * half else min(max(near, lo + half), hi - half)
+    allowed_lo, allowed_hi = max(lo - half, bounds[0] + half), min(hi + half, bounds[1] - half)
+    free: list[tuple[float, float]] = []
+    start = allowed_lo
+    for b0, b1 in sorted((x - half, x + half) for x in verticals):
+        if b1 <= start:
+            continue
+        if b0 >= allowed_hi:
+            break
+        if b0 > start:
+            free.append((start, b0))
+        start = max(start, b1)
+    if start <= allowed_hi:
+        free.append((start, allowed_hi))
+    if not free:
+        return min(max(ideal, allowed_lo), allowed_hi)
+    return min((min(max(ideal, a), b) for a, b in free), key=lambda c: abs(c - ideal))
 
 
 def _label_box(lines: list[TextLine]) -> EdgeLabel:

@@ -8,6 +8,7 @@ import itertools
 import re
 import shutil
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -193,6 +194,18 @@ def test_layout_has_no_overlaps(graph):
         assert 0 < box.x and box.right < layout.width and 0 < box.y and box.bottom < layout.height
 
 
+def test_no_line_runs_through_a_label(graph):
+    layout = compute_layout(graph)
+    for edge in layout.edges:
+        if edge.label is None:
+            continue
+        for other in layout.edges:
+            if other is edge and not edge.label.background:
+                continue  # a flow label's own arrow runs between its lines
+            for a, b in other.segments():
+                assert not edge.label.box.crossed_by(a, b), (edge.transition, other.transition)
+
+
 def test_edges_go_around_boxes_not_through_them(graph):
     layout = compute_layout(graph)
     for edge in layout.edges:
@@ -249,6 +262,20 @@ def test_text_fits_its_box(graph):
         for line in node.lines:
             assert text_width(line.text, line.size, bold=line.bold) <= node.box.w - 2 * NODE_PAD_X + 0.5
             assert node.box.y < line.y < node.box.bottom
+
+
+def test_columns_can_be_chosen():
+    layout = compute_layout(long_chain(30), columns=3)
+    assert layout.columns == 3
+    assert max(node.row for node in layout.nodes.values()) == 9
+    assert compute_layout(linear3(), columns=10).columns == 3
+
+
+def test_diagram_modules_import_nothing_heavy():
+    code = ("import sys, locoman.fsm.render; "
+            "print(sorted(m for m in ('torch', 'mujoco', 'placo') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.stdout.strip() == "[]", result.stderr
 
 
 def test_flow_edges_are_short_straight_arrows():
