@@ -439,15 +439,22 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
 
     # A port at the bottom of one box and a port at the top of the box below must not share an
     # x, or their two edges would read as one line: move the lower one half a port spacing.
-    for route in routes:
-        t = graph.transitions[route.index]
-        row, col = row_of[t.target], col_of[t.target]
-        exits_above = [r.exit_x for r in routes if r is not route and r.exit_side == "bottom"
-                       and row_of[graph.transitions[r.index].source] == row - 1
-                       and col_of[graph.transitions[r.index].source] == col]
-        if any(abs(x - route.entry_x) < 8 for x in exits_above):
-            spacing = node_w / (len(attachments[(t.target, "top")]) + 1)
-            route.entry_x += spacing / 2
+    def port_x(route: _Route, end: str) -> float:
+        return route.exit_x if end == "out" else route.entry_x
+
+    by_place = {(row_of[s.name], col_of[s.name]): s.name for s in stages}
+    for (name, side), items in attachments.items():
+        above = by_place.get((row_of[name] - 1, col_of[name]))
+        if side != "top" or above is None:
+            continue
+        taken_x = [port_x(route, end) for _key, route, end in attachments.get((above, "bottom"), [])]
+        spacing = node_w / (len(items) + 1)
+        for _key, route, end in items:
+            if any(abs(x - port_x(route, end)) < 8 for x in taken_x):
+                if end == "out":
+                    route.exit_x += spacing / 2
+                else:
+                    route.entry_x += spacing / 2
 
     # Channel segments, label placement and tracks.
     label_lines: dict[int, list[str]] = {}

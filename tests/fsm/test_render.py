@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from locoman.paths import PROJECT_ROOT
 from locoman.fsm.render import (
     NODE_PAD_X,
     SUPPORTED_FORMATS,
@@ -366,6 +367,10 @@ def _mermaid_decode(text: str) -> str:
 
 
 def test_mermaid_structure(graph):
+    _check_mermaid(graph)
+
+
+def _check_mermaid(graph):
     text = render(graph, "mmd")
     lines = [line.strip() for line in text.splitlines() if line.strip() and not line.strip().startswith("%%")]
     assert lines[0] == "stateDiagram-v2"
@@ -403,6 +408,10 @@ def _dot_strings(text: str) -> list[str]:
 
 
 def test_dot_structure(graph):
+    _check_dot(graph)
+
+
+def _check_dot(graph):
     text = render(graph, "dot")
     body = "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("//"))
     assert body.lstrip().startswith("digraph ")
@@ -429,3 +438,27 @@ def test_dot_parses_with_graphviz(graph):
                             capture_output=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert "Warning" not in result.stderr and "Error" not in result.stderr
+
+
+# ---- the shipped tasks ---------------------------------------------------------------------
+
+SHIPPED = sorted((PROJECT_ROOT / "tasks").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_tasks_draw_cleanly(path):
+    from locoman.spec.check import check_file
+
+    result = check_file(path, robot_check=False)
+    assert result.ok, [str(p) for p in result.problems]
+    graph = result.spec.stage_graph()
+    groups = _stage_groups(ET.fromstring(render(graph, "svg")))
+    assert list(groups) == graph.names
+    layout = compute_layout(graph)
+    for a, b in itertools.combinations([n.box for n in layout.nodes.values()], 2):
+        assert not a.overlaps(b, gap=20)
+    for edge in layout.edges:
+        for a, b in edge.segments():
+            assert not any(node.box.crossed_by(a, b) for node in layout.nodes.values())
+    _check_mermaid(graph)
+    _check_dot(graph)
