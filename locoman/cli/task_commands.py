@@ -41,13 +41,17 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
             if result.ok:
                 s = result.summary()
                 midway = len(s["midway_init_stages"])
-                click.echo(f"{result.file}: ok: task {s['task']!r}, {s['stages']} stages, "
-                           f"{s['transitions']} transitions, action size {s['action_size']}, "
-                           f"proprio {s['proprio_size']}, {midway} mid-way init stages")
+                click.echo(f"{result.file}: ok: task {s['task']!r}, {_count(s['stages'], 'stage')}, "
+                           f"{_count(s['transitions'], 'transition')}, action size {s['action_size']}, "
+                           f"proprio {s['proprio_size']}, {_count(midway, 'mid-way init stage')}")
             else:
                 errors = sum(p.severity == "error" for p in result.problems)
                 click.echo(f"{result.file}: invalid: {errors} error{'s' if errors != 1 else ''}")
     sys.exit(0 if all(r.ok for r in results) else 1)
+
+
+def _count(number: int, noun: str) -> str:
+    return f"{number} {noun}{'' if number == 1 else 's'}"
 
 
 @click.command()

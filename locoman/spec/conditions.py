@@ -22,6 +22,7 @@ from locoman.spec.base import (
     Real,
     SpecModel,
     StageRef,
+    Vec3,
 )
 from locoman.spec.registry import Registry, cached_on_registries
 
@@ -175,6 +176,32 @@ class Past(SpecModel):
 
     prop: PropRef
     min_distance: Real = Field(0.3, description="m, along the prop's outward normal")
+
+
+@register_predicate("moved", scopes=("stage", "task"))
+class Moved(SpecModel):
+    """The trunk has moved along an axis of the episode's start frame by at least `min` (m)."""
+
+    axis: Literal["x", "y"] = "x"
+    min: Optional[Real] = Field(None, description="m")
+    max: Optional[Real] = Field(None, description="m")
+
+
+@register_predicate("turned", scopes=("stage", "task"))
+class Turned(SpecModel):
+    """The trunk's yaw has changed since the episode start by at least `min_deg` (signed: left +)."""
+
+    min_deg: Optional[Real] = None
+    max_deg: Optional[Real] = None
+
+
+@register_predicate("effector_at", scopes=("stage", "task"))
+class EffectorAt(SpecModel):
+    """A robot frame is within `tolerance` of a position in the episode's start frame."""
+
+    effector: FrameRef
+    position: Vec3 = Field(description="m, in the episode's start frame (robot frame at t = 0)")
+    tolerance: PositiveReal = Field(0.02, description="m")
 
 
 # --- the condition model, built from the registry ---------------------------------------------

@@ -13,6 +13,7 @@ from pydantic import Field, create_model, field_validator, model_validator
 
 from locoman.fsm.graph import StageGraph, StageNode, Transition as GraphEdge
 from locoman.spec.base import (
+    FrameRef,
     Identifier,
     JointAngles,
     PositiveReal,
@@ -20,6 +21,7 @@ from locoman.spec.base import (
     SpecModel,
     StageRef,
     Vec2,
+    Vec3,
 )
 from locoman.spec.conditions import condition_model, describe
 from locoman.spec.observation import Observation
@@ -88,6 +90,15 @@ class Distribution(SpecModel):
         return self.uniform if self.uniform is not None else self.offset  # type: ignore[return-value]
 
 
+class Disturbance(SpecModel):
+    """An external push applied to a robot frame during the episode (a lateral shove, say)."""
+
+    at: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(description="s after the episode starts")
+    frame: FrameRef = "trunk"
+    force: Vec3 = Field(description="N, world frame")
+    duration: PositiveReal = Field(0.1, description="s")
+
+
 class Episode(SpecModel):
     max_time: PositiveReal = Field(120.0, description="simulated seconds before truncation")
     max_stages: Annotated[int, Field(ge=1)] = Field(200, description="stage steps before truncation")
@@ -153,6 +164,7 @@ def task_model() -> type[SpecModel]:
         "success": (Condition, Field(description="the task is done well (checked when the FSM ends)")),
         "failure": (Condition, Field({"fallen": {}}, validate_default=True,
                     description="the episode ends in failure as soon as this holds")),
+        "disturbances": (list[Disturbance], Field(default_factory=list, description="external pushes")),
         "episode": (Episode, Episode()),
         "training": (TrainingSpec, Field(default_factory=TrainingSpec)),
     }

@@ -131,6 +131,13 @@ class NetworkSpec(BaseModel):
     )
     pool: int = Field(2, ge=1, le=16, description="Fig. 4: max-pool size after the convolution.")
     latent: int = Field(64, ge=1, le=4096, description="Fig. 4: units of the depth latent vector.")
+    layer_norm: bool = Field(
+        True,
+        description=(
+            "First MLP layer as Linear-LayerNorm-tanh (Acme's LayerNormMLP); it keeps the depth latent, proprioception, "
+            "one-hot and action inputs on one scale. The policy's last layer always starts near zero (DDPG init)."
+        ),
+    )
 
     @model_validator(mode="after")
     def _positive_layers(self) -> NetworkSpec:

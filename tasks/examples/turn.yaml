@@ -1,0 +1,18 @@
+# Turn in place by at least 90 degrees.
+task: turn
+robot: {name: bhr10}
+stages:
+  turn:
+    type: walk
+    dtheta_deg: 100.0
+    max_step_turn_deg: 20.0
+    done: {any: [{converged: 0.05}, {timeout: 20.0}]}
+    next: settle
+  settle:
+    type: posture
+    duration: 0.5
+    done: {timeout: 1.0}
+    terminal: true
+success:
+  all: [{turned: {min_deg: 90.0}}, {moved: {axis: x, min: -0.15, max: 0.15}}, {not: fallen}]
+failure: fallen
