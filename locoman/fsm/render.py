@@ -299,244 +299,253 @@ def _default_columns(count: int) -> int:
 
 def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
     """Place every stage box and route every transition (see the module docstring)."""
-    stages = graph.stages
-    count = len(stages)
-    ncols = max(1, min(columns or _default_columns(count), max(count, 1)))
-    order = {stage.name: i for i, stage in enumerate(stages)}
-    row_of = {name: i // ncols for name, i in order.items()}
-    col_of = {name: i % ncols for name, i in order.items()}
-    nrows = max(1, math.ceil(count / ncols))
-    distance = graph.distance_to_goal()
+    grid = _Grid.of(graph, columns)
+    grid.size_boxes()
+    grid.plan_routes()
+    grid.choose_gutters()
+    grid.place_ports()
+    grid.stack_channels()
+    grid.place_rows()
+    return grid.layout()
 
-    # Which edges are flow (the first transition from each stage to the next one in the file).
-    kinds: list[str] = []
-    flow_taken: set[str] = set()
-    for t in graph.transitions:
-        i, j = order.get(t.source), order.get(t.target)
-        if i is None or j is None:
-            raise ValueError(f"transition {t.source!r} -> {t.target!r} names an unknown stage")
-        if j == i + 1 and t.source not in flow_taken:
-            flow_taken.add(t.source)
-            kinds.append("flow")
-        else:
-            kinds.append("back" if j <= i else "branch")
 
-    # Node size: one width for all, wide enough for the longest line (within limits).
-    inner_max = NODE_MAX_WIDTH - 2 * NODE_PAD_X
-    natural = [NODE_MIN_WIDTH - 2 * NODE_PAD_X]
-    for stage in stages:
-        natural.append(text_width(stage.name, NAME_SIZE, bold=True))
-        natural.append(text_width(stage_detail(stage), DETAIL_SIZE))
-    inner = min(inner_max, max(natural))
-    node_w = inner + 2 * NODE_PAD_X
-    texts: dict[str, tuple[list[str], list[str]]] = {
-        s.name: (wrap_text(s.name, inner, NAME_SIZE, bold=True),
-                 wrap_text(stage_detail(s), inner, DETAIL_SIZE))
-        for s in stages
-    }
+@dataclass
+class _Grid:
+    """A layout in the making; its methods run in the order `compute_layout` calls them."""
 
-    def node_height(name: str) -> float:
-        names, details = texts[name]
-        return 2 * NODE_PAD_Y + len(names) * (NAME_SIZE + 3) + len(details) * (DETAIL_SIZE + 3) + 2
+    graph: StageGraph
+    ncols: int
+    nrows: int
+    row_of: dict[str, int]
+    col_of: dict[str, int]
+    #: Per transition: "flow" (the first one to the next stage in the file), "branch", "back".
+    kinds: list[str]
+    start_on_left: bool  # the initial stage is first in its row: its start dot sits left of it
+    node_w: float = 0.0
+    gap: float = 0.0  # between two boxes of a row
+    texts: dict[str, tuple[list[str], list[str]]] = field(default_factory=dict)
+    row_height: list[float] = field(default_factory=list)
+    routes: list[_Route] = field(default_factory=list)
+    gutter_width: dict[str, float] = field(default_factory=dict)
+    ports: dict[tuple[str, str], list[tuple[float, _Route, str]]] = field(default_factory=dict)
+    label_lines: dict[int, list[str]] = field(default_factory=dict)
+    channel_tracks: dict[int, list[float]] = field(default_factory=dict)  # heights of its tracks
+    channel_top: list[float] = field(default_factory=list)
+    row_top: list[float] = field(default_factory=list)
+    bottom: float = 0.0
 
-    row_height = [0.0] * nrows
-    for stage in stages:
-        r = row_of[stage.name]
-        row_height[r] = max(row_height[r], node_height(stage.name), 46.0)
-
-    # Flow labels sit in the gap between two boxes of a row: the gap fits the widest (wrapped).
-    flow_labels = [t.condition for t, k in zip(graph.transitions, kinds)
-                   if k == "flow" and t.condition and col_of[t.source] != ncols - 1]
-    gap = 44.0
-    if flow_labels:
-        gap = min(130.0, max(gap, max(text_width(c, LABEL_SIZE) for c in flow_labels) + 16))
-
-    # Plan the non-flow routes: channel k runs above row k (channel nrows below the last row).
-    routes: list[_Route] = []
-    for index, (t, kind) in enumerate(zip(graph.transitions, kinds)):
-        ra, rb = row_of[t.source], row_of[t.target]
-        wrap = kind == "flow" and rb == ra + 1
-        if kind == "flow" and not wrap:
-            continue
-        if rb > ra:
-            route = _Route(index, "bottom", ra + 1, rb)
-        else:
-            route = _Route(index, "top", ra, rb)
-        routes.append(route)
-
-    start_on_left = bool(graph.initial in order and col_of[graph.initial] == 0)
-
-    # Gutters: pick the side with the shorter run; tracks by channel-index intervals.
-    for route in routes:
-        if route.exit_channel == route.entry_channel:
-            continue
-        t = graph.transitions[route.index]
-        ca, cb = col_of[t.source], col_of[t.target]
-        left_cost = ca + cb + 0.5
-        right_cost = 2 * (ncols - 1) - ca - cb
-        start_row = row_of[graph.initial] if start_on_left else -1
-        if min(route.exit_channel, route.entry_channel) <= start_row < max(route.exit_channel,
-                                                                           route.entry_channel):
-            left_cost = math.inf  # keep the initial stage's entry arrow clear
-        route.gutter = "left" if left_cost < right_cost else "right"
-    gutter_tracks = {"left": 0, "right": 0}
-    for side in ("left", "right"):
-        side_routes = sorted((r for r in routes if r.gutter == side),
-                             key=lambda r: abs(r.exit_channel - r.entry_channel))
-        taken: list[list[tuple[int, int]]] = []
-        for route in side_routes:
-            span = (min(route.exit_channel, route.entry_channel),
-                    max(route.exit_channel, route.entry_channel))
-            route.gutter_track = _free_track(taken, span)
-        gutter_tracks[side] = len(taken)
-
-    # x positions.
-    left_gutter = 10.0 + gutter_tracks["left"] * TRACK_STEP if gutter_tracks["left"] else 0.0
-    right_gutter = 10.0 + gutter_tracks["right"] * TRACK_STEP if gutter_tracks["right"] else 0.0
-    grid_x = MARGIN + (START_ZONE if start_on_left else 0.0) + left_gutter
-    grid_w = ncols * node_w + (ncols - 1) * gap
-    grid_right = grid_x + grid_w
-
-    def col_x(col: int) -> float:
-        return grid_x + col * (node_w + gap)
-
-    def gutter_x(route: _Route) -> float:
-        if route.gutter == "left":
-            return grid_x - 10.0 - route.gutter_track * TRACK_STEP
-        return grid_right + 10.0 + route.gutter_track * TRACK_STEP
-
-    # Ports: spread each box side's attachments, ordered by where the other end goes.
-    attachments: dict[tuple[str, str], list[tuple[float, _Route, str]]] = {}
-    for route in routes:
-        t = graph.transitions[route.index]
-        src_cx = col_x(col_of[t.source]) + node_w / 2
-        dst_cx = col_x(col_of[t.target]) + node_w / 2
-        if route.gutter:
-            # Nest the edges bound for one gutter so that they do not cross: the one on the outer
-            # gutter track takes the port nearest the gutter where the box's and the gutter's
-            # vertical lines leave the channel on opposite sides, the farthest one otherwise.
-            side = 1 if route.gutter == "right" else -1
-            down = route.entry_channel > route.exit_channel
-            exit_same = (route.exit_side == "top") == down
-            entry_same = not down
-            out_key = side * (1e6 + (-1 if exit_same else 1) * route.gutter_track)
-            in_key = side * (1e6 + (-1 if entry_same else 1) * route.gutter_track)
-        else:
-            out_key, in_key = dst_cx, src_cx
-            if t.source == t.target:
-                out_key, in_key = src_cx + 1, src_cx - 1
-        attachments.setdefault((t.source, route.exit_side), []).append((out_key, route, "out"))
-        attachments.setdefault((t.target, "top"), []).append((in_key, route, "in"))
-    for (name, _side), items in attachments.items():
-        items.sort(key=lambda item: (item[0], item[2] == "in"))
-        x0 = col_x(col_of[name])
-        for k, (_key, route, end) in enumerate(items):
-            x = x0 + node_w * (k + 1) / (len(items) + 1)
-            if end == "out":
-                route.exit_x = x
+    @classmethod
+    def of(cls, graph: StageGraph, columns: int | None) -> _Grid:
+        count = len(graph.stages)
+        ncols = max(1, min(columns or _default_columns(count), max(count, 1)))
+        order = {stage.name: i for i, stage in enumerate(graph.stages)}
+        kinds: list[str] = []
+        has_flow: set[str] = set()
+        for t in graph.transitions:
+            i, j = order.get(t.source), order.get(t.target)
+            if i is None or j is None:
+                raise ValueError(f"transition {t.source!r} -> {t.target!r} names an unknown stage")
+            if j == i + 1 and t.source not in has_flow:
+                has_flow.add(t.source)
+                kinds.append("flow")
             else:
-                route.entry_x = x
+                kinds.append("back" if j <= i else "branch")
+        col_of = {name: i % ncols for name, i in order.items()}
+        return cls(graph, ncols, max(1, math.ceil(count / ncols)),
+                   {name: i // ncols for name, i in order.items()}, col_of, kinds,
+                   start_on_left=col_of.get(graph.initial) == 0)
 
-    # A port at the bottom of one box and a port at the top of the box below must not share an
-    # x, or their two edges would read as one line: move the lower one half a port spacing.
-    def port_x(route: _Route, end: str) -> float:
-        return route.exit_x if end == "out" else route.entry_x
+    # ---- the phases
 
-    by_place = {(row_of[s.name], col_of[s.name]): s.name for s in stages}
-    for (name, side), items in attachments.items():
-        above = by_place.get((row_of[name] - 1, col_of[name]))
-        if side != "top" or above is None:
-            continue
-        taken_x = [port_x(route, end) for _key, route, end in attachments.get((above, "bottom"), [])]
-        spacing = node_w / (len(items) + 1)
-        for _key, route, end in items:
-            if any(abs(x - port_x(route, end)) < 8 for x in taken_x):
-                if end == "out":
-                    route.exit_x += spacing / 2
-                else:
-                    route.entry_x += spacing / 2
+    def size_boxes(self) -> None:
+        """One box width for all, wide enough for the longest line within limits; row heights
+        for the wrapped text; a gap between boxes that fits the widest flow label."""
+        stages = self.graph.stages
+        natural = [NODE_MIN_WIDTH - 2 * NODE_PAD_X]
+        for stage in stages:
+            natural.append(text_width(stage.name, NAME_SIZE, bold=True))
+            natural.append(text_width(stage_detail(stage), DETAIL_SIZE))
+        inner = min(NODE_MAX_WIDTH - 2 * NODE_PAD_X, max(natural))
+        self.node_w = inner + 2 * NODE_PAD_X
+        self.texts = {s.name: (wrap_text(s.name, inner, NAME_SIZE, bold=True),
+                               wrap_text(stage_detail(s), inner, DETAIL_SIZE)) for s in stages}
+        self.row_height = [46.0] * self.nrows
+        for name, (names, details) in self.texts.items():
+            height = (2 * NODE_PAD_Y + len(names) * (NAME_SIZE + 3)
+                      + len(details) * (DETAIL_SIZE + 3) + 2)
+            row = self.row_of[name]
+            self.row_height[row] = max(self.row_height[row], height)
+        flow_labels = [t.condition for t, kind in zip(self.graph.transitions, self.kinds)
+                       if kind == "flow" and t.condition and self.col_of[t.source] != self.ncols - 1]
+        widest = max((text_width(c, LABEL_SIZE) for c in flow_labels), default=0.0)
+        self.gap = min(130.0, max(44.0, widest + 16))
 
-    # Channel segments, label placement and tracks.
-    label_lines: dict[int, list[str]] = {}
-    for route in routes:
-        condition = graph.transitions[route.index].condition
-        if condition:
-            label_lines[route.index] = wrap_text(condition, LABEL_MAX_WIDTH, LABEL_SIZE)
-    segments: dict[int, list[tuple[_Route, float, float]]] = {}
-    for route in routes:
-        if route.gutter is None:
-            segments.setdefault(route.exit_channel, []).append((route, route.exit_x, route.entry_x))
-        else:
-            gx = gutter_x(route)
-            segments.setdefault(route.exit_channel, []).append((route, route.exit_x, gx))
-            segments.setdefault(route.entry_channel, []).append((route, gx, route.entry_x))
-    channel_tracks: dict[int, list[float]] = {}  # channel -> height of each track
-    for channel, items in segments.items():
-        heights: list[float] = []
-        placed: list[tuple[float, float, int]] = []
-        for route, a, b in _stack_order(items, channel):
-            lo, hi = min(a, b), max(a, b)
-            lines = label_lines.get(route.index)
-            labelled = bool(lines) and route.label_segment < 0
-            if labelled:
-                width = max(text_width(line, LABEL_SIZE) for line in lines) + 6
-                route.label_segment = channel
-                # The label sits above its line: its own line's ends only cut it where they
-                # come from above (an exit from the row above, a gutter going up).
-                verticals = [x for other, c, d in items if other is not route for x in (c, d)]
-                if route.exit_side == "bottom":
-                    verticals.append(a)
-                if route.gutter and route.entry_channel < route.exit_channel:
-                    verticals.append(b)
-                route.label_x = _label_centre(lo, hi, a, width, verticals,
-                                              (MARGIN, grid_right + right_gutter))
-                lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
-            # Below every overlapping segment stacked before it, so the stacking order holds.
-            lo, hi = lo - 5, hi + 5
-            track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)), default=-1)
-            placed.append((lo, hi, track))
-            route.tracks[channel] = track
-            while track >= len(heights):
-                heights.append(TRACK_STEP)
-            if labelled:
-                heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
-        channel_tracks[channel] = heights
+    def plan_routes(self) -> None:
+        """Every transition but a flow inside a row goes around: channel k runs above row k."""
+        for index, (t, kind) in enumerate(zip(self.graph.transitions, self.kinds)):
+            ra, rb = self.row_of[t.source], self.row_of[t.target]
+            if kind == "flow" and rb == ra:
+                continue
+            if rb > ra:
+                self.routes.append(_Route(index, "bottom", ra + 1, rb))
+            else:
+                self.routes.append(_Route(index, "top", ra, rb))
 
-    # y positions.
-    # An initial stage that is not first in its row gets its start dot just above its box,
-    # below the tracks of the channel there.
-    start_above = None if start_on_left or graph.initial not in order else row_of[graph.initial]
+    def choose_gutters(self) -> None:
+        """Edges that change channels run down a side of the grid: the nearer side, but never
+        across the initial stage's start arrow; on tracks by the channels they span."""
+        start_row = self.row_of[self.graph.initial] if self.start_on_left else -1
+        for route in self.routes:
+            if route.exit_channel == route.entry_channel:
+                continue
+            t = self.transition(route)
+            ca, cb = self.col_of[t.source], self.col_of[t.target]
+            left_cost, right_cost = ca + cb + 0.5, 2 * (self.ncols - 1) - ca - cb
+            lo, hi = sorted((route.exit_channel, route.entry_channel))
+            if lo <= start_row < hi:
+                left_cost = math.inf
+            route.gutter = "left" if left_cost < right_cost else "right"
+        for side in ("left", "right"):
+            taken: list[list[tuple[float, float]]] = []
+            for route in sorted((r for r in self.routes if r.gutter == side),
+                                key=lambda r: abs(r.exit_channel - r.entry_channel)):
+                span = sorted((route.exit_channel, route.entry_channel))
+                route.gutter_track = _free_track(taken, (span[0], span[1]))
+            self.gutter_width[side] = 10.0 + len(taken) * TRACK_STEP if taken else 0.0
 
-    def channel_height(channel: int) -> float:
-        used = sum(channel_tracks.get(channel, [])) + (14.0 if channel in channel_tracks else 0.0)
-        if channel == start_above:
-            used += 22.0
-        if 0 < channel < nrows:
-            return max(CHANNEL_MIN, used)
-        return used
+    def place_ports(self) -> None:
+        """Spread the edges leaving or entering each box side along it, ordered by where their
+        other end goes, then keep them clear of the ports of the box above."""
+        for route in self.routes:
+            t = self.transition(route)
+            if route.gutter:
+                # Nest the edges bound for one gutter so that they do not cross: the one on the
+                # outer gutter track takes the port nearest the gutter where the box's and the
+                # gutter's vertical lines leave the channel on opposite sides, else the farthest.
+                side = 1 if route.gutter == "right" else -1
+                down = route.entry_channel > route.exit_channel
+                exit_same = (route.exit_side == "top") == down
+                out_key = side * (1e6 + (-1 if exit_same else 1) * route.gutter_track)
+                in_key = side * (1e6 + (1 if down else -1) * route.gutter_track)
+            else:
+                out_key, in_key = self.centre_x(t.target), self.centre_x(t.source)
+                if t.source == t.target:
+                    out_key, in_key = out_key + 1, in_key - 1
+            self.ports.setdefault((t.source, route.exit_side), []).append((out_key, route, "out"))
+            self.ports.setdefault((t.target, "top"), []).append((in_key, route, "in"))
+        for (name, _side), items in self.ports.items():
+            items.sort(key=lambda item: (item[0], item[2] == "in"))
+            x0 = self.col_x(self.col_of[name])
+            for k, (_key, route, end) in enumerate(items):
+                _set_port(route, end, x0 + self.node_w * (k + 1) / (len(items) + 1))
+        # A port at the bottom of one box and one at the top of the box below must not share
+        # an x, or their two edges would read as one line: move the lower one half a spacing.
+        by_place = {(self.row_of[n], self.col_of[n]): n for n in self.graph.names}
+        for (name, side), items in self.ports.items():
+            above = by_place.get((self.row_of[name] - 1, self.col_of[name]))
+            if side != "top" or above is None:
+                continue
+            taken = [_port(route, end) for _k, route, end in self.ports.get((above, "bottom"), [])]
+            for _key, route, end in items:
+                if any(abs(x - _port(route, end)) < 8 for x in taken):
+                    _set_port(route, end, _port(route, end) + self.node_w / (len(items) + 1) / 2)
 
-    y = MARGIN + TITLE_HEIGHT
-    channel_top: list[float] = []
-    row_top: list[float] = []
-    for r in range(nrows):
-        channel_top.append(y)
-        y += channel_height(r)
-        row_top.append(y)
-        y += row_height[r]
-    channel_top.append(y)
-    y += channel_height(nrows)
-    grid_bottom = y
+    def stack_channels(self) -> None:
+        """Give each edge's run along a channel a track, with room for its label above it."""
+        for route in self.routes:
+            condition = self.transition(route).condition
+            if condition:
+                self.label_lines[route.index] = wrap_text(condition, LABEL_MAX_WIDTH, LABEL_SIZE)
+        segments: dict[int, list[tuple[_Route, float, float]]] = {}
+        for route in self.routes:
+            if route.gutter is None:
+                segments.setdefault(route.exit_channel, []).append(
+                    (route, route.exit_x, route.entry_x))
+            else:
+                gx = self.gutter_x(route)
+                segments.setdefault(route.exit_channel, []).append((route, route.exit_x, gx))
+                segments.setdefault(route.entry_channel, []).append((route, gx, route.entry_x))
+        bounds = (MARGIN, self.grid_right + self.gutter_width["right"])
+        for channel, items in segments.items():
+            heights: list[float] = []
+            placed: list[tuple[float, float, int]] = []
+            for route, a, b in _stack_order(items, channel):
+                lo, hi = min(a, b), max(a, b)
+                lines = self.label_lines.get(route.index)
+                labelled = bool(lines) and route.label_segment < 0
+                if labelled:
+                    width = max(text_width(line, LABEL_SIZE) for line in lines) + 6
+                    route.label_segment = channel
+                    # The label sits above its line: its own line's ends only cut it where
+                    # they come from above (an exit from the row above, a gutter going up).
+                    verticals = [x for other, c, d in items if other is not route for x in (c, d)]
+                    if route.exit_side == "bottom":
+                        verticals.append(a)
+                    if route.gutter and route.entry_channel < route.exit_channel:
+                        verticals.append(b)
+                    route.label_x = _label_centre(lo, hi, a, width, verticals, bounds)
+                    lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
+                # Below every overlapping segment stacked before it, so the stacking order holds.
+                lo, hi = lo - 5, hi + 5
+                track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)),
+                                default=-1)
+                placed.append((lo, hi, track))
+                route.tracks[channel] = track
+                while track >= len(heights):
+                    heights.append(TRACK_STEP)
+                if labelled:
+                    heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
+            self.channel_tracks[channel] = heights
 
-    def track_y(channel: int, track: int) -> float:
-        heights = channel_tracks[channel]
-        return channel_top[channel] + 4.0 + sum(heights[: track + 1])
+    def place_rows(self) -> None:
+        """The y of every channel and row: a channel is as tall as its tracks need."""
+        # An initial stage that is not first in its row gets its start dot just above its box,
+        # below the tracks of the channel there.
+        start_above = None if self.start_on_left else self.row_of.get(self.graph.initial)
+        y = MARGIN + TITLE_HEIGHT
+        for channel in range(self.nrows + 1):
+            self.channel_top.append(y)
+            tracks = self.channel_tracks.get(channel)
+            height = sum(tracks) + 14.0 if tracks else 0.0
+            if channel == start_above:
+                height += 22.0
+            if 0 < channel < self.nrows:
+                height = max(CHANNEL_MIN, height)
+            y += height
+            if channel < self.nrows:
+                self.row_top.append(y)
+                y += self.row_height[channel]
+        self.bottom = y
 
-    # Nodes.
-    nodes: dict[str, NodeLayout] = {}
-    for i, stage in enumerate(stages):
-        r, c = row_of[stage.name], col_of[stage.name]
-        box = Box(col_x(c), row_top[r], node_w, row_height[r])
-        names, details = texts[stage.name]
+    def layout(self) -> Layout:
+        """Boxes, edge polylines, labels, the start marker and the legend, in coordinates."""
+        graph = self.graph
+        distance = graph.distance_to_goal()
+        nodes = {stage.name: self.node(i, stage, distance.get(stage.name))
+                 for i, stage in enumerate(graph.stages)}
+        by_index = {route.index: route for route in self.routes}
+        edges = [self.edge(index, nodes, by_index.get(index))
+                 for index in range(len(graph.transitions))]
+        start = None
+        if graph.initial in nodes:
+            box = nodes[graph.initial].box
+            if self.start_on_left:
+                dot_x = self.grid_x - self.gutter_width["left"] - START_ZONE + 8
+                start = ((dot_x, box.cy), (box.x, box.cy))
+            else:
+                start = ((box.x + 12, box.y - 20), (box.x + 12, box.y))
+        width = self.grid_right + self.gutter_width["right"] + MARGIN
+        kinds = sorted(set(self.kinds), key=list(EDGE_STYLE).index)
+        legend, legend_h = _legend(kinds, MARGIN, self.bottom + 8, width - 2 * MARGIN)
+        height = self.bottom + 8 + legend_h + MARGIN
+        return Layout(graph.task, width, height, self.ncols, nodes, edges, start, legend)
+
+    # ---- drawing one stage or transition
+
+    def node(self, order: int, stage: StageNode, distance: int | None) -> NodeLayout:
+        row, col = self.row_of[stage.name], self.col_of[stage.name]
+        box = Box(self.col_x(col), self.row_top[row], self.node_w, self.row_height[row])
+        names, details = self.texts[stage.name]
         block = len(names) * (NAME_SIZE + 3) + len(details) * (DETAIL_SIZE + 3)
         baseline = box.y + (box.h - block) / 2 - 3
         lines: list[TextLine] = []
@@ -546,65 +555,83 @@ def compute_layout(graph: StageGraph, *, columns: int | None = None) -> Layout:
         for text in details:
             baseline += DETAIL_SIZE + 3
             lines.append(TextLine(text, box.cx, baseline, DETAIL_SIZE, fill="#546e7a"))
-        nodes[stage.name] = NodeLayout(stage, i, r, c, box, lines, stage.name == graph.initial,
-                                       distance.get(stage.name))
+        return NodeLayout(stage, order, row, col, box, lines, stage.name == self.graph.initial,
+                          distance)
 
-    # Edges.
-    edges: list[EdgeLayout] = []
-    by_index = {route.index: route for route in routes}
-    for index, (t, kind) in enumerate(zip(graph.transitions, kinds)):
+    def edge(self, index: int, nodes: dict[str, NodeLayout], route: _Route | None) -> EdgeLayout:
+        t, kind = self.graph.transitions[index], self.kinds[index]
         src, dst = nodes[t.source].box, nodes[t.target].box
-        route = by_index.get(index)
+        colour = EDGE_STYLE[kind][0]
         label: EdgeLabel | None = None
-        if route is None:  # flow edge inside a row
+        if route is None:  # a flow inside a row: straight across the gap, label split around it
             mid = src.cy
             points = [(src.right, mid), (dst.x, mid)]
             if t.condition:
-                lines = wrap_text(t.condition, gap - 10, LABEL_SIZE)
+                lines = wrap_text(t.condition, self.gap - 10, LABEL_SIZE)
                 above = (len(lines) + 1) // 2
                 cx = (src.right + dst.x) / 2
-                texts_ = [TextLine(line, cx, mid - 4 - (above - 1 - k) * (LABEL_SIZE + 2),
-                                   LABEL_SIZE, fill=EDGE_STYLE[kind][0])
-                          for k, line in enumerate(lines[:above])]
-                texts_ += [TextLine(line, cx, mid + LABEL_SIZE + 3 + k * (LABEL_SIZE + 2),
-                                    LABEL_SIZE, fill=EDGE_STYLE[kind][0])
-                           for k, line in enumerate(lines[above:])]
-                label = _label_box(texts_)
-                label.background = False
+                texts = [TextLine(line, cx, mid - 4 - (above - 1 - k) * (LABEL_SIZE + 2),
+                                  LABEL_SIZE, fill=colour) for k, line in enumerate(lines[:above])]
+                texts += [TextLine(line, cx, mid + LABEL_SIZE + 3 + k * (LABEL_SIZE + 2),
+                                   LABEL_SIZE, fill=colour) for k, line in enumerate(lines[above:])]
+                label = _label_box(texts, background=False)
+            return EdgeLayout(t, kind, points, label)
+        exit_y = src.bottom if route.exit_side == "bottom" else src.y
+        y1 = self.track_y(route.exit_channel, route)
+        points = [(route.exit_x, exit_y), (route.exit_x, y1)]
+        if route.gutter:
+            gx, y2 = self.gutter_x(route), self.track_y(route.entry_channel, route)
+            points += [(gx, y1), (gx, y2), (route.entry_x, y2)]
         else:
-            exit_y = src.bottom if route.exit_side == "bottom" else src.y
-            y1 = track_y(route.exit_channel, route.tracks[route.exit_channel])
-            points = [(route.exit_x, exit_y), (route.exit_x, y1)]
-            if route.gutter:
-                gx = gutter_x(route)
-                y2 = track_y(route.entry_channel, route.tracks[route.entry_channel])
-                points += [(gx, y1), (gx, y2), (route.entry_x, y2)]
-            else:
-                points.append((route.entry_x, y1))
-            points.append((route.entry_x, dst.y))
-            if index in label_lines:
-                ly = track_y(route.label_segment, route.tracks[route.label_segment])
-                lines = label_lines[index]
-                texts_ = [TextLine(line, route.label_x,
-                                   ly - 4 - (len(lines) - 1 - k) * (LABEL_SIZE + 2),
-                                   LABEL_SIZE, fill=EDGE_STYLE[kind][0])
-                          for k, line in enumerate(lines)]
-                label = _label_box(texts_)
-        edges.append(EdgeLayout(t, kind, _simplify(points), label))
+            points.append((route.entry_x, y1))
+        points.append((route.entry_x, dst.y))
+        if index in self.label_lines:
+            line_y = self.track_y(route.label_segment, route)
+            lines = self.label_lines[index]
+            texts = [TextLine(line, route.label_x, line_y - 4 - (len(lines) - 1 - k) * (LABEL_SIZE + 2),
+                              LABEL_SIZE, fill=colour) for k, line in enumerate(lines)]
+            label = _label_box(texts)
+        return EdgeLayout(t, kind, _simplify(points), label)
 
-    # Start marker and legend.
-    start = None
-    if graph.initial in nodes:
-        box = nodes[graph.initial].box
-        if start_on_left:
-            start = ((grid_x - left_gutter - START_ZONE + 8, box.cy), (box.x, box.cy))
-        else:
-            start = ((box.x + 12, box.y - 20), (box.x + 12, box.y))
-    width = grid_right + right_gutter + MARGIN
-    legend, legend_h = _legend(sorted(set(kinds), key=list(EDGE_STYLE).index), MARGIN,
-                               grid_bottom + 8, width - 2 * MARGIN)
-    height = grid_bottom + 8 + legend_h + MARGIN
-    return Layout(graph.task, width, height, ncols, nodes, edges, start, legend)
+    # ---- coordinates
+
+    def transition(self, route: _Route) -> Transition:
+        return self.graph.transitions[route.index]
+
+    @property
+    def grid_x(self) -> float:
+        return MARGIN + (START_ZONE if self.start_on_left else 0.0) + self.gutter_width["left"]
+
+    @property
+    def grid_right(self) -> float:
+        return self.grid_x + self.ncols * self.node_w + (self.ncols - 1) * self.gap
+
+    def col_x(self, col: int) -> float:
+        return self.grid_x + col * (self.node_w + self.gap)
+
+    def centre_x(self, name: str) -> float:
+        return self.col_x(self.col_of[name]) + self.node_w / 2
+
+    def gutter_x(self, route: _Route) -> float:
+        if route.gutter == "left":
+            return self.grid_x - 10.0 - route.gutter_track * TRACK_STEP
+        return self.grid_right + 10.0 + route.gutter_track * TRACK_STEP
+
+    def track_y(self, channel: int, route: _Route) -> float:
+        """The y of `route`'s line in `channel` (its label, if any, sits just above)."""
+        heights = self.channel_tracks[channel]
+        return self.channel_top[channel] + 4.0 + sum(heights[: route.tracks[channel] + 1])
+
+
+def _port(route: _Route, end: str) -> float:
+    return route.exit_x if end == "out" else route.entry_x
+
+
+def _set_port(route: _Route, end: str, x: float) -> None:
+    if end == "out":
+        route.exit_x = x
+    else:
+        route.entry_x = x
 
 
 def _stack_order(items: list[tuple[_Route, float, float]], channel: int) -> list:
@@ -669,12 +696,12 @@ def _label_centre(lo: float, hi: float, near: float, width: float, verticals: li
     return min((min(max(ideal, a), b) for a, b in free), key=lambda c: abs(c - ideal))
 
 
-def _label_box(lines: list[TextLine]) -> EdgeLabel:
+def _label_box(lines: list[TextLine], *, background: bool = True) -> EdgeLabel:
     width = max(text_width(line.text, line.size) for line in lines) + 4
     top = min(line.y for line in lines) - LABEL_SIZE
     bottom = max(line.y for line in lines) + 3
     cx = lines[0].x
-    return EdgeLabel(Box(cx - width / 2, top, width, bottom - top), lines)
+    return EdgeLabel(Box(cx - width / 2, top, width, bottom - top), lines, background)
 
 
 def _simplify(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
