@@ -256,6 +256,10 @@ def condition_model() -> type[SpecModel]:
         if len(given) != 1:
             keys = ", ".join(sorted(type(self).model_fields[n].alias or n for n in given)) or "none"
             raise ValueError(f"a condition has exactly one key (all, any, not or a predicate); got {keys}")
+        (name,) = given
+        if getattr(self, name) is None:
+            key = type(self).model_fields[name].alias
+            raise ValueError(f"'{key}' needs {'a condition' if key == 'not' else 'a list of conditions'}, got null")
         return self
 
     model = create_model(
