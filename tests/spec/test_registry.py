@@ -61,3 +61,13 @@ def test_unregistered_again_is_unknown(wave_type):
         assert any("unknown type 'wave'" in m for _, _, m in problems_of(text))
     finally:
         stage_types.add("wave", wave_type)
+
+
+def test_midway_init_only_where_the_stage_type_allows(wave_type):
+    wave_type.midway_ok = False
+    try:
+        text = MINIMAL.replace("type: walk\n    dx: 0.2", "type: wave\n    effector: left_hand\n    midway_init: true")
+        messages = [m for _, _, m in problems_of(text)]
+        assert any("cannot be a mid-way init stage" in m for m in messages)
+    finally:
+        wave_type.midway_ok = True
