@@ -144,6 +144,9 @@ class RobotDescription(_Strict):
     joints: list[JointInfo] = Field(description="in model-file order")
     model_bodies: list[str]
     model_sites: list[str]
+    mass_below_site: dict[str, float] = Field(
+        description="kg carried below each sensor site (the subtree of the site's body): a foot F/T "
+                    "sensor does not feel its sole plate's weight")
 
     @property
     def joint_names(self) -> list[str]:
@@ -192,8 +195,15 @@ class RobotDescription(_Strict):
         return {j.name: float(self.spec.default_posture.get(j.name, 0.0)) for j in self.joints}
 
 
-def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], list[str]]:
-    """(joints as (name, lower, upper) in file order, body names, site names) of an MJCF file."""
+def _subtree_mass(body: ET.Element) -> float:
+    inertial = body.find("inertial")
+    own = float(inertial.get("mass", 0.0)) if inertial is not None else 0.0
+    return own + sum(_subtree_mass(child) for child in body.findall("body"))
+
+
+def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], list[str], dict[str, float]]:
+    """(joints as (name, lower, upper) in file order, body names, site names, subtree mass of each
+    site's body) of an MJCF file."""
     try:
         root = ET.parse(path).getroot()
     except (OSError, ET.ParseError) as exc:
@@ -219,7 +229,9 @@ def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], 
         joints.append((name, lo, hi))
     bodies = [b.get("name") for b in world.iter("body") if b.get("name")]
     sites = [s.get("name") for s in world.iter("site") if s.get("name")]
-    return joints, bodies, sites
+    below = {site.get("name"): _subtree_mass(body) for body in world.iter("body")
+             for site in body.findall("site") if site.get("name")}
+    return joints, bodies, sites, below
 
 
 def _first_match(rules, joint: str):
@@ -291,7 +303,7 @@ def load_robot_description(name_or_path: str | Path) -> RobotDescription:
     model_path = (yaml_path.parent / spec.model).resolve()
     if not model_path.is_file():
         raise RobotDescriptionError(f"{yaml_path}: model file '{spec.model}' not found")
-    joints, bodies, sites = _parse_mjcf(model_path)
+    joints, bodies, sites, below = _parse_mjcf(model_path)
     joint_names = [j[0] for j in joints]
     _cross_check(yaml_path, spec, joint_names, bodies, sites)
     infos = []
@@ -300,4 +312,4 @@ def load_robot_description(name_or_path: str | Path) -> RobotDescription:
         infos.append(JointInfo(name=name, lower=lo, upper=hi, kp=gain.kp, kv=gain.kv,
                                velocity_limit=limit.velocity, torque_limit=limit.torque))
     return RobotDescription(name=spec.name, directory=yaml_path.parent.resolve(), model_path=model_path,
-                            spec=spec, joints=infos, model_bodies=bodies, model_sites=sites)
+                            spec=spec, joints=infos, model_bodies=bodies, model_sites=sites, mass_below_site=below)

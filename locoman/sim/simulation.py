@@ -67,7 +67,7 @@ class Simulation:
         self.jmap = JointMap.build(self.description, self.model, load_placo(self.description))
         self.trunk_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
         self.fault: str | None = None
-        self._push: tuple[float, float, np.ndarray] | None = None  # (t_start, t_end, force)
+        self._pushes: list[tuple[int, float, float, np.ndarray]] = []  # (body, t_start, t_end, force)
         self._sensor = {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SENSOR, i): (self.model.sensor_adr[i], self.model.sensor_dim[i])
                         for i in range(self.model.nsensor)}
         # (side, sole site id, force sensor slice) for each foot with a force/torque sensor
@@ -93,7 +93,8 @@ class Simulation:
     def reset(self, posture: dict[str, float] | None = None, *, xy=(0.0, 0.0), yaw: float = 0.0) -> RobotState:
         """Put the robot at `posture` (default: the description's) with its lowest sole point on the floor."""
         mujoco.mj_resetData(self.model, self.data)
-        self.fault, self._push = None, None
+        self.fault = None
+        self._pushes = []
         angles = self.description.default_posture() | (posture or {})
         q = np.array([angles[n] for n in self.jmap.joint_names])
         self.data.qpos[self.jmap.mj_qpos] = q
@@ -113,19 +114,24 @@ class Simulation:
         self.data.ctrl[self.jmap.mj_pos_actuator] = q_target
         self.data.ctrl[self.jmap.mj_vel_actuator] = 0.0 if qd_target is None else qd_target
 
-    def push(self, force_world, duration: float, start: float | None = None) -> None:
-        """Apply a force (N, world frame) at the trunk's CoM for `duration` s from `start` (default: now)."""
+    def push(self, force_world, duration: float, start: float | None = None, body: str = "trunk") -> None:
+        """Apply a force (N, world frame) at a body's CoM for `duration` s from `start` (default: now)."""
         t0 = self.time if start is None else start
-        self._push = (t0, t0 + duration, np.asarray(force_world, float))
+        bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if bid < 0:
+            raise KeyError(f"no body '{body}'")
+        self._pushes.append((bid, t0, t0 + duration, np.asarray(force_world, float)))
 
     def step(self, n: int = 1) -> str | None:
         """Advance n physics steps; returns (and keeps) a fault description when physics went wrong."""
         if self.fault:
             return self.fault
         for _ in range(n):
-            if self._push is not None:
-                t0, t1, f = self._push
-                self.data.xfrc_applied[self.trunk_id, :3] = f if t0 <= self.data.time < t1 else 0.0
+            if self._pushes:
+                self.data.xfrc_applied[:, :3] = 0.0
+                for bid, t0, t1, f in self._pushes:
+                    if t0 <= self.data.time < t1:
+                        self.data.xfrc_applied[bid, :3] += f
             mujoco.mj_step(self.model, self.data)
         warnings = [mujoco.mjtWarning(w) for w in self._bad if self.data.warning[w].number > 0]
         if warnings or not np.isfinite(self.data.qpos).all():
@@ -140,7 +146,8 @@ class Simulation:
 
     def state(self) -> RobotState:
         d, jm = self.data, self.jmap
-        mujoco.mj_subtreeVel(self.model, d)  # subtree_linvel[0]: the CoM velocity of everything
+        mujoco.mj_subtreeVel(self.model, d)
+        root = self.trunk_id  # the robot's subtree only: props in the scene are not part of its CoM
         feet = {}
         for side, site, force in self._feet:
             # MuJoCo's force sensor gives the force of the parent (foot) on the sole plate, in the
@@ -152,7 +159,7 @@ class Simulation:
             time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
             base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),
             q=d.qpos[jm.mj_qpos], qd=d.qvel[jm.mj_dof],  # fancy indexing copies
-            com=d.subtree_com[0].copy(), com_velocity=d.subtree_linvel[0].copy(), foot_force=feet,
+            com=d.subtree_com[root].copy(), com_velocity=d.subtree_linvel[root].copy(), foot_force=feet,
             imu_quat_wxyz=d.sensordata[imu["imu_quat"]] if imu else None,
             imu_gyro=d.sensordata[imu["imu_gyro"]] if imu else None,
             imu_acc=d.sensordata[imu["imu_acc"]] if imu else None,

@@ -25,6 +25,7 @@ import placo
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import load_placo, quat_wxyz_to_xyzw
 from locoman.wbc.interpolation import MinJerkPose, MinJerkVector
+from locoman.wbc.observer import ExternalForceObserver, load_compensation
 from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan
 
 Side = Literal["left", "right"]
@@ -67,7 +68,7 @@ class WholeBodyController:
 
     def __init__(self, robot: RobotDescription | str = "bhr10", *, solver: Literal["kinematics", "dynamics"] = "kinematics",
                  dt: float = 0.004, walk: WalkParameters | None = None, stabiliser: DcmStabiliser | None = None,
-                 fall_height: float = 0.5, fall_tilt: float = 0.7):
+                 fall_height: float = 0.5, fall_tilt: float = 0.7, compensate_hand_loads: bool = True):
         if solver not in ("kinematics", "dynamics"):
             raise ValueError(f"solver must be 'kinematics' or 'dynamics', not {solver!r}")
         self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
@@ -77,6 +78,11 @@ class WholeBodyController:
         self.stabiliser = stabiliser or DcmStabiliser()
         self.fall_height, self.fall_tilt = fall_height, fall_tilt
         self.robot = load_placo(self.description)
+        self.mass = float(self.robot.total_mass())
+        below_sensors = sum(self.description.mass_below_site.get(x.site, 0.0)
+                            for x in self.description.sensors.values() if x.type == "force_torque")
+        self.observer = ExternalForceObserver(self.mass, sensed_mass=self.mass - below_sensors)
+        self.compensate_hand_loads = compensate_hand_loads
         self.joint_names = self.description.joint_names
         self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
@@ -105,6 +111,10 @@ class WholeBodyController:
         self._build_solver()
         self._q_prev = state.q.copy()
         self.stabiliser.reset()
+        self._has_ft = bool(getattr(state, "foot_force", None))
+        if self._has_ft:
+            self.observer.reset(state.com_velocity)
+        self._lean = np.zeros(3)
         self._walk: WalkPlan | None = None
         self._ready = True
 
@@ -174,19 +184,33 @@ class WholeBodyController:
         R = rpy_matrix(*R) if R.shape == (3,) else R
         self._trunk_traj = MinJerkPose(self._trunk_traj.sample(self.time), pose([0, 0, 0], R), self.time, duration)
 
-    def set_hand_target(self, side: Side, target, duration: float = 1.0, *, orientation: bool = True) -> None:
-        """Hand frame target (world): a 4x4 pose, or a position (orientation kept as it is now)."""
+    def set_hand_target(self, side: Side, target, duration: float = 1.0, *, orientation: bool = True,
+                        frame: Literal["world", "trunk"] = "world") -> None:
+        """Hand frame target: a 4x4 pose, or a position (orientation kept as it is now).
+
+        `frame="trunk"` expresses the target in the trunk frame, so the hand moves with the body
+        (carrying a box while walking); "world" keeps it fixed in the world (a door handle).
+        """
         self._require_ready()
-        frame = getattr(self.description.hands, side)
-        T_now = self._hands[side]["traj"].sample(self.time) if side in self._hands else self.robot.get_T_world_frame(frame)
+        if frame not in ("world", "trunk"):
+            raise ValueError(f"frame must be 'world' or 'trunk', not {frame!r}")
+        hand = getattr(self.description.hands, side)
+        T_world_hand = self._hand_reference(side) if side in self._hands else self.frame_pose(hand)
+        T_now = np.linalg.inv(self.frame_pose("trunk")) @ T_world_hand if frame == "trunk" else T_world_hand
         target = np.asarray(target, float)
         goal = target if target.shape == (4, 4) else pose(target, T_now[:3, :3])
         if side not in self._hands:
-            task = self.solver.add_frame_task(frame, T_now)
-            self._hands[side] = {"task": task, "frame": frame}
+            self._hands[side] = {"task": self.solver.add_frame_task(hand, T_world_hand), "frame": hand}
         weight_o = WEIGHTS["hand_orientation"] if orientation else 0.0
         self._hands[side]["task"].configure(f"{side}_hand", "soft", WEIGHTS["hand"], weight_o)
         self._hands[side]["traj"] = MinJerkPose(T_now, goal, self.time, duration)
+        self._hands[side]["in"] = frame
+
+    def _hand_reference(self, side: Side) -> np.ndarray:
+        """The hand's current reference pose in the world."""
+        h = self._hands[side]
+        T = h["traj"].sample(self.time)
+        return self.frame_pose("trunk") @ T if h["in"] == "trunk" else T
 
     def release_hand(self, side: Side) -> None:
         """Stop controlling the hand pose; the arm returns to following the posture task."""
@@ -194,8 +218,12 @@ class WholeBodyController:
             self.solver.remove_task(self._hands.pop(side)["task"])
 
     def hand_target(self, side: Side) -> np.ndarray | None:
-        """The final target pose of a controlled hand, or None."""
+        """The final target pose of a controlled hand (in the frame it was given in), or None."""
         return self._hands[side]["traj"].goal.copy() if side in self._hands else None
+
+    def external_force(self) -> np.ndarray:
+        """The momentum observer's estimate of the non-foot external force on the robot (world, N)."""
+        return self.observer.estimate.copy()
 
     def set_foot_target(self, side: Side, target, duration: float = 1.0) -> None:
         """Move a foot (4x4 pose or position, world). Remove its contact first."""
@@ -325,11 +353,21 @@ class WholeBodyController:
             for f in self._feet.values():
                 if f["traj"] is not None:
                     f["task"].T_world_frame = f["traj"].sample(t)
-        for h in self._hands.values():
-            h["task"].T_world_frame = h["traj"].sample(t)
+        for side, h in self._hands.items():
+            h["task"].T_world_frame = self._hand_reference(side)
         if self._posture_traj is not None:
             target = self._posture_traj.sample(t)[0]
             self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
+        if self._has_ft:
+            f_ext = self.observer.update(state.com_velocity, sum(state.foot_force.values()), self.dt)
+            loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")]
+            lean = np.zeros(3)
+            if self.compensate_hand_loads and loaded:  # lean against what the hands hold or push
+                point = np.mean([self.frame_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
+                lean = load_compensation(f_ext, point, com_ref, self.mass)
+            # first-order filter (0.3 s): a sudden load must not jerk the CoM reference
+            self._lean += (self.dt / 0.3) * (lean - self._lean)
+            com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
         offset = self.stabiliser.correction(com_ref, dcm_ref, state.com, state.com_velocity, omega, self.dt)
         self._com_task.target_world = com_ref + offset
 

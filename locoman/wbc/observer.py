@@ -1,0 +1,51 @@
+"""External force estimation from the measured momentum (paper §3.1's load stabilising, simplified).
+
+The paper estimates external hand forces with a generalised momentum observer. At the centroidal
+level that observer reads: the robot's linear momentum p = m·v_com obeys ṗ = m·g + f_feet + f_ext,
+so r(t) = K·(p(t) - p(0) - ∫(m·g + f_feet + r) dt) converges to f_ext with bandwidth K (1/s),
+with no differentiation of noisy velocities. The foot forces come from the six-axis sensors, which
+do not feel the sole plates below them: their weight is left out of m·g (`sensed_mass`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GRAVITY_VECTOR = np.array([0.0, 0.0, -9.81])
+
+
+class ExternalForceObserver:
+    """First-order momentum observer of the non-foot external force on the robot (world frame, N)."""
+
+    def __init__(self, mass: float, sensed_mass: float | None = None, gain: float = 20.0):
+        self.mass, self.gain = mass, gain
+        self.sensed_mass = mass if sensed_mass is None else sensed_mass
+        self.estimate = np.zeros(3)
+        self._integral = np.zeros(3)
+        self._p0 = np.zeros(3)
+
+    def reset(self, com_velocity) -> None:
+        self._p0 = self.mass * np.asarray(com_velocity, float)
+        self._integral[:] = 0.0
+        self.estimate[:] = 0.0
+
+    def update(self, com_velocity, foot_force_total, dt: float) -> np.ndarray:
+        p = self.mass * np.asarray(com_velocity, float)
+        self._integral += dt * (self.sensed_mass * GRAVITY_VECTOR + np.asarray(foot_force_total, float) + self.estimate)
+        self.estimate = self.gain * (p - self._p0 - self._integral)
+        return self.estimate
+
+
+def load_compensation(force, point, com, mass: float, limit: float = 0.06) -> np.ndarray:
+    """CoM offset (x, y, 0) that keeps the ZMP where it was when `force` acts at `point`.
+
+    The force's moment about the CoM's ground projection, τ = (point - c₀) × f, moves the ZMP by
+    (τ_y, -τ_x)/N; moving the CoM by (-τ_y, τ_x)/(m·g) cancels it.
+    """
+    c0 = np.array([com[0], com[1], 0.0])
+    tau = np.cross(np.asarray(point, float) - c0, np.asarray(force, float))
+    offset = np.array([-tau[1], tau[0]]) / (mass * 9.81)
+    norm = np.linalg.norm(offset)
+    if norm > limit:
+        offset *= limit / norm
+    return np.array([offset[0], offset[1], 0.0])
