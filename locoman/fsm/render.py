@@ -16,6 +16,7 @@ import math
 import pathlib
 import re
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import jinja2
 from markupsafe import Markup
@@ -746,7 +747,7 @@ def _legend(kinds: list[str], x: float, y: float, width: float) -> tuple[list[di
 # --------------------------------------------------------------------------------------------
 # Output.
 
-@functools.lru_cache(maxsize=1)
+@lru_cache(maxsize=1)
 def _environment() -> jinja2.Environment:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("locoman.fsm", "templates"),
@@ -775,6 +776,7 @@ def _svg(layout: Layout, *, links: bool = False) -> str:
 def _html(graph: StageGraph, layout: Layout) -> str:
     svg = _svg(layout, links=True)
     svg = svg[svg.index("<svg"):]  # drop the XML declaration inside HTML
+    distance = graph.distance_to_goal()
     rows = []
     for order, stage in enumerate(graph.stages):
         rows.append({
@@ -783,7 +785,7 @@ def _html(graph: StageGraph, layout: Layout) -> str:
             "anchor": _anchor(stage.name),
             "initial": stage.name == graph.initial,
             "dims": action_label(stage.action_dims),
-            "distance": layout.nodes[stage.name].distance,
+            "distance": distance.get(stage.name),
             "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
         })
     return _template("diagram.html.j2").render(
