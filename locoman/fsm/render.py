@@ -16,7 +16,6 @@ import math
 import pathlib
 import re
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import jinja2
 from markupsafe import Markup
@@ -747,7 +746,7 @@ def _legend(kinds: list[str], x: float, y: float, width: float) -> tuple[list[di
 # --------------------------------------------------------------------------------------------
 # Output.
 
-@lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=1)
 def _environment() -> jinja2.Environment:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("locoman.fsm", "templates"),
@@ -776,7 +775,6 @@ def _svg(layout: Layout, *, links: bool = False) -> str:
 def _html(graph: StageGraph, layout: Layout) -> str:
     svg = _svg(layout, links=True)
     svg = svg[svg.index("<svg"):]  # drop the XML declaration inside HTML
-    distance = graph.distance_to_goal()
     rows = []
     for order, stage in enumerate(graph.stages):
         rows.append({
@@ -785,7 +783,7 @@ def _html(graph: StageGraph, layout: Layout) -> str:
             "anchor": _anchor(stage.name),
             "initial": stage.name == graph.initial,
             "dims": action_label(stage.action_dims),
-            "distance": distance.get(stage.name),
+            "distance": layout.nodes[stage.name].distance,
             "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
         })
     return _template("diagram.html.j2").render(
@@ -795,8 +793,9 @@ def _html(graph: StageGraph, layout: Layout) -> str:
 
 
 def _anchor(name: str) -> str:
-    """An HTML id for a stage row: 'stage-' + the name with anything unusual as '_XX' hex."""
-    return "stage-" + re.sub(r"[^A-Za-z0-9_-]", lambda m: f"_{ord(m.group()):x}_", name)
+    """A distinct HTML id for a stage row: 'stage-' + the name, any character but letters,
+    digits, '_' and '-' written as '.hex.' (a '.' never stands for itself, so no two collide)."""
+    return "stage-" + re.sub(r"[^A-Za-z0-9_-]", lambda m: f".{ord(m.group()):x}.", name)
 
 
 def _describe(stage: StageNode) -> str:

@@ -13,7 +13,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from locoman.paths import PROJECT_ROOT
+from locoman.fsm.graph import StageGraph, StageNode, Transition
 from locoman.fsm.render import (
     NODE_PAD_X,
     SUPPORTED_FORMATS,
@@ -25,6 +25,7 @@ from locoman.fsm.render import (
     wrap_text,
     write_diagram,
 )
+from locoman.paths import PROJECT_ROOT
 from stage_graphs import (
     NASTY,
     back_to_start,
@@ -350,6 +351,17 @@ def test_html_embeds_svg_and_stage_table(graph):
         assert l == (str(distance[stage.name]) if stage.name in distance else "—")
         for t in graph.successors(stage.name):
             assert t.target in nexts
+
+
+def test_html_row_ids_are_distinct_and_linked():
+    graph = StageGraph(task="ids", initial="a b", stages=[
+        StageNode("a b", "walk"), StageNode("a_20_b", "walk"), StageNode("a.20.b", "walk", terminal=True)],
+        transitions=[Transition("a b", "a_20_b"), Transition("a_20_b", "a.20.b")])
+    page = render(graph, "html")
+    ids = re.findall(r'<tr id="([^"]+)"', page)
+    assert len(set(ids)) == 3
+    for target in re.findall(r'href="#([^"]+)"', page):
+        assert target in ids
 
 
 def test_html_escapes_user_text():
