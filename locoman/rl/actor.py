@@ -12,6 +12,7 @@ learner grants permits so that inserts never run more than a small buffer ahead 
 from __future__ import annotations
 
 import math
+import os
 import time
 import traceback
 from dataclasses import dataclass
@@ -150,7 +151,10 @@ def actor_process(
         version = -1
         loop = ActorLoop(target, spec, actor_id, seed, policy, env=env)
         limit = RateLimit(spec, actors)
+        parent = os.getppid()
         while not counters.stop.is_set():
+            if os.getppid() != parent:  # the learner was killed (kill -9): do not linger as an orphan
+                return
             if counters.weights_version.value != version:  # actor line 1: the latest pushed weights
                 with weights_lock:
                     version = counters.weights_version.value

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 import sys
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,10 @@ FORMAT = 1
 
 class CheckpointError(Exception):
     """No usable checkpoint; the message is one line for the CLI."""
+
+
+# What a damaged file or a refused (code-carrying) pickle raises while being read.
+_UNREADABLE = (OSError, ValueError, KeyError, RuntimeError, EOFError, pickle.UnpicklingError, CheckpointError)
 
 
 def _sha256(path: Path) -> str:
@@ -115,7 +120,7 @@ def load_latest(run_dir: Path, with_replay: bool = True, warn=None) -> tuple[dic
     for sidecar in complete_checkpoints(run_dir):
         try:
             return _verified(sidecar, with_replay)
-        except (OSError, ValueError, KeyError, RuntimeError, CheckpointError, EOFError) as error:
+        except _UNREADABLE as error:
             warn(f"warning: skipping checkpoint {sidecar.stem}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
     raise CheckpointError(f"{run_dir}: no complete checkpoint in {Path(run_dir) / 'checkpoints'}")
 
@@ -137,7 +142,7 @@ def load_policy_payload(path: Path, which: str = "best", warn=None) -> tuple[dic
     if which == "best" and best.is_file():
         try:
             return _verify_best(best)
-        except (OSError, ValueError, KeyError, RuntimeError, CheckpointError, EOFError) as error:
+        except _UNREADABLE as error:
             (warn or (lambda m: print(m, file=sys.stderr)))(f"warning: best checkpoint unusable ({error}); using the latest")
     payload, _, info = load_latest(path, with_replay=False, warn=warn)
     return payload, info

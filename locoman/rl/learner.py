@@ -90,8 +90,8 @@ class D4PGLearner:
         )
         self.steps = 0
 
-    def update(self, batch: dict[str, Any], weights: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
-        """One learner step on a sampled batch (line 6 done by the caller). Returns metrics, TD errors."""
+    def losses(self, batch: dict[str, Any], weights: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Critic and actor losses of Algorithm 1 lines 7-8 on a sampled batch (line 6)."""
         obs, next_obs, action = batch["obs"], batch["next_obs"], batch["action"]
         reward, discount = batch["reward"], batch["discount"]  # sum_n gamma^n r_{i+n}; gamma^N or 0
 
@@ -105,8 +105,7 @@ class D4PGLearner:
         # Line 8, delta_w: critic loss d(Y_i, Z_w(s_i, a_i)) = cross-entropy, weighted by (R p_i)^-1
         # (the importance weights; all 1 for uniform replay).
         features = self.net.policy.encoder(obs)
-        logits = self.net.critic(features, action)
-        log_probs = F.log_softmax(logits, dim=1)
+        log_probs = F.log_softmax(self.net.critic(features, action), dim=1)
         critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
 
         # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
@@ -116,15 +115,24 @@ class D4PGLearner:
         self.net.critic.requires_grad_(True)
         actor_loss = -q_policy.mean()
 
-        # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam).
+        with torch.no_grad():
+            q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
+            td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_taken": q_taken, "td_error": td_error}
+
+    def update(self, batch: dict[str, Any], weights: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
+        """One learner step (lines 7-10). Returns metrics and the TD errors of the batch."""
+        losses = self.losses(batch, weights)
+
+        # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam); one backward pass.
         self.optimizer.zero_grad(set_to_none=True)
-        (critic_loss + actor_loss).backward()
+        (losses["critic_loss"] + losses["actor_loss"]).backward()
         if self.spec.grad_clip is not None:
             for params in self.groups.values():
                 torch.nn.utils.clip_grad_norm_(params, self.spec.grad_clip)
         self.optimizer.step()
 
-        # Line 10: target networks, soft (Polyak, tau) every step or hard copy every t_target steps.
+        # Line 10: target networks, soft (Polyak, tau) every step or a hard copy every t_target steps.
         self.steps += 1
         online, target = list(self.net.parameters()), list(self.target.parameters())
         with torch.no_grad():
@@ -133,11 +141,9 @@ class D4PGLearner:
             elif self.steps % self.spec.target_period == 0:
                 torch._foreach_copy_(target, online)
 
-        with torch.no_grad():
-            q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
-            td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
-        metrics = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "q_mean": q_taken.mean().item()}
-        return metrics, td_error.numpy()
+        metrics = {"critic_loss": losses["critic_loss"].item(), "actor_loss": losses["actor_loss"].item(),
+                   "q_mean": losses["q_taken"].mean().item()}
+        return metrics, losses["td_error"].numpy()
 
     # -- checkpoints ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -35,12 +35,23 @@ def vector_keys(layout: ObservationLayout) -> list[str]:
     return [key for key in sorted(layout) if len(layout[key]) not in (2, 3)]
 
 
-def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequential:
+def mlp(sizes: list[int], out_activation: nn.Module | None = None, layer_norm: bool = True,
+        near_zero_output: bool = False) -> nn.Sequential:
+    """Linear layers with ReLU between them.
+
+    layer_norm: the first hidden layer is Linear -> LayerNorm -> tanh (Acme's LayerNormMLP), which
+    keeps inputs of different scales (depth latent, proprioception, one-hot, action) comparable.
+    near_zero_output: the last layer starts at ~0 (weights in +-3e-3, DDPG), so a tanh policy starts
+    unsaturated; a saturated tanh has no gradient to come back (seen on Pendulum without it).
+    """
     layers: list[nn.Module] = []
     for index, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(fan_in, fan_out))
         if index < len(sizes) - 2:
-            layers.append(nn.ReLU())
+            layers += [nn.LayerNorm(fan_out), nn.Tanh()] if layer_norm and index == 0 else [nn.ReLU()]
+    if near_zero_output:
+        nn.init.uniform_(layers[-1].weight, -3e-3, 3e-3)
+        nn.init.zeros_(layers[-1].bias)
     if out_activation is not None:
         layers.append(out_activation)
     return nn.Sequential(*layers)
@@ -95,7 +106,7 @@ class Policy(nn.Module):
         super().__init__()
         self.encoder = ObservationEncoder(layout, spec)
         hidden = spec.visual_layers if self.encoder.images else spec.policy_layers
-        self.head = mlp([self.encoder.out_features, *hidden, action_dim], nn.Tanh())
+        self.head = mlp([self.encoder.out_features, *hidden, action_dim], nn.Tanh(), spec.layer_norm, near_zero_output=True)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.head(self.encoder(obs))
@@ -104,9 +115,9 @@ class Policy(nn.Module):
 class Critic(nn.Module):
     """The categorical critic Z_w(s, a): logits over the atoms, from encoder features and the action."""
 
-    def __init__(self, features: int, action_dim: int, atoms: int, hidden: list[int]):
+    def __init__(self, features: int, action_dim: int, atoms: int, hidden: list[int], layer_norm: bool = True):
         super().__init__()
-        self.head = mlp([features + action_dim, *hidden, atoms])
+        self.head = mlp([features + action_dim, *hidden, atoms], layer_norm=layer_norm)
 
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.head(torch.cat([features, action], dim=1))
@@ -119,7 +130,7 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.policy = Policy(layout, action_dim, spec)
         hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers
-        self.critic = Critic(self.policy.encoder.out_features, action_dim, atoms, hidden)
+        self.critic = Critic(self.policy.encoder.out_features, action_dim, atoms, hidden, spec.layer_norm)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -105,6 +105,8 @@ class Trainer:
         self.actors, self.report = actors, report
         self.warn = warn or (lambda message: None)
         tune_malloc()
+        if actors > 0:  # the actors take a core each; more learner threads than free cores only spin
+            torch.set_num_threads(max(1, default_actors() - actors))
         self.eval_env = make_env(target)
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
