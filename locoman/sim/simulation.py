@@ -133,8 +133,9 @@ class Simulation:
                     if t0 <= self.data.time < t1:
                         self.data.xfrc_applied[bid, :3] += f
             mujoco.mj_step(self.model, self.data)
-        warnings = [mujoco.mjtWarning(w) for w in self._bad if self.data.warning[w].number > 0]
-        if warnings or not np.isfinite(self.data.qpos).all():
+        counts = self.data.warning.number[self._bad]
+        if counts.any() or not np.isfinite(self.data.qpos).all():
+            warnings = [mujoco.mjtWarning(w) for w, n in zip(self._bad, counts) if n > 0]
             self.fault = f"physics instability at t={self.data.time:.3f} s ({', '.join(w.name for w in warnings) or 'NaN'})"
         elif np.abs(self.data.qvel).max() > 100.0:
             self.fault = f"physics instability at t={self.data.time:.3f} s (joint speed {np.abs(self.data.qvel).max():.0f})"

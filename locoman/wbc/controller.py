@@ -329,7 +329,6 @@ class WholeBodyController:
         if fall:
             return self._fail(fall)
         t = self.time
-        com_ref, com_vel_ref = self._com_traj.sample(t)
         if self._walk is not None:
             w = self._walk.sample(t, contacts=self.solver_kind == "dynamics")
             com_ref, com_vel_ref, dcm_ref = w.com, w.com_velocity, w.dcm
@@ -347,6 +346,7 @@ class WholeBodyController:
                 self._trunk_traj = MinJerkPose(pose([0, 0, 0], w.R_trunk), pose([0, 0, 0], w.R_trunk), t, 0.0)
                 self._walk = None
         else:
+            com_ref, com_vel_ref = self._com_traj.sample(t)
             omega = float(np.sqrt(GRAVITY / max(com_ref[2], 0.1)))
             dcm_ref = com_ref + com_vel_ref / omega
             self._trunk_task.R_world_frame = self._trunk_traj.sample(t)[:3, :3]

@@ -20,6 +20,7 @@ class ExternalForceObserver:
     def __init__(self, mass: float, sensed_mass: float | None = None, gain: float = 20.0):
         self.mass, self.gain = mass, gain
         self.sensed_mass = mass if sensed_mass is None else sensed_mass
+        self._weight = self.sensed_mass * GRAVITY_VECTOR
         self.estimate = np.zeros(3)
         self._integral = np.zeros(3)
         self._p0 = np.zeros(3)
@@ -30,9 +31,8 @@ class ExternalForceObserver:
         self.estimate[:] = 0.0
 
     def update(self, com_velocity, foot_force_total, dt: float) -> np.ndarray:
-        p = self.mass * np.asarray(com_velocity, float)
-        self._integral += dt * (self.sensed_mass * GRAVITY_VECTOR + np.asarray(foot_force_total, float) + self.estimate)
-        self.estimate = self.gain * (p - self._p0 - self._integral)
+        self._integral += dt * (self._weight + foot_force_total + self.estimate)
+        self.estimate = self.gain * (self.mass * com_velocity - self._p0 - self._integral)
         return self.estimate
 
 
