@@ -121,9 +121,9 @@ class Hold(StageType):
 
 class _Footsteps(StageType):
     carry: bool = Field(False, description="keep the hands fixed to the trunk (carrying a load)")
-    step_duration: PositiveReal = Field(0.6, description="seconds per step")
-    double_support_ratio: float = Field(0.2, ge=0, lt=1, allow_inf_nan=False)
-    step_height: PositiveReal = Field(0.04, description="foot clearance, m")
+    step_duration: PositiveReal = Field(0.5, description="seconds per step (single + double support)")
+    double_support_ratio: float = Field(0.2, ge=0, lt=1, allow_inf_nan=False, description="fraction of each step in double support")
+    step_height: PositiveReal = Field(0.05, description="foot clearance, m")
 
 
 @register_stage_type
