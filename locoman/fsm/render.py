@@ -445,45 +445,44 @@ class _Grid:
             if side != "top" or above is None:
                 continue
             taken = [_port(route, end) for _k, route, end in self.ports.get((above, "bottom"), [])]
+            step = self.node_w / (len(items) + 1)
             for _key, route, end in items:
-                if any(abs(x - _port(route, end)) < 8 for x in taken):
-                    _set_port(route, end, _port(route, end) + self.node_w / (len(items) + 1) / 2)
+                x = _port(route, end)
+                if all(abs(x - other) >= 8 for other in taken):
+                    continue
+                own = [_port(r, e) for _k, r, e in items if (r, e) != (route, end)]
+                for shift in (0.5, -0.5, 0.25, -0.25, 0.75, -0.75):
+                    if all(abs(x + shift * step - other) >= 8 for other in taken + own):
+                        _set_port(route, end, x + shift * step)
+                        break
 
     def stack_channels(self) -> None:
         """Give each edge's run along a channel a track, with room for its label above it."""
-        for route in self.routes:
-            condition = self.transition(route).condition
-            if condition:
-                self.label_lines[route.index] = wrap_text(condition, LABEL_MAX_WIDTH, LABEL_SIZE)
         segments: dict[int, list[tuple[_Route, float, float]]] = {}
+        runs: dict[int, list[tuple[int, float, float, list[float]]]] = {}  # route -> its runs
         for route in self.routes:
+            # Each run with the x of its own ends that come from above (and so cut its label).
             if route.gutter is None:
-                segments.setdefault(route.exit_channel, []).append(
-                    (route, route.exit_x, route.entry_x))
+                own = [route.exit_x] if route.exit_side == "bottom" else []
+                runs[route.index] = [(route.exit_channel, route.exit_x, route.entry_x, own)]
             else:
-                gx = self.gutter_x(route)
-                segments.setdefault(route.exit_channel, []).append((route, route.exit_x, gx))
-                segments.setdefault(route.entry_channel, []).append((route, gx, route.entry_x))
-        bounds = (MARGIN, self.grid_right + self.gutter_width["right"])
+                gx, up = self.gutter_x(route), route.entry_channel < route.exit_channel
+                own = [route.exit_x] if route.exit_side == "bottom" else []
+                runs[route.index] = [(route.exit_channel, route.exit_x, gx, own + [gx] * up),
+                                     (route.entry_channel, gx, route.entry_x, [gx] * (not up))]
+            for channel, a, b, _own in runs[route.index]:
+                segments.setdefault(channel, []).append((route, a, b))
+        self.place_labels(segments, runs)
         for channel, items in segments.items():
             heights: list[float] = []
             placed: list[tuple[float, float, int]] = []
             for route, a, b in _stack_order(items, channel):
                 lo, hi = min(a, b), max(a, b)
                 lines = self.label_lines.get(route.index)
-                labelled = bool(lines) and route.label_segment < 0
+                labelled = bool(lines) and route.label_segment == channel
                 if labelled:
-                    width = max(text_width(line, LABEL_SIZE) for line in lines) + 6
-                    route.label_segment = channel
-                    # The label sits above its line: its own line's ends only cut it where
-                    # they come from above (an exit from the row above, a gutter going up).
-                    verticals = [x for other, c, d in items if other is not route for x in (c, d)]
-                    if route.exit_side == "bottom":
-                        verticals.append(a)
-                    if route.gutter and route.entry_channel < route.exit_channel:
-                        verticals.append(b)
-                    route.label_x = _label_centre(lo, hi, a, width, verticals, bounds)
-                    lo, hi = min(lo, route.label_x - width / 2), max(hi, route.label_x + width / 2)
+                    half = max(text_width(line, LABEL_SIZE) for line in lines) / 2 + 3
+                    lo, hi = min(lo, route.label_x - half), max(hi, route.label_x + half)
                 # Below every overlapping segment stacked before it, so the stacking order holds.
                 lo, hi = lo - 5, hi + 5
                 track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)),
@@ -495,6 +494,39 @@ class _Grid:
                 if labelled:
                     heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
             self.channel_tracks[channel] = heights
+
+    def place_labels(self, segments: dict[int, list[tuple[_Route, float, float]]],
+                     runs: dict[int, list[tuple[int, float, float, list[float]]]]) -> None:
+        """Put each condition on the first run of its edge where no other line cuts it (the run
+        that leaves the source, else the one that enters the target), next to the source."""
+        bounds = (MARGIN, self.grid_right + self.gutter_width["right"])
+        for route in self.routes:
+            condition = self.transition(route).condition
+            if not condition:
+                continue
+            best: tuple[int, int, float, list[str]] | None = None
+            # Narrower, taller labels where a wide one finds no room between the lines.
+            for wrap_width in (LABEL_MAX_WIDTH, 110.0, 60.0):
+                lines = wrap_text(condition, wrap_width, LABEL_SIZE)
+                width = max(text_width(line, LABEL_SIZE) for line in lines) + 6
+                for channel, a, b, own in runs[route.index]:
+                    # Lines dropping through this channel: the other runs' ends and the gutter
+                    # lines that pass it on their way to a farther channel.
+                    verticals = own + [x for other, c, d in segments[channel]
+                                       if other is not route for x in (c, d)]
+                    verticals += [self.gutter_x(r) for r in self.routes if r.gutter and
+                                  min(r.exit_channel, r.entry_channel) < channel
+                                  < max(r.exit_channel, r.entry_channel)]
+                    centre, cuts = _label_centre(min(a, b), max(a, b), a, width, verticals,
+                                                 bounds)
+                    if best is None or cuts < best[0]:
+                        best = (cuts, channel, centre, lines)
+                    if cuts == 0:
+                        break
+                if best is not None and best[0] == 0:
+                    break
+            assert best is not None
+            _cuts, route.label_segment, route.label_x, self.label_lines[route.index] = best
 
     def place_rows(self) -> None:
         """The y of every channel and row: a channel is as tall as its tracks need."""
@@ -671,10 +703,10 @@ def _free_track(taken: list[list[tuple[float, float]]], span: tuple[float, float
 
 
 def _label_centre(lo: float, hi: float, near: float, width: float, verticals: list[float],
-                  bounds: tuple[float, float]) -> float:
-    """Where to centre a label on the segment lo..hi: clear of the vertical lines that cross its
-    band, next to `near` (the end the edge comes from) or, on a short segment, over its middle;
-    at worst beside an end of the segment, within `bounds` (the picture)."""
+                  bounds: tuple[float, float]) -> tuple[float, int]:
+    """Where to centre a label on the segment lo..hi, and how many vertical lines cut it there:
+    clear of them if it can be, next to `near` (the end the edge comes from) or, on a short
+    segment, over its middle; at worst beside an end of the segment, within `bounds`."""
     half = width / 2 + 4
     ideal = (lo + hi) / 2 if hi - lo < 2 * half else min(max(near, lo + half), hi - half)
     allowed_lo, allowed_hi = max(lo - half, bounds[0] + half), min(hi + half, bounds[1] - half)
@@ -690,9 +722,17 @@ def _label_centre(lo: float, hi: float, near: float, width: float, verticals: li
         start = max(start, b1)
     if start <= allowed_hi:
         free.append((start, allowed_hi))
-    if not free:
-        return min(max(ideal, allowed_lo), allowed_hi)
-    return min((min(max(ideal, a), b) for a, b in free), key=lambda c: abs(c - ideal))
+    if free:
+        return min((min(max(ideal, a), b) for a, b in free), key=lambda c: abs(c - ideal)), 0
+    # No room anywhere: the place, among those just clear of one line, that fewest lines cut.
+    candidates = [min(max(c, allowed_lo), allowed_hi)
+                  for c in [ideal] + [x + s * half for x in verticals for s in (-1, 1)]]
+
+    def cut(c: float) -> int:
+        return sum(1 for x in verticals if c - half < x < c + half)
+
+    centre = min(candidates, key=lambda c: (cut(c), abs(c - ideal)))
+    return centre, cut(centre)
 
 
 def _label_box(lines: list[TextLine], *, background: bool = True) -> EdgeLabel:

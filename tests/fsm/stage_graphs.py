@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 from locoman.fsm.graph import StageGraph, StageNode, Transition
 
 
@@ -152,3 +154,23 @@ def back_to_start() -> StageGraph:
     return StageGraph(task="back_to_start", initial="s0",
                       stages=stages[:-1] + [StageNode("s11", "walk", terminal=True)],
                       transitions=transitions)
+
+
+def random_graph(seed: int) -> StageGraph:
+    """2 to 40 stages, most linked to the next, and up to n/2 random branches, back edges and
+    self loops: denser than real tasks, to shake the router."""
+    rng = random.Random(seed)
+    count = rng.randint(2, 40)
+    names = [f"st{i}_" + "x" * rng.randint(0, 20) for i in range(count)]
+    stages = [StageNode(name, rng.choice(["walk", "reach", "push"]),
+                        terminal=i == count - 1 or rng.random() < 0.05,
+                        midway_init=rng.random() < 0.3,
+                        action_dims=tuple(sorted(rng.sample(range(8), rng.randint(0, 3)))))
+              for i, name in enumerate(names)]
+    transitions = [Transition(a, b, rng.choice(["", "", "done", "converged < 1 cm"]))
+                   for a, b in zip(names, names[1:]) if rng.random() < 0.9]
+    for _ in range(rng.randint(0, count // 2)):
+        transitions.append(Transition(rng.choice(names), rng.choice(names),
+                                      rng.choice(["", "fail", "retry after 3 s", "slipped"])))
+    initial = rng.choice(names) if rng.random() < 0.2 else names[0]
+    return StageGraph(f"random_{seed}", initial, stages, transitions)

@@ -34,6 +34,7 @@ from stage_graphs import (
     linear3,
     long_chain,
     odd_cases,
+    random_graph,
     special_names,
 )
 
@@ -256,6 +257,22 @@ def test_start_marker_enters_the_initial_stage_clear_of_edges(graph):
             elif y1 == y2:  # the marker is vertical: no edge may cross it
                 crosses = min(x1, x2) <= dx <= max(x1, x2) and min(dy, ty) - 8 <= y1 <= max(dy, ty)
                 assert not crosses, edge.transition
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_dense_random_graphs_keep_the_layout_rules(seed):
+    graph = random_graph(seed)
+    test_layout_has_no_overlaps(graph)
+    test_edges_go_around_boxes_not_through_them(graph)
+    test_edges_do_not_share_vertical_lines(graph)
+    test_start_marker_enters_the_initial_stage_clear_of_edges(graph)
+    layout = compute_layout(graph)
+    horizontals = [(i, y1, min(x1, x2), max(x1, x2)) for i, e in enumerate(layout.edges)
+                   for (x1, y1), (x2, y2) in e.segments() if y1 == y2]
+    for (i, ya, a0, a1), (j, yb, b0, b1) in itertools.combinations(horizontals, 2):
+        if i != j and abs(ya - yb) < 3:
+            assert a1 <= b0 or b1 <= a0, (layout.edges[i].transition, layout.edges[j].transition)
+    ET.fromstring(render(graph, "svg"))
 
 
 def test_text_fits_its_box(graph):
