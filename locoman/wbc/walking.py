@@ -69,6 +69,56 @@ class WalkSample:
     right_in_contact: bool
 
 
+def _planar(x: float, y: float, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return T
+
+
+def _yaw(T: np.ndarray) -> float:
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def plan_footsteps(T_left: np.ndarray, T_right: np.ndarray, dx: float, dy: float, dtheta: float, steps: int,
+                   feet_spacing: float, min_spacing: float) -> tuple[list, list[str]]:
+    """Footsteps that move the stance by exactly `steps` × (dx, dy, dθ), then close the feet.
+
+    The stance frame (midway between the feet, x along their mean heading) advances by the
+    rigid motion (dx, dy, dθ) per step, expressed in its own frame, so constant steps walk an arc.
+    Step j puts the swing foot (alternating, led by the foot on the side of motion) beside stance
+    j; a last step brings the other foot beside the final stance. A foot never lands closer than
+    `min_spacing` to the support foot's centre line (lateral walking). Returns (poses, sides),
+    the two current feet first (the first swing foot, then the other).
+    """
+    yaw = np.arctan2(T_left[1, 0] + T_right[1, 0], T_left[0, 0] + T_right[0, 0])
+    mid = (T_left[:3, 3] + T_right[:3, 3]) / 2
+    stance = _planar(mid[0], mid[1], yaw)
+    step = _planar(dx, dy, dtheta)
+    offset = {"left": _planar(0, feet_spacing / 2, 0), "right": _planar(0, -feet_spacing / 2, 0)}
+    feet = {"left": T_left.copy(), "right": T_right.copy()}
+    swing = "right" if dy < 0 or (dy == 0 and dtheta < 0) else "left"
+    other = "right" if swing == "left" else "left"
+    poses, sides = [feet[swing].copy(), feet[other].copy()], [swing, other]  # PlaCo's order: the first swing foot first
+    for j in range(steps + 1):
+        if j < steps:
+            stance = stance @ step
+        support = "right" if swing == "left" else "left"
+        target = stance @ offset[swing]
+        # keep the swing foot on its own side of the support foot
+        local = np.linalg.inv(feet[support]) @ target
+        sign = 1.0 if swing == "left" else -1.0
+        if sign * local[1, 3] < min_spacing:
+            local[1, 3] = sign * min_spacing
+            target = feet[support] @ local
+        feet[swing] = target
+        poses.append(target.copy())
+        sides.append(swing)
+        swing = support
+    return poses, sides
+
+
 class WalkPlan:
     """A planned walk, sampled by time since its start."""
 
@@ -78,13 +128,17 @@ class WalkPlan:
         com = np.array(robot.com_world() if com_start is None else com_start, float)
         self.omega = float(np.sqrt(GRAVITY / com[2]))
         self.params = params.to_placo(foot_size[0], foot_size[1], float(com[2]))
-        planner = placo.FootstepsPlannerRepetitive(self.params)
-        planner.configure(dx, dy, dtheta, steps)
         T_left = placo.flatten_on_floor(robot.get_T_world_left())
         T_right = placo.flatten_on_floor(robot.get_T_world_right())
-        # lateral steps start with the foot on their side, as a person does
-        first = placo.HumanoidRobot_Side.right if dy < 0 or (dy == 0 and dtheta < 0) else placo.HumanoidRobot_Side.left
-        footsteps = planner.plan(first, T_left, T_right)
+        poses, sides = plan_footsteps(T_left, T_right, dx, dy, dtheta, steps, params.feet_spacing,
+                                      min_spacing=foot_size[1] + 0.02)
+        footsteps = placo.Footsteps()
+        for T, side in zip(poses, sides):
+            f = placo.Footstep(foot_size[1], foot_size[0])  # (width, length)
+            f.side = placo.HumanoidRobot_Side.left if side == "left" else placo.HumanoidRobot_Side.right
+            f.frame = T
+            footsteps.append(f)
+        self.footstep_poses = poses
         supports = placo.FootstepsPlanner.make_supports(footsteps, 0.0, True, self.params.has_double_support(), True)
         started = time.perf_counter()
         self._generator = placo.WalkPatternGenerator(robot, self.params)

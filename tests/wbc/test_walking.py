@@ -31,12 +31,13 @@ class StanceWatch:
 @pytest.mark.slow
 def test_walks_at_least_2_m_forward_without_sliding_feet(loop):
     start = loop.sim.state()
-    loop.controller.walk(dx=0.2, steps=12)
+    loop.controller.walk(dx=0.2, steps=11)  # the stance moves 11 x 0.2 = 2.2 m
     watch = StanceWatch()
     result = loop.run(0.5, until_idle=True, on_tick=watch)
     end = loop.sim.state()
     assert result.ok, result.reason
     assert end.base_position[0] - start.base_position[0] >= 2.0
+    assert abs(end.base_position[0] - start.base_position[0] - 2.2) < 0.1
     assert abs(end.base_position[1] - start.base_position[1]) < 0.15
     assert end.tilt < 0.05 and end.base_position[2] > 0.75
     assert watch.slip < 0.01  # m, a loaded sole stays put
@@ -49,20 +50,33 @@ def test_walk_then_turn_in_sequence(loop):
     loop.controller.walk(dx=0.2, steps=4)
     assert loop.run(0.3, until_idle=True).ok
     mid = loop.sim.state()
-    loop.controller.walk(dtheta=0.3, steps=6)
+    loop.controller.walk(dtheta=0.3, steps=4)
     result = loop.run(0.3, until_idle=True)
     assert result.ok, result.reason
     assert np.degrees((loop.sim.state().yaw - mid.yaw) % (2 * np.pi)) > 60.0
 
 
 @pytest.mark.slow
+def test_side_steps_and_walks_an_arc(loop):
+    start = loop.sim.state()
+    loop.controller.walk(dy=-0.08, steps=4)
+    assert loop.run(0.3, until_idle=True).ok
+    side = loop.sim.state()
+    assert -0.40 < side.base_position[1] - start.base_position[1] < -0.25
+    loop.controller.walk(dx=0.15, dtheta=0.15, steps=4)
+    result = loop.run(0.3, until_idle=True)
+    assert result.ok, result.reason
+    assert np.degrees((loop.sim.state().yaw - side.yaw) % (2 * np.pi)) > 25.0
+
+
+@pytest.mark.slow
 def test_turns_in_place_at_least_90_degrees(loop):
     start = loop.sim.state()
-    loop.controller.walk(dtheta=0.3, steps=8)
+    loop.controller.walk(dtheta=0.3, steps=6)  # 6 x 0.3 rad = 103 deg
     result = loop.run(0.5, until_idle=True)
     end = loop.sim.state()
     assert result.ok, result.reason
-    assert np.degrees((end.yaw - start.yaw) % (2 * np.pi)) >= 90.0
+    assert 90.0 <= np.degrees((end.yaw - start.yaw) % (2 * np.pi)) < 115.0
     assert np.linalg.norm(end.base_position[:2] - start.base_position[:2]) < 0.15
     assert end.tilt < 0.05
 
