@@ -1,0 +1,266 @@
+"""Running a task's FSM in physics, one stage at a time.
+
+`TaskRunner` is the engine under both `locoman run` and the Gymnasium environment: `reset(seed)`
+samples the task's randomisation, builds the scene and the controller; `run_stage(action)` applies
+the action to the next stage's targets (`w = w0 + δw(a)`), runs that stage in physics until its
+completion condition, a failure or a limit, picks the transition, and returns the stage's reward.
+Failures (a fall, an infeasible QP, a physics instability) are outcomes with a reason naming the
+task and stage, never exceptions.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Optional
+
+import numpy as np
+
+from locoman.env.signals import Signals, holds, reward_of, unsupported
+from locoman.spec.actions import adjust_targets
+from locoman.spec.sampling import sample_task
+
+
+class TaskNotExecutable(ValueError):
+    """The task uses something the execution layers cannot run (yet): said before anything runs."""
+
+
+@dataclass
+class StageOutcome:
+    stage: str
+    next_stage: Optional[str]
+    reward: float
+    terms: dict[str, float]
+    #: 'condition' (its done condition held), 'timeout', 'failure', 'fault', 'truncated'
+    done_by: str
+    success: Optional[bool] = None
+    failure_reason: Optional[str] = None
+    sim_time_s: float = 0.0
+
+    @property
+    def episode_over(self) -> bool:
+        return self.next_stage is None
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    success: bool
+    episode_return: float
+    stages_completed: int
+    terminated_reason: str
+    sim_time_s: float
+    wall_time_s: float
+    stages: list[StageOutcome] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"seed": self.seed, "success": self.success, "return": round(self.episode_return, 6),
+                "stages_completed": self.stages_completed, "terminated_reason": self.terminated_reason,
+                "sim_time_s": round(self.sim_time_s, 4), "wall_time_s": round(self.wall_time_s, 4)}
+
+
+class _CachedSignals(Signals):
+    """Signals that read the measured state once per control tick."""
+
+    _cache: tuple[float, Any] = (-1.0, None)
+
+    def state(self) -> Any:
+        now = self.sim.time
+        if self._cache[0] != now:
+            self._cache = (now, self.sim.state())
+        return self._cache[1]
+
+
+class TaskRunner:
+    """One task, executed episode after episode."""
+
+    def __init__(self, task: Any, *, solver: Literal["kinematics", "dynamics"] = "kinematics",
+                 randomize: bool = True, control_dt: float = 0.004,
+                 on_tick: Callable[[TaskRunner], None] | None = None) -> None:
+        missing = unsupported(task)
+        from locoman.wbc.stages import stage_programs
+
+        missing += [f"stage type {s.type!r}" for s in task.stages.values() if s.type not in stage_programs]
+        if missing:
+            raise TaskNotExecutable(f"task {task.task!r} uses {', '.join(sorted(set(missing)))}, "
+                                    "which cannot be executed yet")
+        self.task = task
+        self.solver = solver
+        self.randomize = randomize
+        self.control_dt = control_dt
+        self.on_tick = on_tick
+        self.episode_task = task
+        self.stage_name: Optional[str] = None
+
+    # -- episode ---------------------------------------------------------------------------------
+
+    def reset(self, seed: int) -> None:
+        from locoman.sim.simulation import Simulation
+        from locoman.wbc.controller import WholeBodyController
+        from locoman.wbc.loop import ControlLoop
+        from locoman.wbc.stages import stance_frame
+
+        self.seed = seed
+        task = sample_task(self.task, random.Random(seed)) if self.randomize else self.task
+        self.episode_task = task
+        spec = None
+        if task.scene:
+            from locoman.sim.scene import build_scene
+
+            spec = build_scene(task)
+        self.sim = Simulation(task.robot.name, spec=spec)
+        start = task.robot.start
+        posture = None if start.posture == "default" else {k: np.radians(v) for k, v in start.posture.items()}
+        state = self.sim.reset(posture, xy=tuple(start.position), yaw=float(np.radians(start.yaw_deg)))
+        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt)
+        self.controller.reset(state)
+        self.controller.set_context(task.task)
+        self.loop = ControlLoop(self.sim, self.controller)
+        for push in task.disturbances:
+            self.sim.push(push.force, push.duration, start=push.at, body=self._body_of(push.frame))
+        feet = self.controller.description.feet
+        self.signals = _CachedSignals(sim=self.sim, controller=self.controller, start_frame=np.eye(4),
+                                      episode_start=self.sim.time, props=self._prop_reader())
+        self.signals.start_frame = stance_frame(self.signals.frame_pose(feet.left),
+                                                self.signals.frame_pose(feet.right))
+        self.stage_name = task.initial_stage()
+        self.stages_run = 0
+        self.wall_start = time.perf_counter()
+
+    def _body_of(self, frame: str) -> str:
+        import mujoco
+
+        model = self.sim.model
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame) >= 0:
+            return frame
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, frame)
+        if site < 0:
+            raise TaskNotExecutable(f"disturbance frame {frame!r} is neither a body nor a site")
+        return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site]))
+
+    def _prop_reader(self) -> Callable[[str], dict[str, Any]] | None:
+        if not self.episode_task.scene:
+            return None
+        from locoman.sim.props import props_state
+
+        return lambda name: props_state(self.sim.model, self.sim.data, name)
+
+    def run_stage(self, action: Optional[np.ndarray] = None) -> StageOutcome:
+        """Run the current stage with its targets adjusted by `action`; advance the FSM."""
+        from locoman.wbc.stages import StageContext, stance_frame, start_stage
+
+        if self.stage_name is None:
+            raise RuntimeError("the episode is over: call reset()")
+        task, name = self.episode_task, self.stage_name
+        stage = adjust_targets(task.stages[name], action)
+        s, ctl = self.signals, self.controller
+        ctl.set_context(task.task, name)
+        s.stage, s.stage_start = name, s.time
+        s.stages_started.add(name)
+        s.settled_since = {}
+        feet = ctl.description.feet
+        frame = (stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right))
+                 if stage.frame == "robot" else np.eye(4))
+        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose)
+        outcome_info: dict[str, Any] = {"stage_start_position": s.in_start_frame(s.state().base_position)}
+        try:
+            program = start_stage(stage, context)
+        except ValueError as error:  # an impossible target the controller refuses
+            return self._end(stage, name, "failure", f"{task.task}/{name}: {error}", outcome_info)
+        s.tracking_error = lambda: program.error(StageContext(ctl, s.state(), frame, s.frame_pose))
+        s.targets_moving = ctl.busy
+        done = stage.done
+        timeout = program.duration + 3.0
+        episode = task.episode
+        while True:
+            fault = self.loop.tick()
+            if self.on_tick is not None:
+                self.on_tick(self)
+            if fault:
+                reason = fault if fault.startswith("fall") or "instability" in fault else f"controller: {fault}"
+                return self._end(stage, name, "fault", reason, outcome_info)
+            if holds(task.failure, s):
+                return self._end(stage, name, "failure", self._failure_reason(task), outcome_info)
+            finished = holds(done, s) if done is not None else (
+                _default_done(s) or s.time - s.stage_start >= timeout)
+            if finished:
+                by = "condition" if done is None or not _only_timeout(done, s) else "timeout"
+                if done is None and s.time - s.stage_start >= timeout:
+                    by = "timeout"
+                return self._transition(stage, name, by, outcome_info)
+            if s.time - s.episode_start >= episode.max_time:
+                return self._end(stage, name, "truncated", f"time limit {episode.max_time:g} s in stage {name!r}",
+                                 outcome_info)
+
+    def _failure_reason(self, task: Any) -> str:
+        from locoman.spec.conditions import condition_key, condition_value
+
+        condition = task.failure
+        leaves = condition_value(condition) if condition_key(condition) == "any" else [condition]
+        for leaf in leaves:
+            if holds(leaf, self.signals):
+                key = condition_key(leaf)
+                return "fell" if key == "fallen" else key
+        return "failure"
+
+    def _transition(self, stage: Any, name: str, done_by: str, info: dict[str, Any]) -> StageOutcome:
+        task = self.episode_task
+        self.stages_run += 1
+        if stage.terminal:
+            success = holds(task.success, self.signals)
+            info.update(done_by=done_by, success=success)
+            reward, terms = reward_of(stage.reward, self.signals, info)
+            self.stage_name = None
+            return StageOutcome(name, None, reward, terms, done_by, success,
+                                None if success else "success condition not met", self.sim.time)
+        target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)))
+        info.update(done_by=done_by)
+        reward, terms = reward_of(stage.reward, self.signals, info)
+        if self.stages_run >= task.episode.max_stages:
+            self.stage_name = None
+            return StageOutcome(name, None, reward, terms, "truncated", False,
+                                f"stage limit {task.episode.max_stages} after {name!r}", self.sim.time)
+        self.stage_name = target
+        return StageOutcome(name, target, reward, terms, done_by, None, None, self.sim.time)
+
+    def _end(self, stage: Any, name: str, done_by: str, reason: str, info: dict[str, Any]) -> StageOutcome:
+        self.stages_run += 1
+        info.update(done_by=done_by, fallen=reason.startswith("fell") or reason.startswith("fall"))
+        reward, terms = reward_of(stage.reward, self.signals, info)
+        self.stage_name = None
+        if not reason.startswith(f"{self.episode_task.task}/"):
+            reason = f"{reason} in stage {name!r}" if " in " not in reason else reason
+        return StageOutcome(name, None, reward, terms, done_by, False, reason, self.sim.time)
+
+    def run_episode(self, seed: int, policy: Callable[[TaskRunner], Optional[np.ndarray]] | None = None) -> EpisodeResult:
+        """A whole episode; `policy(runner)` gives each stage's action (None: the default targets)."""
+        self.reset(seed)
+        outcomes: list[StageOutcome] = []
+        while self.stage_name is not None:
+            action = policy(self) if policy is not None else None
+            outcomes.append(self.run_stage(action))
+        last = outcomes[-1]
+        completed = sum(o.done_by in ("condition", "timeout") for o in outcomes)
+        reason = "success" if last.success else (last.failure_reason or last.done_by)
+        return EpisodeResult(seed, bool(last.success), sum(o.reward for o in outcomes), completed, reason,
+                             self.sim.time - self.signals.episode_start, time.perf_counter() - self.wall_start,
+                             outcomes)
+
+
+def _default_done(s: Signals) -> bool:
+    """A stage without `done:` ends when its targets are reached (within 1 cm) and still."""
+    return not s.targets_moving() and s.tracking_error() <= 0.01
+
+
+def _only_timeout(condition: Any, s: Signals) -> bool:
+    """Did the stage end because of a `timeout` leaf alone (so it did not really complete)?"""
+    from locoman.spec.conditions import condition_key, condition_value
+
+    key = condition_key(condition)
+    if key == "timeout":
+        return True
+    if key == "any":
+        held = [c for c in condition_value(condition) if holds(c, s)]
+        return bool(held) and all(condition_key(c) == "timeout" for c in held)
+    return False

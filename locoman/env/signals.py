@@ -1,0 +1,240 @@
+"""What predicates and reward terms read: the episode as measured in physics.
+
+`Signals` is built by the episode runner and handed to every predicate and reward term; each
+registered predicate / reward term of the task language has an implementation here under the
+same name: a small function of (params, signals).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from locoman.spec.conditions import condition_key, condition_value, predicates
+from locoman.spec.rewards import reward_terms
+
+
+@dataclass
+class Signals:
+    """Measurements of the running episode (world frame unless said otherwise)."""
+
+    sim: Any
+    controller: Any
+    #: 4x4 pose of the episode's start frame (the robot frame at t = 0).
+    start_frame: np.ndarray
+    episode_start: float
+    stage: str = ""
+    stage_start: float = 0.0
+    stages_started: set[str] = field(default_factory=set)
+    #: Tracking error of the running stage's targets (m), and whether they still move.
+    tracking_error: Callable[[], float] = lambda: 0.0
+    targets_moving: Callable[[], bool] = lambda: False
+    #: How long the tracking error has been below each tolerance (s), kept by `converged`.
+    settled_since: dict[float, float] = field(default_factory=dict)
+    #: Prop readouts (`locoman.sim.props`), by prop name; None without props.
+    props: Callable[[str], dict[str, Any]] | None = None
+
+    @property
+    def time(self) -> float:
+        return float(self.sim.time)
+
+    def state(self) -> Any:
+        return self.sim.state()
+
+    def frame_pose(self, frame: str) -> np.ndarray:
+        from locoman.robot.models import mujoco_frame_pose
+
+        return mujoco_frame_pose(self.sim.model, self.sim.data, frame)
+
+    def in_start_frame(self, point) -> np.ndarray:
+        return (np.linalg.inv(self.start_frame) @ np.r_[np.asarray(point, float)[:3], 1.0])[:3]
+
+    def prop(self, name: str) -> dict[str, Any]:
+        if self.props is None:
+            raise KeyError(f"the scene has no prop {name!r}")
+        return self.props(name)
+
+
+Predicate = Callable[[Any, Signals], bool]
+RewardFunction = Callable[[Any, Signals, dict[str, Any]], float]
+predicate_functions: dict[str, Predicate] = {}
+reward_functions: dict[str, RewardFunction] = {}
+
+
+def predicate(name: str) -> Callable[[Predicate], Predicate]:
+    def decorate(function: Predicate) -> Predicate:
+        if name not in predicates:
+            raise ValueError(f"no predicate {name!r} is registered in the task language")
+        predicate_functions[name] = function
+        return function
+
+    return decorate
+
+
+def reward(name: str) -> Callable[[RewardFunction], RewardFunction]:
+    def decorate(function: RewardFunction) -> RewardFunction:
+        if name not in reward_terms:
+            raise ValueError(f"no reward term {name!r} is registered in the task language")
+        reward_functions[name] = function
+        return function
+
+    return decorate
+
+
+def holds(condition: Any, signals: Signals) -> bool:
+    """Evaluate a validated condition (n-ary all / any / not over predicates)."""
+    key = condition_key(condition)
+    value = condition_value(condition)
+    if key == "all":
+        return all(holds(c, signals) for c in value)
+    if key == "any":
+        return any(holds(c, signals) for c in value)
+    if key == "not":
+        return not holds(value, signals)
+    return bool(predicate_functions[key](value, signals))
+
+
+def _within(value: float, low: float | None, high: float | None) -> bool:
+    return (low is None or value >= low) and (high is None or value <= high)
+
+
+def _yaw(R: np.ndarray) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+# --- robot predicates -------------------------------------------------------------------------
+
+
+@predicate("timeout")
+def _timeout(p: Any, s: Signals) -> bool:
+    return s.time - s.stage_start >= p.seconds - 1e-9
+
+
+@predicate("elapsed")
+def _elapsed(p: Any, s: Signals) -> bool:
+    return s.time - s.episode_start >= p.seconds - 1e-9
+
+
+@predicate("converged")
+def _converged(p: Any, s: Signals) -> bool:
+    if s.targets_moving() or s.tracking_error() > p.tolerance:
+        s.settled_since.pop(p.tolerance, None)
+        return False
+    since = s.settled_since.setdefault(p.tolerance, s.time)
+    return s.time - since >= p.settle - 1e-9
+
+
+@predicate("fallen")
+def _fallen(p: Any, s: Signals) -> bool:
+    state = s.state()
+    return bool(state.base_position[2] < p.min_height or math.degrees(state.tilt) > p.max_tilt_deg)
+
+
+@predicate("stage_reached")
+def _stage_reached(p: Any, s: Signals) -> bool:
+    return p.stage in s.stages_started
+
+
+@predicate("moved")
+def _moved(p: Any, s: Signals) -> bool:
+    displacement = s.in_start_frame(s.state().base_position)
+    return _within(float(displacement["xy".index(p.axis)]), p.min, p.max)
+
+
+@predicate("turned")
+def _turned(p: Any, s: Signals) -> bool:
+    relative = np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation
+    return _within(math.degrees(_yaw(relative)), p.min_deg, p.max_deg)
+
+
+@predicate("effector_at")
+def _effector_at(p: Any, s: Signals) -> bool:
+    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
+    return float(np.linalg.norm(position - np.asarray(p.position))) <= p.tolerance
+
+
+@predicate("force")
+def _force(p: Any, s: Signals) -> bool:
+    state = s.state()
+    feet = s.controller.description.feet
+    side = "left" if p.effector == feet.left else "right" if p.effector == feet.right else None
+    if side is None or side not in state.foot_force:
+        raise ValueError(f"force: only the feet carry force sensors, not {p.effector!r}")
+    f = np.asarray(state.foot_force[side])
+    value = float(np.linalg.norm(f)) if p.axis == "norm" else float(f["xyz".index(p.axis)])
+    return _within(value, p.min, p.max)
+
+
+# --- reward terms -----------------------------------------------------------------------------
+
+
+@reward("stage_done")
+def _stage_done(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    return 1.0 if outcome.get("done_by") == "condition" else 0.0
+
+
+@reward("success")
+def _success(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    return 1.0 if outcome.get("success") else 0.0
+
+
+@reward("fall")
+def _fall(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    return 1.0 if outcome.get("fallen") else 0.0
+
+
+@reward("upright")
+def _upright(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    return math.cos(s.state().tilt)
+
+
+@reward("time")
+def _time(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    return s.time - s.stage_start
+
+
+@reward("progress")
+def _progress(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    start = outcome["stage_start_position"]
+    now = s.in_start_frame(s.state().base_position)
+    return float(now["xy".index(p.axis)] - start["xy".index(p.axis)])
+
+
+@reward("com_margin")
+def _com_margin(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    feet = s.controller.description.feet
+    middle = (s.frame_pose(feet.left)[:2, 3] + s.frame_pose(feet.right)[:2, 3]) / 2
+    return float(np.linalg.norm(np.asarray(s.state().com)[:2] - middle)) / p.scale
+
+
+def reward_of(reward_spec: Any, signals: Signals, outcome: dict[str, Any]) -> tuple[float, dict[str, float]]:
+    """The weighted sum of a stage's reward terms, and each term's weighted value."""
+    from locoman.spec.rewards import iter_terms
+
+    if reward_spec is None:
+        return 0.0, {}
+    terms = {name: params.weight * reward_functions[name](params, signals, outcome)
+             for name, params in iter_terms(reward_spec)}
+    return float(sum(terms.values())), terms
+
+
+def unsupported(task: Any) -> list[str]:
+    """Predicates and reward terms the task uses that have no implementation (yet)."""
+    from locoman.spec.conditions import iter_predicates
+    from locoman.spec.rewards import iter_terms
+
+    missing: set[str] = set()
+    conditions = [task.success, task.failure]
+    for stage in task.stages.values():
+        if stage.done is not None:
+            conditions.append(stage.done)
+        if isinstance(stage.next, list):
+            conditions += [t.when for t in stage.next if t.when is not None]
+        if stage.reward is not None:
+            missing |= {f"reward term {n!r}" for n, _ in iter_terms(stage.reward) if n not in reward_functions}
+    for condition in conditions:
+        missing |= {f"predicate {n!r}" for n, _ in iter_predicates(condition) if n not in predicate_functions}
+    return sorted(missing)
