@@ -149,6 +149,8 @@ def wrap_text(text: str, width: float, size: float, *, bold: bool = False) -> li
 NAME_SIZE = 13.0
 DETAIL_SIZE = 11.0
 LABEL_SIZE = 10.5
+TITLE_SIZE = 15.0
+SUBTITLE_SIZE = 11.0
 NODE_PAD_X = 10.0
 NODE_PAD_Y = 7.0
 NODE_MIN_WIDTH = 150.0
@@ -263,6 +265,7 @@ class EdgeLayout:
 @dataclass
 class Layout:
     task: str
+    subtitle: str
     width: float
     height: float
     columns: int
@@ -565,11 +568,17 @@ class _Grid:
                 start = ((dot_x, box.cy), (box.x, box.cy))
             else:
                 start = ((box.x + 12, box.y - 20), (box.x + 12, box.y))
-        width = self.grid_right + self.gutter_width["right"] + MARGIN
+        subtitle = f"{_count(len(nodes), 'stage')} · {_count(len(edges), 'transition')}"
         kinds = sorted(set(self.kinds), key=list(EDGE_STYLE).index)
-        legend, legend_h = _legend(kinds, MARGIN, self.bottom + 8, width - 2 * MARGIN)
+        entries = _legend_entries(kinds)
+        inner = max(self.grid_right + self.gutter_width["right"] - MARGIN,
+                    text_width(graph.task, TITLE_SIZE, bold=True) + 10
+                    + text_width(subtitle, SUBTITLE_SIZE),
+                    max(width for *_entry, width in entries))
+        legend, legend_h = _legend(entries, MARGIN, self.bottom + 8, inner)
         height = self.bottom + 8 + legend_h + MARGIN
-        return Layout(graph.task, width, height, self.ncols, nodes, edges, start, legend)
+        return Layout(graph.task, subtitle, inner + 2 * MARGIN, height, self.ncols, nodes, edges,
+                      start, legend)
 
     # ---- drawing one stage or transition
 
@@ -652,6 +661,10 @@ class _Grid:
         """The y of `route`'s line in `channel` (its label, if any, sits just above)."""
         heights = self.channel_tracks[channel]
         return self.channel_top[channel] + 4.0 + sum(heights[: route.tracks[channel] + 1])
+
+
+def _count(number: int, noun: str) -> str:
+    return f"{number} {noun}" if number == 1 else f"{number} {noun}s"
 
 
 def _port(route: _Route, end: str) -> float:
@@ -759,28 +772,35 @@ def _simplify(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
     return out
 
 
-def _legend(kinds: list[str], x: float, y: float, width: float) -> tuple[list[dict], float]:
-    """Legend entries (symbol, text, position): one line, or stage markers on a first line and
-    edge styles on a second where one line would be wider than the picture."""
-    stage_entries = [("start", "", "initial stage"), ("terminal", "", "terminal stage"),
-                     ("midway", "", "mid-way init stage")]
-    edge_entries = [("edge", kind, EDGE_STYLE[kind][2]) for kind in kinds]
+def _legend_entries(kinds: list[str]) -> list[tuple[str, str, str, float]]:
+    """(symbol, edge kind, text, width) of each legend entry: the stage markers, then the
+    styles of the edge kinds drawn."""
+    entries = [("start", "", "initial stage"), ("terminal", "", "terminal stage"),
+               ("midway", "", "mid-way init stage")]
+    entries += [("edge", kind, EDGE_STYLE[kind][2]) for kind in kinds]
+    return [(symbol, kind, text, 34 + text_width(text, LABEL_SIZE) + 16)
+            for symbol, kind, text in entries]
 
-    def item_width(text: str) -> float:
-        return 34 + text_width(text, LABEL_SIZE) + 16
 
-    all_width = sum(item_width(text) for _s, _k, text in stage_entries + edge_entries)
-    lines = [stage_entries + edge_entries] if all_width <= width else [stage_entries, edge_entries]
+def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float,
+            width: float) -> tuple[list[dict], float]:
+    """The legend's items, placed in one line or, where that would be wider than `width`, the
+    stage markers and the edge styles each from a new line, wrapped; and its height."""
+    groups = [entries] if sum(e[3] for e in entries) <= width else [
+        [e for e in entries if e[0] != "edge"], [e for e in entries if e[0] == "edge"]]
     items: list[dict] = []
-    step = 20.0
-    for k, line in enumerate(lines):
+    step, line = 20.0, 0
+    for group in filter(None, groups):
         cx = x
-        for symbol, kind, text in line:
+        for symbol, kind, text, item_width in group:
+            if cx > x and cx + item_width > x + width:
+                cx, line = x, line + 1
             colour, dash = (EDGE_STYLE[kind][0], EDGE_STYLE[kind][1]) if kind else ("", "")
-            items.append({"symbol": symbol, "text": text, "x": cx, "y": y + 10 + k * step,
+            items.append({"symbol": symbol, "text": text, "x": cx, "y": y + 10 + line * step,
                           "colour": colour, "dash": dash})
-            cx += item_width(text)
-    return items, len(lines) * step
+            cx += item_width
+        line += 1
+    return items, line * step
 
 
 # --------------------------------------------------------------------------------------------
@@ -808,7 +828,8 @@ def _template(name: str) -> jinja2.Template:
 def _svg(layout: Layout, *, links: bool = False) -> str:
     return _template("diagram.svg.j2").render(
         layout=layout, styles=EDGE_STYLE, midway_fill=MIDWAY_FILL, midway_stroke=MIDWAY_STROKE,
-        links=links, anchor=_anchor, describe=_describe,
+        links=links, anchor=_anchor, describe=_describe, title_size=TITLE_SIZE,
+        subtitle_size=SUBTITLE_SIZE,
     )
 
 
@@ -827,8 +848,7 @@ def _html(graph: StageGraph, layout: Layout) -> str:
             "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
         })
     return _template("diagram.html.j2").render(
-        graph=graph, rows=rows, svg=Markup(svg), midway_fill=MIDWAY_FILL,
-        transitions=len(graph.transitions),
+        graph=graph, rows=rows, svg=Markup(svg), midway_fill=MIDWAY_FILL, facts=layout.subtitle,
     )
 
 

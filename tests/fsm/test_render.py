@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import html.parser
 import itertools
+import pathlib
 import re
 import shutil
 import subprocess
@@ -96,6 +97,20 @@ def test_action_label_compresses_runs():
     assert action_label((0, 1, 2)) == "a[0:3]"
     assert action_label((5, 0, 1, 2, 7, 8)) == "a[0:3], a[5], a[7:9]"
     assert action_label(()) == ""
+
+
+DEJAVU = pathlib.Path("/usr/share/fonts/truetype/dejavu")
+
+
+@pytest.mark.skipif(not (DEJAVU / "DejaVuSans.ttf").exists(), reason="DejaVu fonts not installed")
+def test_width_estimate_is_at_least_the_fonts():
+    image_font = pytest.importorskip("PIL.ImageFont")
+    texts = [NASTY, "push_left_door_3", "WWWWW", "schön größe °C", "reach · a[0:3], a[5]",
+             "iiiilll", "converged < 0.01 m or timeout 2 s"]
+    for file, bold in (("DejaVuSans.ttf", False), ("DejaVuSans-Bold.ttf", True)):
+        font = image_font.truetype(str(DEJAVU / file), 100)
+        for text in texts:
+            assert text_width(text, 100, bold=bold) >= font.getlength(text), text
 
 
 def test_wrap_text_fits_width_and_keeps_every_character():
@@ -195,6 +210,11 @@ def test_layout_has_no_overlaps(graph):
         assert not a.overlaps(b)
     for box in boxes:
         assert 0 < box.x and box.right < layout.width and 0 < box.y and box.bottom < layout.height
+    title = text_width(layout.task, 15, bold=True) + 10 + text_width(layout.subtitle, 11)
+    assert 16 + title <= layout.width
+    for item in layout.legend:
+        assert item["x"] + 34 + text_width(item["text"], 10.5) <= layout.width
+        assert item["y"] < layout.height
 
 
 def test_no_line_runs_through_a_label(graph):
@@ -368,6 +388,14 @@ def test_html_embeds_svg_and_stage_table(graph):
         assert l == (str(distance[stage.name]) if stage.name in distance else "—")
         for t in graph.successors(stage.name):
             assert t.target in nexts
+
+
+def test_narrow_pictures_widen_for_title_and_legend():
+    graph = StageGraph(task="a task with a long name, wider than its one box", initial="only",
+                       stages=[StageNode("only", "posture", terminal=True)])
+    layout = compute_layout(graph)
+    assert layout.subtitle == "1 stage · 0 transitions"
+    test_layout_has_no_overlaps(graph)
 
 
 def test_html_row_ids_are_distinct_and_linked():
