@@ -43,6 +43,10 @@ def render(graph: StageGraph, fmt: str, *, columns: int | None = None) -> str:
     """
     if fmt not in SUPPORTED_FORMATS:
         raise ValueError(f"unknown diagram format {fmt!r}; supported: {', '.join(SUPPORTED_FORMATS)}")
+    known = set(graph.names)
+    for t in graph.transitions:
+        if t.source not in known or t.target not in known:
+            raise ValueError(f"transition {t.source!r} -> {t.target!r} names an unknown stage")
     if fmt == "svg":
         text = _svg(compute_layout(graph, columns=columns))
     elif fmt == "html":
@@ -344,9 +348,9 @@ class _Grid:
         kinds: list[str] = []
         has_flow: set[str] = set()
         for t in graph.transitions:
-            i, j = order.get(t.source), order.get(t.target)
-            if i is None or j is None:
+            if t.source not in order or t.target not in order:
                 raise ValueError(f"transition {t.source!r} -> {t.target!r} names an unknown stage")
+            i, j = order[t.source], order[t.target]
             if j == i + 1 and t.source not in has_flow:
                 has_flow.add(t.source)
                 kinds.append("flow")
@@ -815,10 +819,22 @@ def _environment() -> jinja2.Environment:
         lstrip_blocks=True,
         keep_trailing_newline=False,
         undefined=jinja2.StrictUndefined,
+        finalize=_printable,
     )
     env.filters["n"] = lambda value: f"{value:.1f}".rstrip("0").rstrip(".")
     env.filters["points"] = lambda pts: " ".join(f"{x:.1f},{y:.1f}" for x, y in pts)
     return env
+
+
+_NOT_IN_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\ud800-\udfff\ufffe\uffff]")
+
+
+def _printable(value):
+    """Every value a template prints, with characters that XML (and so SVG) forbids, or that
+    only confuse a reader, shown as U+FFFD."""
+    if isinstance(value, str) and not isinstance(value, Markup):
+        return _NOT_IN_XML.sub("\ufffd", value)
+    return value
 
 
 def _template(name: str) -> jinja2.Template:

@@ -182,6 +182,24 @@ def test_svg_escapes_user_text():
     assert "<script>alert(1)</script>" in tooltip  # as text, not markup
 
 
+def test_control_characters_do_not_break_the_xml():
+    graph = StageGraph(task="t\x01", initial="bad\x01name\x7f", stages=[
+        StageNode("bad\x01name\x7f", "reach\x02", terminal=True, summary="\x00")],
+        transitions=[Transition("bad\x01name\x7f", "bad\x01name\x7f", "x\x1b[0m")])
+    root = ET.fromstring(render(graph, "svg"))
+    assert list(_stage_groups(root)) == ["bad\ufffdname\ufffd"]
+    for fmt in ("html", "mmd", "dot"):
+        assert "\x01" not in render(graph, fmt) and "\x1b" not in render(graph, fmt)
+
+
+def test_transitions_to_unknown_stages_are_refused():
+    graph = StageGraph(task="t", initial="a", stages=[StageNode("a", "walk")],
+                       transitions=[Transition("a", "nowhere")])
+    for fmt in SUPPORTED_FORMATS:
+        with pytest.raises(ValueError, match="nowhere"):
+            render(graph, fmt)
+
+
 # ---- layout --------------------------------------------------------------------------------
 
 def test_layout_follows_file_order_in_rows(graph):
