@@ -1,0 +1,351 @@
+"""MuJoCo builders and state readouts for the task language's props (`locoman.spec.scene`).
+
+Each prop type registered in the language (`table`, `box`, `door`) has a builder here, under the
+same name, that adds the prop's bodies, geoms, joints, sites and sensors to an `MjSpec`, every name
+prefixed by the prop's name (`door/leaf`, `door/handle`, ...), and a readout that reports the prop's
+state from a compiled model and its data (`props_state`). The model records which prop has which
+type (a custom text `locoman/prop/<name>`), so a readout needs only the model, the data and a name.
+
+Conventions: lengths in metres, the spec's angles in radians (a fresh `MjSpec` reads degrees:
+builders refuse a spec whose compiler is not set to radians), task-file angles in degrees.
+
+Collision bits (MuJoCo collides two geoms when `contype` of one meets `conaffinity` of the other):
+- static world (floor, table, door frame) and the box: contype 1, conaffinity 1 (MuJoCo's default);
+  the box also answers bit 8, so the door leaf can push it;
+- the robot (`locoman.robot.models`): contype 2, conaffinity 1 — it touches the world, not itself;
+- door leaf and handle: contype 8, conaffinity 2 — touched by the robot (and the box), never by the
+  frame or the floor, so the hinge's joint limit is the door stop and nothing rubs;
+- latch: tongue contype 4 / conaffinity 0, strike contype 0 / conaffinity 4 — they meet only each
+  other, frictionless (condim 1), so turning the handle costs the same loaded or not (DESIGN 5b).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import mujoco
+import numpy as np
+
+from locoman.spec.registry import Registry
+from locoman.spec.scene import Box, Door, Prop, Table, prop_types
+
+WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 1
+BOX_CONTYPE, BOX_CONAFFINITY = 1, 1 | 8
+DOOR_CONTYPE, DOOR_CONAFFINITY = 8, 2
+TONGUE_CONTYPE, TONGUE_CONAFFINITY = 4, 0
+STRIKE_CONTYPE, STRIKE_CONAFFINITY = 0, 4
+#: Geom group of parts that only the physics needs (the latch): hidden from renders and depth.
+HIDDEN_GROUP = 3
+
+PROP_TEXT = "locoman/prop/"
+
+Builder = Callable[[mujoco.MjSpec, str, Any, Mapping[str, Prop]], None]
+Readout = Callable[[mujoco.MjModel, mujoco.MjData, str], dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class PropBuilder:
+    """How one prop type becomes MuJoCo elements, and how its state is read back."""
+
+    build: Builder
+    state: Readout
+
+
+prop_builders: Registry[PropBuilder] = Registry("prop builder")
+
+
+def register_prop_builder(type_name: str, state: Readout) -> Callable[[Builder], Builder]:
+    """Decorator: register `build` (and its readout) under the language's prop type `type_name`."""
+
+    def decorate(build: Builder) -> Builder:
+        prop_builders.add(type_name, PropBuilder(build, state))
+        return build
+
+    return decorate
+
+
+def missing_builders() -> list[str]:
+    """Prop types the language knows but the simulator cannot build."""
+    return [name for name in prop_types.names() if name not in prop_builders]
+
+
+def add_prop(spec: mujoco.MjSpec, name: str, prop: Prop, scene: Mapping[str, Prop]) -> None:
+    """Add prop `name` (any registered type) to `spec`; `scene` holds every prop by name."""
+    if spec.compiler.degree:
+        raise ValueError("the spec reads angles in degrees: set spec.compiler.degree = False first")
+    prop_builders.get(prop.type).build(spec, name, prop, scene)
+    spec.add_text(name=PROP_TEXT + name, data=prop.type)
+
+
+def prop_names(model: mujoco.MjModel) -> dict[str, str]:
+    """{prop name: prop type} of every prop in a model built here, in build order."""
+    out = {}
+    for i in range(model.ntext):
+        key = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) or ""
+        if key.startswith(PROP_TEXT):
+            adr, size = model.text_adr[i], model.text_size[i]
+            out[key[len(PROP_TEXT):]] = bytes(model.text_data[adr:adr + size - 1]).decode()
+    return out
+
+
+def props_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+    """The state of prop `name` (after `mj_forward` or a step): plain floats and lists."""
+    types = prop_names(model)
+    if name not in types:
+        raise KeyError(f"no prop {name!r} in the model (props: {', '.join(types) or 'none'})")
+    return prop_builders.get(types[name]).state(model, data, name)
+
+
+def top_height(scene: Mapping[str, Prop], name: str) -> float:
+    """Height of the surface on top of prop `name` (what a box `rests_on`)."""
+    prop = scene[name]
+    if isinstance(prop, Table):
+        return float(prop.height)
+    if isinstance(prop, Box):
+        return box_center_z(scene, prop) + prop.size[2] / 2
+    raise ValueError(f"nothing can rest on {name!r}: a {prop.type} has no top")
+
+
+def box_center_z(scene: Mapping[str, Prop], box: Box) -> float:
+    return top_height(scene, box.rests_on) + box.size[2] / 2 if box.rests_on else float(box.position[2])
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _yaw_quat(yaw_rad: float) -> list[float]:
+    return [math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)]
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, kind, name)
+    if i < 0:
+        raise KeyError(f"no {kind.name[6:].lower()} {name!r} in the model")
+    return i
+
+
+def _joint_qpos(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
+    return float(data.qpos[model.jnt_qposadr[_id(model, mujoco.mjtObj.mjOBJ_JOINT, name)]])
+
+
+def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray:
+    i = _id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    adr, size = model.numeric_adr[i], model.numeric_size[i]
+    return model.numeric_data[adr:adr + size]
+
+
+
+def prop_geoms(model: mujoco.MjModel, name: str) -> np.ndarray:
+    """Ids of the geoms of prop `name` (named `name` or `name/...`), for contact tests."""
+    prefix = name + "/"
+    ids = [i for i in range(model.ngeom)
+           if (g := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i)) == name or (g or "").startswith(prefix)]
+    return np.array(ids, dtype=int)
+
+
+def _friction(mu: float) -> list[float]:
+    return [mu, 0.005, 0.0001]  # sliding, torsional, rolling (MuJoCo's defaults for the last two)
+
+
+# ---------------------------------------------------------------- table
+
+
+TABLE_TOP_THICKNESS = 0.04
+TABLE_LEG = 0.05  # square leg, m; legs sit this far in from the top's corners
+
+
+def table_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+    sid = _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/top")
+    return {"top_center": data.site_xpos[sid].tolist(), "height": float(data.site_xpos[sid][2])}
+
+
+@register_prop_builder("table", table_state)
+def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str, Prop]) -> None:
+    """A static top on four legs; the top surface is at `height`."""
+    body = spec.worldbody.add_body(name=name, pos=[*table.position, 0.0], quat=_yaw_quat(math.radians(table.yaw_deg)))
+    depth, width = table.size
+    h, t = table.height, TABLE_TOP_THICKNESS
+    wood = [0.62, 0.45, 0.3, 1]
+    body.add_geom(name=f"{name}/top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[depth / 2, width / 2, t / 2],
+                  pos=[0, 0, h - t / 2], friction=_friction(table.friction), rgba=wood)
+    leg_h = h - t
+    dx, dy = depth / 2 - TABLE_LEG, width / 2 - TABLE_LEG
+    for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        body.add_geom(name=f"{name}/leg_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[TABLE_LEG / 2, TABLE_LEG / 2, leg_h / 2], pos=[sx * dx, sy * dy, leg_h / 2], rgba=wood)
+    body.add_site(name=f"{name}/top", pos=[0, 0, h])
+
+
+# ---------------------------------------------------------------- box
+
+
+def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+    """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
+    jid = _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/free")
+    adr, dof = model.jnt_qposadr[jid], model.jnt_dofadr[jid]
+    pos, quat = data.qpos[adr:adr + 3], data.qpos[adr + 3:adr + 7]
+    gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+    R = data.geom_xmat[gid].reshape(3, 3)
+    bottom = float(data.geom_xpos[gid][2] - np.abs(R[2]) @ model.geom_size[gid])
+    w, x, y, z = quat
+    return {
+        "position": pos.tolist(), "quat_wxyz": quat.tolist(),
+        "yaw_deg": math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))),
+        "tilt_deg": math.degrees(math.acos(min(1.0, float(np.abs(R[2]).max())))),  # nearest face to level
+        "velocity": data.qvel[dof:dof + 3].tolist(),
+        "height": float(pos[2]), "bottom": bottom,
+        "rise": float(pos[2] - model.qpos0[adr + 2]),
+    }
+
+
+@register_prop_builder("box", box_state)
+def build_box(spec: mujoco.MjSpec, name: str, box: Box, scene: Mapping[str, Prop]) -> None:
+    """A free box held only by contact; it starts resting on `rests_on`'s top when that is set."""
+    x, y = box.position[0], box.position[1]
+    body = spec.worldbody.add_body(name=name, pos=[x, y, box_center_z(scene, box)],
+                                   quat=_yaw_quat(math.radians(box.yaw_deg)))
+    body.add_freejoint(name=f"{name}/free")
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in box.size], mass=box.mass,
+                  friction=_friction(box.friction), condim=3, contype=BOX_CONTYPE, conaffinity=BOX_CONAFFINITY,
+                  rgba=[0.85, 0.65, 0.35, 1])
+    body.add_site(name=f"{name}/center")
+
+
+# ---------------------------------------------------------------- door
+#
+# The door body's frame: x = the door's normal, away from the robot's side; y = left seen from the
+# robot; z up; origin at the doorway centre on the floor. `u` runs along the leaf from the hinge to
+# the latch edge. The hinge axis sits at the leaf's edge on the face that leads when the door opens,
+# so no part of the leaf swings into the hinge post. The lever handle is on the robot's side; it
+# points from its pivot towards the hinge, and pressing it down (positive angle) lifts the tongue
+# (fixed to the handle, beyond the leaf's latch edge) out of the strike's way.
+
+DOOR_GAP = 0.005  # leaf edge to frame post, m
+FLOOR_GAP = 0.01  # leaf bottom above the floor, m
+POST_WIDTH, FRAME_DEPTH, HEADER = 0.08, 0.12, 0.10
+SPINDLE, LEVER_RADIUS = 0.06, 0.012  # lever stands off the leaf face by SPINDLE, m
+TONGUE_HALF = (0.008, 0.010)  # half thickness (along the normal), half height, m
+TONGUE_REACH = 0.02  # how far the tongue reaches past the leaf edge, m
+STRIKE_DEPTH, STRIKE_PLAY = 0.02, 0.001  # strike thickness along the normal; tongue-strike gap, m
+HANDLE_MASS, HANDLE_PRELOAD_DEG = 0.3, 5.0  # the return spring holds the lever on its stop
+HANDLE_DAMPING = 0.1  # N·m·s/rad: about critical for the lever (an underdamped lever overshoots past release)
+
+
+def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+    """Leaf angle (opening positive) and handle angle in degrees; latched from the angles.
+
+    Latched means the latch would hold the leaf: the handle is below its release angle and the
+    leaf is within the angle where the tongue still catches the strike (the latch contact flickers,
+    DESIGN 5b, so contacts are not used).
+    """
+    angle = math.degrees(_joint_qpos(model, data, f"{name}/hinge"))
+    handle = math.degrees(_joint_qpos(model, data, f"{name}/handle"))
+    release_deg, catch_deg, has_latch = _numeric(model, f"{name}/latch")
+    bid = _id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+    R = data.xmat[bid].reshape(3, 3)
+    return {
+        "angle_deg": angle, "handle_deg": handle,
+        "latched": bool(has_latch and handle < release_deg and angle < catch_deg),
+        "handle_position": data.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/handle")].tolist(),
+        "plane_point": data.xpos[bid].tolist(),  # doorway centre on the floor
+        "plane_normal": R[:, 0].tolist(),  # away from the robot's side
+    }
+
+
+def strike_top(release_rad: float, u_strike: float) -> float:
+    """Height (above the pivot) of the strike's top at which the tongue clears it at `release_rad`.
+
+    The tongue's lower edge, turned by phi about the pivot, passes over horizontal distance u at
+    height (u - h sin phi) tan phi - h cos phi (h: the tongue's half height); the strike starts at u_strike.
+    """
+    h = TONGUE_HALF[1]
+    return (u_strike - h * math.sin(release_rad)) * math.tan(release_rad) - h * math.cos(release_rad)
+
+
+@register_prop_builder("door", door_state)
+def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, Prop]) -> None:
+    """Frame, leaf on a damped dry-friction hinge, lever handle on a spring joint, tongue-and-strike latch."""
+    W, H, t = door.leaf.width, door.leaf.height, door.leaf.thickness
+    hinge, handle = door.hinge, door.handle
+    side = 1.0 if hinge.side == "left" else -1.0  # hinge at +y (left) or -y
+    opens = 1.0 if hinge.opens == "push" else -1.0  # along +x (away from the robot) or towards it
+    u = np.array([0.0, -side, 0.0])  # hinge -> latch edge
+    n_open = np.array([opens, 0.0, 0.0])
+    z = np.array([0.0, 0.0, 1.0])
+    frame = [0.45, 0.42, 0.4, 1]
+    body = spec.worldbody.add_body(name=name, pos=[*door.position, 0.0], quat=_yaw_quat(math.radians(door.yaw_deg)))
+
+    # frame: two posts and a header, FRAME_DEPTH deep, centred on the door plane
+    post_h = FLOOR_GAP + H + DOOR_GAP + HEADER
+    for tag, s in (("post_hinge", side), ("post_latch", -side)):
+        body.add_geom(name=f"{name}/{tag}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[FRAME_DEPTH / 2, POST_WIDTH / 2, post_h / 2],
+                      pos=[0, s * (W / 2 + DOOR_GAP + POST_WIDTH / 2), post_h / 2], rgba=frame)
+    body.add_geom(name=f"{name}/header", type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[FRAME_DEPTH / 2, W / 2 + DOOR_GAP + POST_WIDTH, HEADER / 2],
+                  pos=[0, 0, post_h - HEADER / 2], rgba=frame)
+
+    # leaf on the hinge: positive joint angle opens the door, whichever side and direction
+    axis_point = n_open * t / 2 + side * np.array([0.0, W / 2 + DOOR_GAP, 0.0])
+    leaf = body.add_body(name=f"{name}/leaf", pos=axis_point.tolist())
+    leaf.add_joint(name=f"{name}/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=np.cross(u, n_open).tolist(),
+                   damping=hinge.damping, frictionloss=hinge.frictionloss, armature=0.1,
+                   range=[0.0, math.radians(hinge.max_angle_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    mid = -n_open * t / 2  # the leaf's mid-plane, from the axis
+    leaf_center = mid + u * (DOOR_GAP + W / 2) + z * (FLOOR_GAP + H / 2)
+    leaf.add_geom(name=f"{name}/leaf", type=mujoco.mjtGeom.mjGEOM_BOX, size=[t / 2, W / 2, H / 2],
+                  pos=leaf_center.tolist(), mass=door.leaf.mass, contype=DOOR_CONTYPE,
+                  conaffinity=DOOR_CONAFFINITY, friction=_friction(0.6), rgba=[0.75, 0.62, 0.45, 1])
+    robot_face = mid + np.array([-t / 2, 0.0, 0.0])  # the leaf face on the robot's side (-x)
+    leaf.add_site(name=f"{name}/leaf", pos=(robot_face + u * (DOOR_GAP + W / 2) + z * (FLOOR_GAP + H / 2)).tolist())
+
+    # lever handle on its own spring joint; its centre of mass on the axis, so gravity does not turn it
+    pivot = robot_face + u * (DOOR_GAP + W - handle.inset) + z * handle.height
+    lever = leaf.add_body(name=f"{name}/handle", pos=pivot.tolist())
+    lever.explicitinertial = True
+    lever.mass = HANDLE_MASS
+    lever.ipos = [0.0, 0.0, 0.0]  # an unset ipos (NaN) is not the body origin
+    lever.inertia = [1e-3, 1e-3, 1e-3]
+    axis = np.cross(u, z)  # +angle: the lever's end (towards the hinge) goes down, the tongue up
+    lever.add_joint(name=f"{name}/handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
+                    stiffness=handle.stiffness, springref=-math.radians(HANDLE_PRELOAD_DEG), damping=HANDLE_DAMPING,
+                    armature=1e-3, range=[0.0, math.radians(handle.max_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    out = np.array([-SPINDLE, 0.0, 0.0])  # the lever stands off the face, towards the robot
+    metal = [0.78, 0.78, 0.8, 1]
+    lever.add_geom(name=f"{name}/spindle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.01, 0, 0],
+                   fromto=[0, 0, 0, *out], contype=DOOR_CONTYPE, conaffinity=DOOR_CONAFFINITY, rgba=metal)
+    lever.add_geom(name=f"{name}/handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[LEVER_RADIUS, 0, 0],
+                   fromto=[*out, *(out - u * handle.length)], contype=DOOR_CONTYPE,
+                   conaffinity=DOOR_CONAFFINITY, friction=_friction(1.0), rgba=metal)
+    lever.add_site(name=f"{name}/handle", pos=(out - u * handle.length * 0.6).tolist())
+
+    # latch: the tongue (on the handle) reaches past the leaf edge behind a strike in the latch post
+    release = math.radians(handle.release_deg)
+    u_edge = handle.inset  # pivot -> leaf's latch edge, along u
+    u_strike = u_edge + DOOR_GAP  # the strike starts at the post's face
+    tongue_in = (t / 2) * np.array([1.0, 0.0, 0.0])  # the leaf's mid-plane, from the robot face
+    tongue_u0, tongue_u1 = u_edge - 0.02, u_edge + TONGUE_REACH
+    # beyond this leaf angle the tongue has passed the strike (tongue radius ~ the leaf's width)
+    catch_deg = math.degrees((2 * TONGUE_HALF[0] + STRIKE_PLAY + STRIKE_DEPTH) / (W + DOOR_GAP))
+    spec.add_numeric(name=f"{name}/latch", data=[handle.release_deg, catch_deg, 1.0 if door.latch else 0.0])
+    if door.latch:
+        lever.add_geom(name=f"{name}/tongue", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[TONGUE_HALF[0], (tongue_u1 - tongue_u0) / 2, TONGUE_HALF[1]],
+                       pos=(tongue_in + u * (tongue_u0 + tongue_u1) / 2).tolist(), condim=1,
+                       contype=TONGUE_CONTYPE, conaffinity=TONGUE_CONAFFINITY, group=HIDDEN_GROUP, rgba=metal)
+        top = strike_top(release, u_strike)
+        bottom = -0.04
+        # the strike, in the door body's frame: in front of the tongue in the opening direction
+        strike_n = opens * (TONGUE_HALF[0] + STRIKE_PLAY + STRIKE_DEPTH / 2)
+        pivot_door = axis_point + pivot + tongue_in  # tongue centre line at the pivot, door frame
+        strike_c = pivot_door + np.array([strike_n, 0.0, 0.0]) + u * (u_strike + 0.015) + z * (top + bottom) / 2
+        body.add_geom(name=f"{name}/strike", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[STRIKE_DEPTH / 2, 0.015, (top - bottom) / 2], pos=strike_c.tolist(), condim=1,
+                      contype=STRIKE_CONTYPE, conaffinity=STRIKE_CONAFFINITY, group=HIDDEN_GROUP,
+                      rgba=[0.3, 0.3, 0.3, 1])
+    body.add_site(name=f"{name}/hinge", pos=(axis_point + z * handle.height).tolist())
+    for joint in ("hinge", "handle"):
+        spec.add_sensor(name=f"{name}/{joint}_angle", type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+                        objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{name}/{joint}")

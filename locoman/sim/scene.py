@@ -1,0 +1,127 @@
+"""A task's scene as one `MjSpec`: the robot, the floor and every prop of `task.scene`.
+
+Per episode: `sample_task(task, rng)` (the `randomize:` ranges), `build_scene(sampled)`, then
+`Simulation(robot, spec=...)` compiles it and `sim.reset(**robot_start(sampled))` puts the robot at
+its start pose; the props start where the spec put them (the model's `qpos0`). Rebuilding the spec
+per episode is cheap (benchmarks/scene_reset.py): the robot's spec is parsed once per robot and
+timestep and copied, and the props are a handful of primitives.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from locoman.robot.description import RobotDescription, load_robot_description
+from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
+from locoman.sim.props import add_prop, missing_builders, prop_geoms, prop_names, props_state
+
+__all__ = ["build_scene", "build_props_scene", "robot_start", "scene_state", "start_contacts", "prop_geoms", "props_state"]
+
+#: The camera `--video` renders from: it keeps its offset from the robot's CoM, not its turns.
+FOLLOW_CAMERA = "follow"
+
+
+@functools.lru_cache(maxsize=8)
+def _description(name: str) -> RobotDescription:
+    return load_robot_description(name)
+
+
+@functools.lru_cache(maxsize=8)
+def _robot_spec(name: str, timestep: float) -> mujoco.MjSpec:
+    """The robot's spec, parsed once: callers get a copy (about 0.3 ms instead of ~2 ms)."""
+    return build_mjspec(_description(name), timestep=timestep)
+
+
+def build_scene(task: Any, *, timestep: float = 0.001) -> mujoco.MjSpec:
+    """Robot + floor + props of `task.scene` (a validated, already sampled `TaskSpec`), uncompiled."""
+    missing = [p.type for p in task.scene.values() if p.type in missing_builders()]
+    if missing:
+        raise ValueError(f"the simulator has no builder for prop type(s) {', '.join(sorted(set(missing)))}")
+    spec = _robot_spec(task.robot.name, timestep).copy()
+    spec.modelname = task.task
+    spec.compiler.degree = False  # the robot's spec is in radians; props convert the file's degrees
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # a squeezed box creeps in a pyramidal cone (DESIGN 5b)
+    spec.option.impratio = 10.0
+    for name, prop in task.scene.items():
+        add_prop(spec, name, prop, task.scene)
+    trunk = spec.body("trunk")
+    # from behind the robot, on its right, looking at a point 0.6 m in front of the trunk
+    eye, target = np.array([-0.5, -2.6, 0.6]), np.array([0.6, 0.0, -0.1])
+    trunk.add_camera(name=FOLLOW_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=eye.tolist(),
+                     quat=look_at(eye, target).tolist(), fovy=45.0)
+    return spec
+
+
+def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a MuJoCo camera at `eye` looking at `target` (it looks along -z, y up)."""
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([right, up, -forward]).ravel())
+    return quat
+
+
+def build_props_scene(scene: dict[str, Any], *, timestep: float = 0.001) -> mujoco.MjSpec:
+    """Floor + props, no robot: for testing and measuring props on their own (same options)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "props"
+    spec.compiler.degree = False
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                            rgba=[0.55, 0.6, 0.65, 1], friction=[1.0, 0.02, 0.001])
+    spec.worldbody.add_light(name="sun", pos=[0, -1, 3], dir=[0, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    for name, prop in scene.items():
+        add_prop(spec, name, prop, scene)
+    return spec
+
+
+def robot_start(task: Any) -> dict[str, Any]:
+    """Keyword arguments of `Simulation.reset` for the task's robot start (angles to radians)."""
+    start = task.robot.start
+    posture = None if start.posture == "default" else {k: math.radians(v) for k, v in start.posture.items()}
+    return {"posture": posture, "xy": tuple(start.position), "yaw": math.radians(start.yaw_deg)}
+
+
+def scene_state(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, dict[str, Any]]:
+    """`props_state` of every prop in the model, by name."""
+    return {name: props_state(model, data, name) for name in prop_names(model)}
+
+
+def start_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, depth: float = 1e-3) -> list[tuple[str, str, float]]:
+    """Contacts deeper than `depth` (m) that a valid start must not have (after `mj_forward`).
+
+    A valid start has the robot touching only the floor, and props touching only what they rest
+    on without sinking into it: anything else is an overlap that physics would resolve by a kick.
+    Returns (geom, geom, penetration in m) for each offending contact.
+    """
+    robot = model.geom_contype == ROBOT_CONTYPE
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    bad = []
+    for c in data.contact[:data.ncon]:
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        pen = -float(c.dist)
+        robot_floor = (robot[g1] and g2 == floor) or (robot[g2] and g1 == floor)
+        if pen > depth and not robot_floor:
+            name = lambda g: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}"  # noqa: E731
+            bad.append((name(g1), name(g2), pen))
+    return bad
+
+
+def box_support_gap(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
+    """Lowest point of box `name` minus the highest thing under its centre (m; 0 when resting)."""
+    state = props_state(model, data, name)
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+    bid = model.geom_bodyid[gid]
+    geomid = np.zeros(1, np.int32)
+    down = mujoco.mj_ray(model, data, np.asarray(state["position"]), np.array([0.0, 0.0, -1.0]), None, True, bid, geomid)
+    return float(state["bottom"] - (state["position"][2] - down)) if down >= 0 else math.inf
