@@ -30,7 +30,8 @@ class RobotState:
     qd: np.ndarray  # joint velocities, rad/s
     com: np.ndarray  # world, m
     com_velocity: np.ndarray  # world, m/s
-    foot_force: dict[str, np.ndarray] = field(default_factory=dict)  # ground reaction on each sole (world-ish, N)
+    foot_force: dict[str, np.ndarray] = field(default_factory=dict)  # floor reaction on each sole (world, N)
+    foot_pose: dict[str, np.ndarray] = field(default_factory=dict)  # 4x4 world pose of each sole frame (leg kinematics)
     imu_quat_wxyz: np.ndarray | None = None
     imu_gyro: np.ndarray | None = None
     imu_acc: np.ndarray | None = None
@@ -78,6 +79,8 @@ class Simulation:
                 adr, dim = self._sensor[f"{side}_foot_ft_force"]
                 site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
                 self._feet.append((side, site, slice(adr, adr + dim)))
+        self._foot_sites = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(self.description.feet, side))
+                            for side in ("left", "right")}
         self._imu = {k: np.arange(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")}
         self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                                       mujoco.mjtWarning.mjWARN_BADQVEL)]
@@ -156,11 +159,17 @@ class Simulation:
             # the floor's reaction on the robot, +z when standing.
             feet[side] = -(d.site_xmat[site].reshape(3, 3) @ d.sensordata[force])
         imu = self._imu
+        poses = {}
+        for side, site in self._foot_sites.items():
+            T = np.eye(4)
+            T[:3, :3] = d.site_xmat[site].reshape(3, 3)
+            T[:3, 3] = d.site_xpos[site]
+            poses[side] = T
         return RobotState(
             time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
             base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),
             q=d.qpos[jm.mj_qpos], qd=d.qvel[jm.mj_dof],  # fancy indexing copies
-            com=d.subtree_com[root].copy(), com_velocity=d.subtree_linvel[root].copy(), foot_force=feet,
+            com=d.subtree_com[root].copy(), com_velocity=d.subtree_linvel[root].copy(), foot_force=feet, foot_pose=poses,
             imu_quat_wxyz=d.sensordata[imu["imu_quat"]] if imu else None,
             imu_gyro=d.sensordata[imu["imu_gyro"]] if imu else None,
             imu_acc=d.sensordata[imu["imu_acc"]] if imu else None,

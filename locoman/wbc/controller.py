@@ -115,6 +115,9 @@ class WholeBodyController:
         if self._has_ft:
             self.observer.reset(state.com_velocity)
         self._lean = np.zeros(3)
+        # where the measured world is, seen from the model's: soles that slip or land off their
+        # planned spot move the robot, not the model; targets and the measured CoM are mapped
+        self._drift = np.zeros(3)
         self._walk: WalkPlan | None = None
         self._ready = True
 
@@ -165,17 +168,23 @@ class WholeBodyController:
         if not self._ready:
             raise RuntimeError("call reset(measured_state) before setting targets")
 
+    def drift(self) -> np.ndarray:
+        """(x, y, 0) offset of the simulator's world from the controller model's, from the loaded soles."""
+        return self._drift.copy()
+
     def com_reference(self) -> np.ndarray:
-        return self._com_traj.sample(self.time)[0]
+        """The CoM reference now (world, m)."""
+        return self._com_traj.sample(self.time)[0] + self._drift
 
     def set_com_target(self, xyz, duration: float = 1.0) -> None:
         """Move the CoM reference (world, m) to `xyz` in `duration` s."""
         self._require_ready()
-        self._com_traj = MinJerkVector(self.com_reference(), xyz, self.time, duration)
+        goal = np.asarray(xyz, float) - self._drift
+        self._com_traj = MinJerkVector(self._com_traj.sample(self.time)[0], goal, self.time, duration)
 
     def shift_com(self, dxyz, duration: float = 1.0) -> None:
-        """Move the CoM reference by `dxyz` (world, m)."""
-        self.set_com_target(self._com_traj.goal + np.asarray(dxyz, float), duration)
+        """Move the CoM reference by `dxyz` (world, m) from its current goal."""
+        self.set_com_target(self._com_traj.goal + self._drift + np.asarray(dxyz, float), duration)
 
     def set_trunk_orientation(self, rotation, duration: float = 1.0) -> None:
         """Trunk orientation target: a 3x3 matrix or (roll, pitch, yaw) in rad."""
@@ -195,22 +204,26 @@ class WholeBodyController:
         if frame not in ("world", "trunk"):
             raise ValueError(f"frame must be 'world' or 'trunk', not {frame!r}")
         hand = getattr(self.description.hands, side)
-        T_world_hand = self._hand_reference(side) if side in self._hands else self.frame_pose(hand)
-        T_now = np.linalg.inv(self.frame_pose("trunk")) @ T_world_hand if frame == "trunk" else T_world_hand
+        T_world_hand = self._hand_reference(side) if side in self._hands else self._model_pose(hand)
+        T_now = np.linalg.inv(self._model_pose("trunk")) @ T_world_hand if frame == "trunk" else T_world_hand
         target = np.asarray(target, float)
-        goal = target if target.shape == (4, 4) else pose(target, T_now[:3, :3])
+        goal = target.copy() if target.shape == (4, 4) else pose(target, T_now[:3, :3])
+        given = goal.copy()
+        if frame == "world":
+            goal[:3, 3] -= self._drift
         if side not in self._hands:
             self._hands[side] = {"task": self.solver.add_frame_task(hand, T_world_hand), "frame": hand}
         weight_o = WEIGHTS["hand_orientation"] if orientation else 0.0
         self._hands[side]["task"].configure(f"{side}_hand", "soft", WEIGHTS["hand"], weight_o)
         self._hands[side]["traj"] = MinJerkPose(T_now, goal, self.time, duration)
         self._hands[side]["in"] = frame
+        self._hands[side]["given"] = given
 
     def _hand_reference(self, side: Side) -> np.ndarray:
-        """The hand's current reference pose in the world."""
+        """The hand's current reference pose in the model's world."""
         h = self._hands[side]
         T = h["traj"].sample(self.time)
-        return self.frame_pose("trunk") @ T if h["in"] == "trunk" else T
+        return self._model_pose("trunk") @ T if h["in"] == "trunk" else T
 
     def release_hand(self, side: Side) -> None:
         """Stop controlling the hand pose; the arm returns to following the posture task."""
@@ -219,7 +232,7 @@ class WholeBodyController:
 
     def hand_target(self, side: Side) -> np.ndarray | None:
         """The final target pose of a controlled hand (in the frame it was given in), or None."""
-        return self._hands[side]["traj"].goal.copy() if side in self._hands else None
+        return self._hands[side]["given"].copy() if side in self._hands else None
 
     def external_force(self) -> np.ndarray:
         """The momentum observer's estimate of the non-foot external force on the robot (world, N)."""
@@ -233,7 +246,8 @@ class WholeBodyController:
         f = self._feet[side]
         T_now = f["task"].T_world_frame if f["traj"] is None else f["traj"].sample(self.time)
         target = np.asarray(target, float)
-        goal = target if target.shape == (4, 4) else pose(target, np.array(T_now)[:3, :3])
+        goal = target.copy() if target.shape == (4, 4) else pose(target, np.array(T_now)[:3, :3])
+        goal[:3, 3] -= self._drift
         f["traj"] = MinJerkPose(np.array(T_now), goal, self.time, duration)
 
     def set_posture(self, angles: dict[str, float], duration: float = 1.0) -> None:
@@ -259,7 +273,7 @@ class WholeBodyController:
         if name.endswith("_foot"):
             f = self._feet[side]
             f["traj"] = None
-            f["task"].T_world_frame = self.robot.get_T_world_frame(f["frame"])
+            f["task"].T_world_frame = self._model_pose(f["frame"])
             if self.solver_kind == "dynamics" and not self._contacts.get(name):
                 c = self.solver.add_planar_contact(f["task"])
                 c.length, c.width = self.foot_size
@@ -289,7 +303,7 @@ class WholeBodyController:
         """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the walk's duration (s)."""
         self._require_ready()
         self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time,
-                              com_start=self.com_reference())
+                              com_start=self._com_traj.sample(self.time)[0])
         return self._walk.duration
 
     @property
@@ -329,8 +343,10 @@ class WholeBodyController:
         if fall:
             return self._fail(fall)
         t = self.time
+        support = ("left", "right")
         if self._walk is not None:
-            w = self._walk.sample(t, contacts=self.solver_kind == "dynamics")
+            w = self._walk.sample(t, contacts=True)
+            support = tuple(s for s, on in (("left", w.left_in_contact), ("right", w.right_in_contact)) if on)
             com_ref, com_vel_ref, dcm_ref = w.com, w.com_velocity, w.dcm
             self._feet["left"]["task"].T_world_frame = w.T_left
             self._feet["right"]["task"].T_world_frame = w.T_right
@@ -358,17 +374,18 @@ class WholeBodyController:
         if self._posture_traj is not None:
             target = self._posture_traj.sample(t)[0]
             self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
+        com_meas = self._update_drift(state, support)
         if self._has_ft:
             f_ext = self.observer.update(state.com_velocity, sum(state.foot_force.values()), self.dt)
             loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")]
             lean = np.zeros(3)
             if self.compensate_hand_loads and loaded:  # lean against what the hands hold or push
-                point = np.mean([self.frame_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
+                point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
                 lean = load_compensation(f_ext, point, com_ref, self.mass)
             # first-order filter (0.3 s): a sudden load must not jerk the CoM reference
             self._lean += (self.dt / 0.3) * (lean - self._lean)
             com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
-        offset = self.stabiliser.correction(com_ref, dcm_ref, state.com, state.com_velocity, omega, self.dt)
+        offset = self.stabiliser.correction(com_ref, dcm_ref, com_meas, state.com_velocity, omega, self.dt)
         self._com_task.target_world = com_ref + offset
 
         started = time.perf_counter()
@@ -390,7 +407,22 @@ class WholeBodyController:
         self._q_prev = q
         return TickResult(q=q, qd=qd, solve_time_s=solve_time, info={"com_offset": offset, "com_reference": com_ref})
 
+    def _update_drift(self, state, support) -> np.ndarray:
+        """Update the world drift from the loaded support soles; returns the measured CoM in the model's world."""
+        poses = getattr(state, "foot_pose", None)
+        if poses:
+            offsets = [poses[s][:2, 3] - self.robot.get_T_world_frame(self._feet[s]["frame"])[:2, 3]
+                       for s in support if not self._has_ft or state.foot_force[s][2] > 100.0]
+            if offsets:
+                self._drift[:2] += (self.dt / 0.1) * (np.mean(offsets, axis=0) - self._drift[:2])
+        return state.com - self._drift
+
     # ------------------------------------------------------------------ model readout
     def frame_pose(self, frame: str) -> np.ndarray:
-        """The controller model's pose of a frame (the reference the servos are tracking)."""
+        """The controller model's pose of a frame (what the servos track), in the simulator's world."""
+        T = self._model_pose(frame)
+        T[:3, 3] += self._drift
+        return T
+
+    def _model_pose(self, frame: str) -> np.ndarray:
         return np.array(self.robot.get_T_world_frame(frame))
