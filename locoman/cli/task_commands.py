@@ -73,14 +73,15 @@ def schema(output: Path | None) -> None:
 @click.argument("task", type=click.Path(path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Diagram file: .svg, .html, .mmd (Mermaid) or .dot (Graphviz).")
-def graph(task: Path, output: Path) -> None:
+@click.option("--columns", type=click.IntRange(min=1, max=20), help="Stages per row (default: from the size).")
+def graph(task: Path, output: Path, columns: int | None) -> None:
     """Draw a task's state machine; the format follows the output's extension."""
-    from locoman.fsm.render import SUPPORTED_FORMATS, write_diagram
+    from locoman.fsm.render import EXTENSIONS, write_diagram
     from locoman.spec.check import check_file
 
-    if output.suffix.lstrip(".").lower() not in SUPPORTED_FORMATS:
-        raise click.UsageError(f"cannot draw {output.name!r}: use one of "
-                               + ", ".join("." + f for f in SUPPORTED_FORMATS))
+    if output.suffix.lower() not in EXTENSIONS:  # refused before anything is checked
+        raise click.UsageError(f"cannot tell the diagram format of {output.name!r}; use one of: "
+                               + ", ".join(EXTENSIONS))
     if not task.exists():
         raise click.UsageError(f"no such file: {task}")
     result = check_file(task)
@@ -90,7 +91,9 @@ def graph(task: Path, output: Path) -> None:
         click.echo(f"{task}: invalid; nothing drawn", err=True)
         sys.exit(1)
     try:
-        fmt = write_diagram(result.spec.stage_graph(), output)
+        fmt = write_diagram(result.spec.stage_graph(), output, columns=columns)
+    except ValueError as error:
+        raise click.UsageError(str(error)) from None
     except OSError as error:
         click.echo(f"cannot write {output}: {error.strerror or error}", err=True)
         sys.exit(1)

@@ -113,6 +113,7 @@ class TaskRunner:
         start = task.robot.start
         posture = None if start.posture == "default" else {k: np.radians(v) for k, v in start.posture.items()}
         state = self.sim.reset(posture, xy=tuple(start.position), yaw=float(np.radians(start.yaw_deg)))
+        self.start_height = float(state.base_position[2])
         self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt)
         self.controller.reset(state)
         self.controller.set_context(task.task)

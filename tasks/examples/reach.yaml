@@ -1,6 +1,10 @@
 # Each hand reaches a target within 2 cm while the robot balances on both feet.
 task: reach
 robot: {name: bhr10}
+# Every seed starts from a slightly different place and heading.
+randomize:
+  robot.start.position: {offset: [[-0.05, -0.05], [0.05, 0.05]]}
+  robot.start.yaw_deg: {offset: [-20.0, 20.0]}
 templates:
   reach: {type: reach, duration: 1.5, done: {any: [{converged: 0.01}, {timeout: 4.0}]}}
 stages:

@@ -1,6 +1,10 @@
 # Turn in place by at least 90 degrees.
 task: turn
 robot: {name: bhr10}
+# Every seed starts from a slightly different place and heading.
+randomize:
+  robot.start.position: {offset: [[-0.05, -0.05], [0.05, 0.05]]}
+  robot.start.yaw_deg: {offset: [-20.0, 20.0]}
 stages:
   turn:
     type: walk

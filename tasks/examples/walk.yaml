@@ -1,6 +1,10 @@
 # Walk at least 2 m forward: PlaCo plans the footsteps, a DCM stabiliser tracks them in physics.
 task: walk
 robot: {name: bhr10}
+# Every seed starts from a slightly different place and heading.
+randomize:
+  robot.start.position: {offset: [[-0.05, -0.05], [0.05, 0.05]]}
+  robot.start.yaw_deg: {offset: [-20.0, 20.0]}
 stages:
   walk:
     type: walk

@@ -1,0 +1,92 @@
+"""The example tasks run in physics through the FSM executor and do what they say."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from locoman.cli import main
+from locoman.env.episode import TaskNotExecutable, TaskRunner
+from locoman.paths import PROJECT_ROOT
+from locoman.spec.check import load_task
+
+EXAMPLES = PROJECT_ROOT / "tasks" / "examples"
+
+
+def run(name: str, seed: int = 0) -> tuple[TaskRunner, object]:
+    runner = TaskRunner(load_task(EXAMPLES / f"{name}.yaml"))
+    result = runner.run_episode(seed)
+    return runner, result
+
+
+def displacement(runner: TaskRunner) -> np.ndarray:
+    return runner.signals.in_start_frame(runner.sim.state().base_position)
+
+
+def test_stand_survives_the_declared_push():
+    runner, result = run("stand")
+    state = runner.sim.state()
+    assert result.success, result.terminated_reason
+    assert result.sim_time_s >= 10.0 - 1e-6
+    assert state.base_position[2] > runner.start_height - 0.05  # trunk still at standing height
+    assert math.degrees(state.tilt) < 5.0
+    assert abs(displacement(runner)[1]) < 0.2
+
+
+def test_walk_two_metres_forward():
+    runner, result = run("walk")
+    assert result.success, result.terminated_reason
+    forward, lateral, _ = displacement(runner)
+    assert forward >= 2.0 and abs(lateral) < 0.25
+    assert math.degrees(runner.sim.state().tilt) < 8.0
+
+
+def test_turn_in_place_ninety_degrees():
+    runner, result = run("turn")
+    assert result.success, result.terminated_reason
+    relative = np.linalg.inv(runner.signals.start_frame)[:3, :3] @ runner.sim.state().trunk_rotation
+    assert math.degrees(math.atan2(relative[1, 0], relative[0, 0])) >= 90.0
+    assert np.linalg.norm(displacement(runner)[:2]) < 0.2
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_reach_each_hand_within_two_centimetres(seed):
+    runner, result = run("reach", seed)
+    assert result.success, result.terminated_reason
+    for frame, target in (("left_hand", [0.35, 0.25, 1.05]), ("right_hand", [0.35, -0.25, 0.95])):
+        position = runner.signals.in_start_frame(runner.signals.frame_pose(frame)[:3, 3])
+        assert np.linalg.norm(position - target) <= 0.02
+    assert runner.sim.state().base_position[2] > runner.start_height - 0.05
+
+
+def test_run_json_report_shape():
+    result = CliRunner().invoke(main, ["run", str(EXAMPLES / "reach.yaml"), "--episodes", "2", "--seed", "3",
+                                       "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["task"] == "reach" and report["episodes"] == 2 and report["success_rate"] == 1.0
+    assert report["fall_rate"] == 0.0
+    detail = report["episodes_detail"][1]
+    assert detail["seed"] == 4 and detail["success"] is True and detail["stages_completed"] == 2
+    assert set(detail) == {"seed", "success", "return", "stages_completed", "terminated_reason",
+                           "sim_time_s", "wall_time_s"}
+
+
+def test_a_fall_is_a_result_naming_the_stage(tmp_path):
+    task = tmp_path / "shove.yaml"
+    task.write_text((EXAMPLES / "stand.yaml").read_text().replace("force: [0.0, 80.0, 0.0]", "force: [0.0, 2000.0, 0.0]"))
+    runner = TaskRunner(load_task(task))
+    result = runner.run_episode(0)
+    assert not result.success
+    assert "stand/stand" in result.terminated_reason and "fall" in result.terminated_reason
+
+
+def test_tasks_that_cannot_run_yet_say_so_before_running():
+    with pytest.raises(TaskNotExecutable, match="cannot be executed yet"):
+        TaskRunner(load_task(PROJECT_ROOT / "tasks" / "door_opening.yaml"))
+    result = CliRunner().invoke(main, ["run", str(PROJECT_ROOT / "tasks" / "door_opening.yaml")])
+    assert result.exit_code == 1 and "cannot be executed yet" in result.output
