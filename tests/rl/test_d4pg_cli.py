@@ -1,0 +1,130 @@
+"""End to end through the CLI: a shortened Pendulum run with 2 actor processes, eval, kill -9, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from locoman.rl.metrics import read_metrics
+
+SHORT = [
+    "--config", "min_replay=300", "--config", "eval_period=400", "--config", "eval_episodes=2",
+    "--config", "checkpoint_period=300", "--config", "log_period=100",
+    "--config", "reward_scale=0.1", "--config", "v_min=-170", "--config", "v_max=5",
+    "--config", "network.policy_layers=[256,256]", "--config", "network.critic_layers=[256,256]",
+]
+
+
+def run_cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "locoman", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _assert_one_line_error(result: subprocess.CompletedProcess, code: int, text: str) -> None:
+    assert result.returncode == code, result.stderr
+    assert "Traceback" not in result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and text in errors[0], result.stderr
+
+
+@pytest.mark.slow
+def test_train_eval_kill_and_resume_pendulum_with_two_actors(tmp_path):
+    run = tmp_path / "run"
+    result = run_cli("train", "gym:Pendulum-v1", "--steps", "1400", "--actors", "2", "--seed", "1", "--out", str(run), *SHORT)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    # Samples per insert 256 at batch 256: one learner step per environment step after min_replay.
+    assert summary["env_steps"] == 1400 and summary["learner_steps"] == 1400 - 300 + 1
+
+    records = read_metrics(run)
+    kinds = {record["kind"] for record in records}
+    assert {"episode", "train", "eval", "checkpoint", "end"} <= kinds
+    episodes = [r for r in records if r["kind"] == "episode"]
+    assert {r["actor"] for r in episodes} == {0, 1} and all(r["length"] == 200 for r in episodes)
+    evals = [r for r in records if r["kind"] == "eval"]
+    assert [r["learner_step"] for r in evals] == [400, 800, 1101]
+    assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+    names = {p.name for p in (run / "checkpoints").iterdir()}
+    assert {"best.pt", "best.json", "step-000001101.pt", "step-000001101.replay.pt", "step-000000900.json"} <= names
+
+    # `locoman eval` on the same episodes (the run evaluates on seeds seed + 1e6, ...) reproduces the best figure.
+    evaluation = run_cli("eval", "gym:Pendulum-v1", str(run), "--episodes", "2", "--seed", "1000001", "--json")
+    assert evaluation.returncode == 0, evaluation.stderr
+    scores = json.loads(evaluation.stdout)
+    assert len(scores["returns"]) == 2 and scores["success_rate"] is None
+    best = json.loads((run / "checkpoints" / "best.json").read_text())
+    assert best["eval_return"] == max(r["mean_return"] for r in evals)
+    assert scores["mean_return"] == pytest.approx(best["eval_return"], abs=1e-3)
+
+    # Continue to 2600 steps, kill -9 the learner after its first new checkpoint, corrupt that checkpoint.
+    process = subprocess.Popen([sys.executable, "-m", "locoman", "train", "gym:Pendulum-v1", "--steps", "2600",
+                                "--out", str(run), "--resume", *SHORT[:8]],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    sidecar = run / "checkpoints" / "step-000001500.json"
+    deadline = time.monotonic() + 180
+    while not sidecar.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert sidecar.exists(), process.stderr.read() if process.poll() is not None else "no checkpoint in time"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    deadline = time.monotonic() + 15  # its actors notice the dead learner and exit
+    while (leftovers := subprocess.run(["pgrep", "-s", str(process.pid)], capture_output=True).stdout.split()):
+        assert time.monotonic() < deadline, "actor processes outlived their learner"
+        time.sleep(0.2)
+    newest = max((run / "checkpoints").glob("step-*.json")).with_suffix(".pt")
+    newest.write_bytes(newest.read_bytes()[:-64])  # torn file: its checksum no longer matches
+
+    resumed = run_cli("train", "gym:Pendulum-v1", "--steps", "2600", "--out", str(run), "--resume", *SHORT[:8])
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"skipping checkpoint {newest.stem}" in resumed.stderr
+    final = json.loads(resumed.stdout.strip().splitlines()[-1])
+    assert final["env_steps"] == 2600 and final["learner_steps"] == 2600 - 300 + 1  # nothing restarted from 0
+    records = read_metrics(run)
+    steps = [r["learner_step"] for r in records if r["kind"] == "train"]
+    assert steps == sorted(steps) and len(steps) == len(set(steps))  # the killed session's tail was dropped
+    # A random policy scores about -1200 on Pendulum; within 2300 learner steps it learns to swing up.
+    evals = [r["mean_return"] for r in records if r["kind"] == "eval"]
+    assert max(evals) > -500, evals
+
+
+def test_bad_config_key_is_a_usage_error_with_a_suggestion(tmp_path):
+    result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path / "r"), "--config", "replay.prority=td")
+    _assert_one_line_error(result, 2, "did you mean 'replay.priority'?")
+
+
+def test_task_file_target_needs_the_task_environment(tmp_path):
+    task = tmp_path / "door.yaml"
+    task.write_text("task: door_opening\n")
+    import locoman.env
+
+    if hasattr(locoman.env, "make_env"):
+        pytest.skip("locoman.env.make_env exists: task files are trainable")
+    result = run_cli("train", str(task), "--out", str(tmp_path / "r"))
+    _assert_one_line_error(result, 2, "locoman.env.make_env")
+
+
+@pytest.mark.parametrize(
+    "args, code, text",
+    [
+        (["train", "gym:NoSuchEnv-v9", "--out", "{tmp}/r"], 2, "gym:NoSuchEnv-v9"),
+        (["train", "gym:Pendulum-v1", "--out", "{tmp}/none", "--resume"], 2, "not a locoman run directory"),
+        (["eval", "gym:Pendulum-v1", "{tmp}/none"], 2, "no such run directory"),
+        (["eval", "gym:Pendulum-v1", "{tmp}"], 2, "no complete checkpoint"),
+    ],
+)
+def test_usage_errors_are_one_line(tmp_path, args, code, text):
+    result = run_cli(*[a.replace("{tmp}", str(tmp_path)) for a in args])
+    _assert_one_line_error(result, code, text)
+
+
+def test_an_existing_run_is_not_overwritten_without_resume(tmp_path):
+    (tmp_path / "config.json").write_text("{}")
+    result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path))
+    _assert_one_line_error(result, 2, "--resume")
+    assert (tmp_path / "config.json").read_text() == "{}"
