@@ -127,6 +127,7 @@ class TaskRunner:
                                                 self.signals.frame_pose(feet.right))
         self.stage_name = task.initial_stage()
         self.stages_run = 0
+        self.memory: dict[str, Any] = {}
         self.wall_start = time.perf_counter()
 
     def _body_of(self, frame: str) -> str:
@@ -163,18 +164,23 @@ class TaskRunner:
         feet = ctl.description.feet
         frame = (stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right))
                  if stage.frame == "robot" else np.eye(4))
-        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose)
-        outcome_info: dict[str, Any] = {"stage_start_position": s.in_start_frame(s.state().base_position)}
+        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose,
+                               memory=self.memory)
+        outcome_info: dict[str, Any] = {
+            "stage_start_position": s.in_start_frame(s.state().base_position),
+            "stage_start_props": {p: s.prop(p) for p in task.scene} if task.scene else {},
+        }
         try:
             program = start_stage(stage, context)
         except ValueError as error:  # an impossible target the controller refuses
             return self._end(stage, name, "failure", f"{task.task}/{name}: {error}", outcome_info)
         s.tracking_error = lambda: program.error(StageContext(ctl, s.state(), frame, s.frame_pose))
-        s.targets_moving = ctl.busy
+        s.targets_moving = lambda: program.phases_left or ctl.busy()
         done = stage.done
         timeout = program.duration + 3.0
         episode = task.episode
         while True:
+            program.update(s.time - s.stage_start)
             fault = self.loop.tick()
             if self.on_tick is not None:
                 self.on_tick(self)

@@ -238,3 +238,146 @@ def unsupported(task: Any) -> list[str]:
     for condition in conditions:
         missing |= {f"predicate {n!r}" for n, _ in iter_predicates(condition) if n not in predicate_functions}
     return sorted(missing)
+
+
+# --- props: contact, objects, the door ----------------------------------------------------------
+
+
+def _subtree_geoms(model: Any, body: int) -> set[int]:
+    bodies = {body}
+    for b in range(model.nbody):  # children come after their parents in MuJoCo's body order
+        if int(model.body_parentid[b]) in bodies and b != 0:
+            bodies.add(b)
+    return {g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in bodies}
+
+
+def effector_geoms(s: Signals, frame: str) -> set[int]:
+    """Geoms of the body carrying a robot frame and of everything attached below it (palm pads)."""
+    import mujoco
+
+    cache = s.__dict__.setdefault("_effector_geoms", {})
+    if frame not in cache:
+        model = s.sim.model
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, frame)
+        body = int(model.site_bodyid[site]) if site >= 0 else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame)
+        cache[frame] = _subtree_geoms(model, body)
+    return cache[frame]
+
+
+def target_geoms(s: Signals, ref: str | None) -> set[int] | None:
+    """Geoms of a prop or a prop part (`door.handle`); None means anything."""
+    if ref is None:
+        return None
+    from locoman.sim.props import prop_geoms
+
+    cache = s.__dict__.setdefault("_prop_geoms", {})
+    if ref not in cache:
+        cache[ref] = set(int(g) for g in prop_geoms(s.sim.model, ref.replace(".", "/")))
+    return cache[ref]
+
+
+def contact_force(s: Signals, geoms: set[int], others: set[int] | None) -> float:
+    """Total normal force (N) of the contacts between `geoms` and `others` (None: anything else)."""
+    import mujoco
+
+    model, data = s.sim.model, s.sim.data
+    total = 0.0
+    wrench = np.zeros(6)
+    for index in range(data.ncon):
+        contact = data.contact[index]
+        a, b = int(contact.geom[0]), int(contact.geom[1])
+        if a in geoms:
+            other = b
+        elif b in geoms:
+            other = a
+        else:
+            continue
+        if (others is None and other not in geoms) or (others is not None and other in others):
+            mujoco.mj_contactForce(model, data, index, wrench)
+            total += abs(float(wrench[0]))
+    return total
+
+
+def prop_position(s: Signals, ref: str) -> np.ndarray:
+    """A point that stands for a prop or part: a box's centre, a table's top, a door's handle / doorway."""
+    name, _, part = ref.partition(".")
+    state = s.prop(name)
+    if part == "handle":
+        return np.asarray(state["handle_position"], float)
+    for key in ("position", "top_center", "plane_point"):
+        if key in state:
+            return np.asarray(state[key], float)
+    raise KeyError(f"prop {ref!r} has no position readout")
+
+
+@predicate("contact")
+def _contact(p: Any, s: Signals) -> bool:
+    return contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop)) >= p.min_force
+
+
+@predicate("held")
+def _held(p: Any, s: Signals) -> bool:
+    hands = s.controller.description.hands
+    box = target_geoms(s, p.prop)
+    grips = [contact_force(s, effector_geoms(s, h), box) for h in (hands.left, hands.right)]
+    robot = effector_geoms(s, hands.left) | effector_geoms(s, hands.right)
+    elsewhere = contact_force(s, box, None) - sum(grips)
+    return min(grips) >= p.min_force and elsewhere < 1.0 and bool(robot)
+
+
+@predicate("lifted")
+def _lifted(p: Any, s: Signals) -> bool:
+    return float(s.prop(p.prop)["rise"]) >= p.min_height
+
+
+@predicate("dropped")
+def _dropped(p: Any, s: Signals) -> bool:
+    state = s.prop(p.prop)
+    peaks = s.__dict__.setdefault("_peaks", {})
+    peak = peaks[p.prop] = max(peaks.get(p.prop, state["rise"]), state["rise"])
+    if peak < 0.03:
+        return False  # never lifted: nothing to drop
+    floor = {g for g in range(s.sim.model.ngeom) if s.sim.model.geom_bodyid[g] == 0}
+    on_floor = contact_force(s, target_geoms(s, p.prop), floor) > 1.0
+    return on_floor or state["rise"] < peak - p.max_drop
+
+
+@predicate("door_angle")
+def _door_angle(p: Any, s: Signals) -> bool:
+    return _within(float(s.prop(p.prop)["angle_deg"]), p.min_deg, p.max_deg)
+
+
+@predicate("handle_angle")
+def _handle_angle(p: Any, s: Signals) -> bool:
+    return float(s.prop(p.prop)["handle_deg"]) >= p.min_deg
+
+
+@predicate("distance")
+def _distance(p: Any, s: Signals) -> bool:
+    trunk = np.asarray(s.state().base_position)
+    return _within(float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])), p.min, p.max)
+
+
+@predicate("past")
+def _past(p: Any, s: Signals) -> bool:
+    state = s.prop(p.prop)
+    offset = np.asarray(s.state().base_position) - np.asarray(state["plane_point"])
+    return float(offset[:2] @ np.asarray(state["plane_normal"])[:2]) >= p.min_distance
+
+
+@reward("hand_to")
+def _hand_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    target = prop_position(s, p.target) + np.asarray(p.offset)
+    return float(np.linalg.norm(s.frame_pose(p.effector)[:3, 3] - target))
+
+
+@reward("prop_height")
+def _prop_height(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("rise", 0.0)
+    return float(s.prop(p.prop)["rise"]) - float(start)
+
+
+@reward("door_opening")
+def _door_opening(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("angle_deg", 0.0)
+    return math.radians(float(s.prop(p.prop)["angle_deg"]) - float(start))

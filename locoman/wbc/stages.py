@@ -31,8 +31,8 @@ class StageContext:
     frame: np.ndarray
     #: Palm poses read from physics, by frame name (for error measurement).
     measure: Callable[[str], np.ndarray]
-    #: The grasp in progress, kept between stages (centre in world, width, yaw), or None.
-    grasp: dict[str, Any] | None = None
+    #: Kept between the stages of an episode (the grasp in progress: its half-width, yaw).
+    memory: dict[str, Any] = field(default_factory=dict)
 
     def to_world(self, position) -> np.ndarray:
         return (self.frame @ np.r_[np.asarray(position, float), 1.0])[:3]
@@ -50,6 +50,17 @@ class StageProgram:
     tracked: list[tuple[str, np.ndarray]] = field(default_factory=list)
     #: Extra error source (e.g. the CoM), returning metres.
     extra_error: Callable[[Any], float] | None = None
+    #: (seconds after the stage start, action) pairs: later phases of the stage (a push after
+    #: the touch). The runner calls `update(elapsed)` every control tick.
+    schedule: list[tuple[float, Callable[[], None]]] = field(default_factory=list)
+
+    def update(self, elapsed: float) -> None:
+        while self.schedule and elapsed >= self.schedule[0][0] - 1e-9:
+            self.schedule.pop(0)[1]()
+
+    @property
+    def phases_left(self) -> bool:
+        return bool(self.schedule)
 
     def error(self, ctx: StageContext) -> float:
         errors = [float(np.linalg.norm(ctx.measure(frame)[:3, 3] - target)) for frame, target in self.tracked]
@@ -174,3 +185,146 @@ def walk(stage: Any, ctx: StageContext) -> StageProgram:
 @stage_program("step")
 def step(stage: Any, ctx: StageContext) -> StageProgram:
     return _walk(ctx, stage, stage.dx, stage.dy, math.radians(stage.dtheta_deg), 1)
+
+
+# --- manipulation ---------------------------------------------------------------------------
+
+#: Palm surface + pad: a hand frame's centre sits this far behind the face it presses (m).
+PALM_OFFSET = 0.012 + 0.006
+HANDS = ("left", "right")
+
+
+def _palm_rotation(side: str, direction: np.ndarray) -> np.ndarray:
+    """Hand orientation whose palm faces `direction` (world), keeping the paddle upright when possible.
+
+    At the zero posture the hand frame is world-aligned with the left palm facing -y and the right
+    palm facing +y (robots/bhr10/robot.yaml).
+    """
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    normal0 = np.array([0.0, -1.0, 0.0]) if side == "left" else np.array([0.0, 1.0, 0.0])
+    if abs(d[2]) < 0.9:  # a horizontal push: turn about z
+        yaw = math.atan2(d[1], d[0]) - math.atan2(normal0[1], normal0[0])
+        return rpy_matrix(0.0, 0.0, yaw)
+    roll = math.pi / 2 if (side == "left") == (d[2] < 0) else -math.pi / 2  # palm down / up
+    return rpy_matrix(roll, 0.0, 0.0)
+
+
+def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], float]:
+    hands = ctx.controller.description.hands
+    return lambda state: float(np.linalg.norm(
+        (ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center))
+
+
+def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[str, np.ndarray]:
+    R = ctx.frame[:3, :3] @ rpy_matrix(0.0, 0.0, yaw)
+    lateral = R[:, 1]
+    return {"left": pose(center + half * lateral, R), "right": pose(center - half * lateral, R)}
+
+
+@stage_program("grasp")
+def grasp(stage: Any, ctx: StageContext) -> StageProgram:
+    """Palms on the two faces normal to the object's y axis, `squeeze` inside them."""
+    ctl = ctx.controller
+    center = ctx.to_world(stage.center)
+    yaw = math.radians(stage.yaw_deg)
+    half = stage.width / 2 - stage.squeeze + PALM_OFFSET
+    for side, target in _grasp_targets(ctx, center, half, yaw).items():
+        ctl.set_hand_target(side, target, stage.duration)
+    ctx.memory["grasp"] = {"half": half, "yaw": yaw}
+    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, center))
+
+
+def _grasp_memory(ctx: StageContext, stage: Any) -> dict[str, Any]:
+    if "grasp" not in ctx.memory:
+        raise ValueError(f"a {stage.type} stage needs a grasp stage before it")
+    return ctx.memory["grasp"]
+
+
+@stage_program("lift")
+def lift(stage: Any, ctx: StageContext) -> StageProgram:
+    """Both hands move by the offset, keeping the squeeze."""
+    ctl = ctx.controller
+    _grasp_memory(ctx, stage)
+    offset = ctx.frame[:3, :3] @ np.asarray(stage.offset, float)
+    goals = []
+    for side in HANDS:
+        goal = ctl.frame_pose(getattr(ctl.description.hands, side))  # commanded pose, world
+        goal[:3, 3] += offset
+        ctl.set_hand_target(side, goal, stage.duration)
+        goals.append(goal[:3, 3])
+    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, (goals[0] + goals[1]) / 2))
+
+
+@stage_program("hold")
+def hold(stage: Any, ctx: StageContext) -> StageProgram:
+    """The grasped object goes to `center` in the trunk frame; the hands then move with the trunk."""
+    ctl = ctx.controller
+    memory = _grasp_memory(ctx, stage)
+    T_trunk = ctl.frame_pose("trunk")
+    heading = rpy_matrix(0.0, 0.0, math.atan2(T_trunk[1, 0], T_trunk[0, 0]))
+    relative_yaw = np.linalg.inv(T_trunk[:3, :3]) @ heading  # upright palms in the trunk frame
+    R = relative_yaw @ rpy_matrix(0.0, 0.0, memory["yaw"])
+    center = np.asarray(stage.center, float)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        ctl.set_hand_target(side, pose(center + sign * memory["half"] * R[:, 1], R), stage.duration, frame="trunk")
+    world_center = (T_trunk @ np.r_[center, 1.0])[:3]
+    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, world_center))
+
+
+@stage_program("push")
+def push(stage: Any, ctx: StageContext) -> StageProgram:
+    """Palm to the touch point facing the push direction, then along it at `max_speed` at most."""
+    ctl = ctx.controller
+    kind, side = _side(stage.effector, ctl)
+    if kind != "hand":
+        raise ValueError(f"push: {stage.effector!r} is not a hand")
+    direction = ctx.frame[:3, :3] @ np.asarray(stage.direction, float)
+    direction /= np.linalg.norm(direction)
+    R = _palm_rotation(side, direction)
+    touch = ctx.to_world(stage.position) - PALM_OFFSET * direction
+    end = touch + stage.distance * direction
+    ctl.set_hand_target(side, pose(touch, R), stage.duration)
+    travel = max(stage.distance / stage.max_speed, 0.05)
+    program = StageProgram(stage.duration + travel, tracked=[(stage.effector, end)])
+    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, pose(end, R), travel)))
+    return program
+
+
+@stage_program("turn_handle")
+def turn_handle(stage: Any, ctx: StageContext) -> StageProgram:
+    """Palm down onto the lever from above, then press it down by `press` (0.1 m/s)."""
+    ctl = ctx.controller
+    kind, side = _side(stage.effector, ctl)
+    if kind != "hand":
+        raise ValueError(f"turn_handle: {stage.effector!r} is not a hand")
+    R = _palm_rotation(side, np.array([0.0, 0.0, -1.0]))
+    above = ctx.to_world(stage.position) + np.array([0.0, 0.0, PALM_OFFSET])
+    pressed = above - np.array([0.0, 0.0, stage.press])
+    ctl.set_hand_target(side, pose(above, R), stage.duration)
+    travel = max(stage.press / 0.1, 0.1)
+    program = StageProgram(stage.duration + travel, tracked=[(stage.effector, pressed)])
+    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, pose(pressed, R), travel)))
+    return program
+
+
+@stage_program("release")
+def release(stage: Any, ctx: StageContext) -> StageProgram:
+    """Each palm moves by `retreat` (the left's y mirrored, so +y opens both), then lets go."""
+    ctl = ctx.controller
+    sides = []
+    for frame in stage.effectors:
+        kind, side = _side(frame, ctl)
+        if kind != "hand":
+            raise ValueError(f"release: {frame!r} is not a hand")
+        sides.append(side)
+        retreat = np.asarray(stage.retreat, float) * ([1.0, -1.0, 1.0] if side == "left" else 1.0)
+        if ctl.hand_target(side) is None:
+            continue  # a free hand has nothing to let go of
+        goal = ctl.frame_pose(frame)  # the commanded pose, in the world
+        goal[:3, 3] += ctx.frame[:3, :3] @ retreat
+        ctl.set_hand_target(side, goal, stage.duration)
+    ctx.memory.pop("grasp", None)
+    program = StageProgram(stage.duration)
+    program.schedule.append((stage.duration, lambda: [ctl.release_hand(s) for s in sides]))
+    return program

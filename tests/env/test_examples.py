@@ -85,8 +85,23 @@ def test_a_fall_is_a_result_naming_the_stage(tmp_path):
     assert "stand/stand" in result.terminated_reason and "fall" in result.terminated_reason
 
 
-def test_tasks_that_cannot_run_yet_say_so_before_running():
-    with pytest.raises(TaskNotExecutable, match="cannot be executed yet"):
-        TaskRunner(load_task(PROJECT_ROOT / "tasks" / "door_opening.yaml"))
-    result = CliRunner().invoke(main, ["run", str(PROJECT_ROOT / "tasks" / "door_opening.yaml")])
-    assert result.exit_code == 1 and "cannot be executed yet" in result.output
+def test_a_stage_type_without_a_controller_program_is_refused_before_running(tmp_path):
+    from typing import Literal
+
+    from locoman.spec.stages import StageType, register_stage_type, stage_types
+
+    @register_stage_type
+    class Juggle(StageType):
+        """Juggle (no controller program exists for it)."""
+
+        type: Literal["juggle"]
+
+    try:
+        task = tmp_path / "juggle.yaml"
+        task.write_text("task: juggle\nstages:\n  j: {type: juggle, terminal: true}\nsuccess: {not: fallen}\n")
+        with pytest.raises(TaskNotExecutable, match="stage type 'juggle'"):
+            TaskRunner(load_task(task))
+        result = CliRunner().invoke(main, ["run", str(task)])
+        assert result.exit_code == 1 and "cannot be executed yet" in result.output
+    finally:
+        stage_types.remove("juggle")
