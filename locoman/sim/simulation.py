@@ -79,8 +79,12 @@ class Simulation:
                 adr, dim = self._sensor[f"{side}_foot_ft_force"]
                 site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
                 self._feet.append((side, site, slice(adr, adr + dim)))
-        self._foot_sites = {side: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(self.description.feet, side))
-                            for side in ("left", "right")}
+        self._foot_sites = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(self.description.feet, side))
+                                     for side in ("left", "right")])
+        # one gather per tick: the F/T sites and their force sensors' addresses
+        self._ft_sides = [side for side, _, _ in self._feet]
+        self._ft_sites = np.array([site for _, site, _ in self._feet], dtype=int)
+        self._ft_adr = np.array([[f.start + k for k in range(3)] for _, _, f in self._feet], dtype=int).reshape(-1, 3)
         self._imu = {k: np.arange(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")}
         self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                                       mujoco.mjtWarning.mjWARN_BADQVEL)]
@@ -152,19 +156,18 @@ class Simulation:
         d, jm = self.data, self.jmap
         mujoco.mj_subtreeVel(self.model, d)
         root = self.trunk_id  # the robot's subtree only: props in the scene are not part of its CoM
-        feet = {}
-        for side, site, force in self._feet:
-            # MuJoCo's force sensor gives the force of the parent (foot) on the sole plate, in the
-            # site frame; rotated to the world and negated it is the load the sole carries, i.e.
-            # the floor's reaction on the robot, +z when standing.
-            feet[side] = -(d.site_xmat[site].reshape(3, 3) @ d.sensordata[force])
+        # MuJoCo's force sensor gives the force of the parent (foot) on the sole plate, in the site
+        # frame; rotated to the world and negated it is the load the sole carries, i.e. the floor's
+        # reaction on the robot, +z when standing.
+        R = d.site_xmat[self._ft_sites].reshape(-1, 3, 3)
+        forces = -np.einsum("nij,nj->ni", R, d.sensordata[self._ft_adr])
+        feet = dict(zip(self._ft_sides, forces))
+        T = np.zeros((2, 4, 4))
+        T[:, :3, :3] = d.site_xmat[self._foot_sites].reshape(2, 3, 3)
+        T[:, :3, 3] = d.site_xpos[self._foot_sites]
+        T[:, 3, 3] = 1.0
+        poses = {"left": T[0], "right": T[1]}
         imu = self._imu
-        poses = {}
-        for side, site in self._foot_sites.items():
-            T = np.eye(4)
-            T[:3, :3] = d.site_xmat[site].reshape(3, 3)
-            T[:3, 3] = d.site_xpos[site]
-            poses[side] = T
         return RobotState(
             time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
             base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),

@@ -410,11 +410,12 @@ class WholeBodyController:
     def _update_drift(self, state, support) -> np.ndarray:
         """Update the world drift from the loaded support soles; returns the measured CoM in the model's world."""
         poses = getattr(state, "foot_pose", None)
-        if poses:
+        self._drift_tick = getattr(self, "_drift_tick", 0) + 1
+        if poses and self._drift_tick % 5 == 0:  # every 20 ms is plenty for a 0.1 s filter
             offsets = [poses[s][:2, 3] - self.robot.get_T_world_frame(self._feet[s]["frame"])[:2, 3]
                        for s in support if not self._has_ft or state.foot_force[s][2] > 100.0]
             if offsets:
-                self._drift[:2] += (self.dt / 0.1) * (np.mean(offsets, axis=0) - self._drift[:2])
+                self._drift[:2] += (5 * self.dt / 0.1) * (np.mean(offsets, axis=0) - self._drift[:2])
         return state.com - self._drift
 
     # ------------------------------------------------------------------ model readout
