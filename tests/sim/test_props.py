@@ -1,0 +1,169 @@
+"""Props on their own (floor + props, no robot): the box rests, the door latches, opens as far as pushed."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from locoman.sim.props import missing_builders, prop_geoms, props_state
+from locoman.sim.scene import box_support_gap, build_props_scene
+from locoman.spec.scene import Box, Door, Table, prop_types
+
+
+def compiled(scene: dict, pusher: bool = False) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    spec = build_props_scene(scene)
+    if pusher:  # a kinematic "palm": a sphere moved by mocap, colliding like the robot's geoms
+        body = spec.worldbody.add_body(name="pusher", mocap=True, pos=[-1.0, 0.0, 1.2])
+        body.add_geom(name="pusher", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.04, 0, 0], contype=2, conaffinity=1)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def test_every_prop_type_of_the_language_has_a_builder():
+    assert missing_builders() == []
+    assert set(prop_types.names()) >= {"table", "box", "door"}
+
+
+@pytest.mark.parametrize("size, mass, yaw", [((0.2, 0.2, 0.2), 3.0, 0.0), ((0.1, 0.1, 0.1), 1.0, 17.0),
+                                             ((0.3, 0.3, 0.3), 5.0, -17.0), ((0.3, 0.12, 0.25), 4.0, 8.0)])
+def test_box_rests_on_the_table_without_sinking_or_sliding(size, mass, yaw):
+    table = Table(type="table", position=[0.65, 0.0], height=0.6)
+    box = Box(type="box", position=[0.5, 0.02, 0.0], rests_on="table", size=list(size), mass=mass, yaw_deg=yaw)
+    model, data = compiled({"table": table, "box": box})
+    start = props_state(model, data, "box")
+    assert start["bottom"] == pytest.approx(0.6, abs=1e-9)  # z follows the table top, whatever position says
+    for _ in range(2000):  # 2 s
+        mujoco.mj_step(model, data)
+    end = props_state(model, data, "box")
+    assert 0.6 - end["bottom"] < 0.002  # sinks less than 2 mm into the top
+    assert end["bottom"] - 0.6 < 0.001  # and does not float
+    assert np.linalg.norm(np.subtract(end["position"][:2], start["position"][:2])) < 0.001
+    assert abs(end["yaw_deg"] - yaw) < 0.2 and end["tilt_deg"] < 0.2
+    assert np.linalg.norm(end["velocity"]) < 1e-3
+    assert abs(box_support_gap(model, data, "box")) < 0.002
+
+
+def test_box_on_a_box_stacks_and_a_door_cannot_carry_one():
+    table = Table(type="table")
+    lower = Box(type="box", rests_on="table", size=[0.3, 0.3, 0.2])
+    upper = Box(type="box", rests_on="lower", size=[0.1, 0.1, 0.1], mass=1.0)
+    model, data = compiled({"table": table, "lower": lower, "upper": upper})
+    assert props_state(model, data, "upper")["bottom"] == pytest.approx(0.8)
+    for _ in range(1000):
+        mujoco.mj_step(model, data)
+    assert props_state(model, data, "upper")["bottom"] == pytest.approx(0.8, abs=0.002)
+    with pytest.raises(ValueError, match="no top"):
+        build_props_scene({"door": Door(type="door"), "box": Box(type="box", rests_on="door")})
+
+
+def leaf_push(model, data, force_world, point) -> None:
+    """Apply a world force at a world point of the leaf (replaces earlier applied forces)."""
+    leaf = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "door/leaf")
+    data.qfrc_applied[:] = 0.0
+    mujoco.mj_applyFT(model, data, np.asarray(force_world, float), np.zeros(3), np.asarray(point, float), leaf,
+                      data.qfrc_applied)
+
+
+def door_frame(model, data):
+    """World rotation of the door body: x = normal away from the robot, y = left."""
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "door")
+    return data.xpos[bid].copy(), data.xmat[bid].reshape(3, 3).copy()
+
+
+@pytest.mark.parametrize("side, opens, yaw", [("left", "push", 0.0), ("right", "push", 30.0),
+                                              ("left", "pull", -20.0), ("right", "pull", 0.0)])
+def test_latched_door_holds_a_50_N_push_and_opens_after_the_handle_turns(side, opens, yaw):
+    door = Door(type="door", position=[0.8, 0.1], yaw_deg=yaw, hinge={"side": side, "opens": opens})
+    model, data = compiled({"door": door})
+    origin, R = door_frame(model, data)
+    assert R[:, 0] @ [math.cos(math.radians(yaw)), math.sin(math.radians(yaw)), 0] == pytest.approx(1.0)
+    direction = R[:, 0] * (1.0 if opens == "push" else -1.0)  # the way the door opens
+    handle_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/handle")
+    lever = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")]
+    point = data.site_xpos[handle_site].copy()
+    point[2] = 1.2  # above the lever, near the latch edge
+    state = props_state(model, data, "door")
+    assert state["latched"] and state["angle_deg"] == pytest.approx(0.0, abs=1e-6)
+    for _ in range(1000):  # 1 s of 50 N
+        leaf_push(model, data, 50.0 * direction, point)
+        mujoco.mj_step(model, data)
+    state = props_state(model, data, "door")
+    assert state["latched"] and abs(state["angle_deg"]) < 0.2  # the latch's play only
+    for i in range(800):  # turn the lever slowly past release (spring: 2 N·m/rad), still pushing
+        leaf_push(model, data, 50.0 * direction, point)
+        data.qfrc_applied[lever] += min(1.5, 0.3 + 2e-3 * i)
+        mujoco.mj_step(model, data)
+    state = props_state(model, data, "door")
+    assert state["handle_deg"] > door.handle.release_deg
+    assert not state["latched"] and state["angle_deg"] > 3.0
+    moved = data.site_xpos[handle_site] - point
+    assert moved @ direction > 0.02  # the handle went the way the door opens
+
+
+def push_open(door: Door, hold_handle: bool) -> tuple[float, dict, float]:
+    """Push the leaf with a kinematic palm at 0.15 m/s for 1.5 s, then hold the palm still for 1.5 s.
+
+    Returns the leaf angle when the palm stopped, the door's state 1.5 s later, and the hinge speed.
+    """
+    model, data = compiled({"door": door}, pusher=True)
+    lever = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")]
+    hinge = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/hinge")]
+    mocap = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pusher")]
+    # the "palm" (4 cm sphere) starts 2 cm in front of the leaf, 0.6 m from the hinge, above the handle
+    start = np.array([door.position[0] - door.leaf.thickness / 2 - 0.06, door.leaf.width / 2 - 0.6, 1.2])
+    data.mocap_pos[mocap] = start
+    for _ in range(400 if hold_handle else 0):  # press the handle past release
+        data.qfrc_applied[lever] = 1.5
+        mujoco.mj_step(model, data)
+    speed = 0.15  # m/s, like the task's push stage (max_speed 0.15)
+    for i in range(1500):
+        data.qfrc_applied[lever] = 1.5 if hold_handle and i < 500 else 0.0  # let go once off the latch
+        data.mocap_pos[mocap] = start + [speed * i * 1e-3, 0.0, 0.0]
+        mujoco.mj_step(model, data)
+    at_stop = props_state(model, data, "door")["angle_deg"]
+    data.qfrc_applied[:] = 0.0
+    for _ in range(1500):  # the palm stays where it stopped
+        mujoco.mj_step(model, data)
+    return at_stop, props_state(model, data, "door"), float(data.qvel[hinge])
+
+
+def test_door_opens_only_as_far_as_pushed_and_the_handle_springs_back():
+    door = Door(type="door")  # defaults: left hinge, push, damping 20, frictionloss 10, 20 kg leaf
+    at_stop, state, speed = push_open(door, hold_handle=True)
+    assert at_stop > 10.0
+    assert abs(state["angle_deg"] - at_stop) < 1.0  # dry friction stopped the leaf with the palm
+    assert abs(speed) < 1e-3
+    assert abs(state["handle_deg"]) < 1.0  # the lever sprang back onto its stop
+    assert not state["latched"]  # open: the tongue is past the strike
+
+
+def test_without_hinge_friction_a_pushed_door_runs_ahead_of_the_palm():
+    free = Door(type="door", latch=False, hinge={"frictionloss": 0.0, "damping": 0.0})
+    at_stop, state, _ = push_open(free, hold_handle=False)
+    assert at_stop > 10.0 and state["angle_deg"] - at_stop > 10.0
+    unlatched = Door(type="door", latch=False)  # no handle needed, and friction still stops it
+    at_stop, state, _ = push_open(unlatched, hold_handle=False)
+    assert at_stop > 10.0 and abs(state["angle_deg"] - at_stop) < 1.0 and not state["latched"]
+
+
+def test_prop_geoms_and_parts_are_named_by_prop():
+    model, data = compiled({"table": Table(type="table"), "box": Box(type="box", rests_on="table"),
+                            "door": Door(type="door", position=[2.0, 0.0])})
+    names = lambda ids: {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(i)) for i in ids}  # noqa: E731
+    assert names(prop_geoms(model, "box")) == {"box"}
+    assert {"door/leaf", "door/handle", "door/tongue", "door/strike"} <= names(prop_geoms(model, "door"))
+    assert "table/top" in names(prop_geoms(model, "table"))
+    for site in ("door/leaf", "door/handle", "door/hinge", "table/top", "box/center"):
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
+    # the door stands on the floor: no part below it, the leaf clear of it
+    door_geoms = prop_geoms(model, "door")
+    lowest = min(data.geom_xpos[g][2] - np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ model.geom_size[g]
+                 for g in door_geoms if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX)
+    assert lowest >= -1e-9
+    with pytest.raises(KeyError, match="no prop 'cupboard'"):
+        props_state(model, data, "cupboard")
