@@ -93,3 +93,15 @@ def test_feet_do_not_slide_while_standing_in_double_support(loop):
     after = mujoco_frame_pose(sim.model, sim.data, "left_foot")[:3, 3]
     assert np.linalg.norm(after[:2] - before[:2]) < 0.003
     assert abs(after[2]) < 0.003  # on the floor, not sunk
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("push_time", [1.0, 1.4, 1.8])  # different phases of the gait
+def test_walking_survives_a_150_N_lateral_push(make_loop, push_time):
+    loop = make_loop()
+    loop.controller.walk(dx=0.15, steps=8)
+    loop.sim.push([0.0, 150.0, 0.0], duration=0.1, start=push_time)
+    result = loop.run(0.5, until_idle=True)
+    assert result.ok, result.reason
+    end = loop.sim.state()
+    assert end.tilt < 0.05 and end.base_position[0] > 1.0
