@@ -240,6 +240,85 @@ class TaskRunner:
             reason = f"{reason} in stage {name!r}" if " in " not in reason else reason
         return StageOutcome(name, None, reward, terms, done_by, False, reason, self.sim.time)
 
+    # -- mid-way initialisation (paper §4.2) ---------------------------------------------------------
+
+    def record_midway_states(self) -> dict[str, dict[str, Any]]:
+        """Run the default episode (file parameters, zero action) and record the full simulator
+        state at the start of every `midway_init` stage it reaches."""
+        import mujoco
+
+        randomize, self.randomize = self.randomize, False
+        records: dict[str, dict[str, Any]] = {}
+        try:
+            self.reset(0)
+            kind = mujoco.mjtState.mjSTATE_INTEGRATION
+            while self.stage_name is not None:
+                name = self.stage_name
+                if self.task.stages[name].midway_init and name not in records:
+                    state = np.empty(mujoco.mj_stateSize(self.sim.model, kind))
+                    mujoco.mj_getState(self.sim.model, self.sim.data, state, kind)
+                    records[name] = {"state": state, "memory": dict(self.memory),
+                                     "started": sorted(self.signals.stages_started),
+                                     "elapsed": self.sim.time - self.signals.episode_start}
+                outcome = self.run_stage(None)
+                if outcome.episode_over and outcome.done_by not in ("condition", "timeout"):
+                    break
+        finally:
+            self.randomize = randomize
+        return records
+
+    def restore(self, stage: str, record: dict[str, Any], seed: int, *, max_shift: float = 0.03,
+                max_yaw_deg: float = 3.0) -> None:
+        """Start an episode at `stage` from a recorded state, the robot (and what it holds) displaced
+        by a random shift of up to `max_shift` m and `max_yaw_deg`."""
+        import mujoco
+
+        randomize, self.randomize = self.randomize, False
+        try:
+            self.reset(seed)
+        finally:
+            self.randomize = randomize
+        model, data = self.sim.model, self.sim.data
+        mujoco.mj_setState(model, data, record["state"], mujoco.mjtState.mjSTATE_INTEGRATION)
+        rng = np.random.default_rng(seed)
+        shift = rng.uniform(-max_shift, max_shift, 2)
+        yaw = np.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
+        held = "grasp" in record["memory"]
+        pivot = data.qpos[0:2].copy()
+        for joint in range(model.njnt):
+            if model.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
+                continue
+            if joint != 0 and not held:
+                continue  # a prop the robot does not hold stays where it is
+            adr = model.jnt_qposadr[joint]
+            c, s_ = np.cos(yaw), np.sin(yaw)
+            offset = data.qpos[adr:adr + 2] - pivot
+            data.qpos[adr:adr + 2] = pivot + shift + [c * offset[0] - s_ * offset[1], s_ * offset[0] + c * offset[1]]
+            turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+            quat = np.empty(4)
+            mujoco.mju_mulQuat(quat, turn, data.qpos[adr + 3:adr + 7].copy())
+            data.qpos[adr + 3:adr + 7] = quat
+        mujoco.mj_forward(model, data)
+        state = self.sim.state()
+        self.controller.reset(state)
+        self.controller.set_context(self.task.task)
+        self.memory = dict(record["memory"])
+        if held:  # keep squeezing: palms back to their targets inside the held object
+            hands = self.controller.description.hands
+            left = self.signals.frame_pose(hands.left)
+            right = self.signals.frame_pose(hands.right)
+            centre = (left[:3, 3] + right[:3, 3]) / 2
+            lateral = (left[:3, 3] - right[:3, 3]) / np.linalg.norm(left[:3, 3] - right[:3, 3])
+            half = self.memory["grasp"]["half"]
+            for side, T, sign in (("left", left, 1.0), ("right", right, -1.0)):
+                target = T.copy()
+                target[:3, 3] = centre + sign * half * lateral
+                self.controller.set_hand_target(side, target, 0.2)
+        self.signals._cache = (-1.0, None)
+        self.signals.episode_start = self.sim.time - record["elapsed"]
+        self.signals.stages_started = set(record["started"])
+        self.stage_name = stage
+
     def run_episode(self, seed: int, policy: Callable[[TaskRunner], Optional[np.ndarray]] | None = None) -> EpisodeResult:
         """A whole episode; `policy(runner)` gives each stage's action (None: the default targets)."""
         self.reset(seed)

@@ -1,0 +1,183 @@
+"""Any task file as a Gymnasium environment: one step per FSM stage (paper §3.2, Fig. 2).
+
+After a stage ends the policy observes the depth image, the proprioception and the one-hot of
+the next stage; its action adjusts that stage's targets (`w = w0 + δw(a)`), `step` runs the stage
+in physics and returns the stage's reward. `terminated` when the FSM ends (success or not) or a
+failure holds (a fall, a drop); `truncated` on the task's limits (time, number of stages).
+
+Observation (`Dict`):
+- `depth` (H, W) float32 metres, from the head camera by ray casting; pixels farther than
+  `max_range` (or with no hit) hold the task's `fill` value (0.0 by default);
+- `proprio` (P,) float32: the task's proprioceptive terms in order (`docs/env.md` lists units);
+- `stage` (n_stages,) float32 one-hot of the stage the next action applies to (all zero at the end).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from locoman.env.episode import StageOutcome, TaskNotExecutable, TaskRunner
+from locoman.env.proprio import missing_terms, proprioception
+
+
+def _load(task: Any) -> Any:
+    if isinstance(task, (str, Path)):
+        from locoman.spec.check import TaskFileError, load_task
+
+        try:
+            return load_task(task)
+        except TaskFileError as error:
+            raise ValueError(str(error)) from None
+    return task
+
+
+class TaskEnv(gym.Env):
+    """A locoman task file as a Gymnasium environment."""
+
+    metadata = {"render_modes": ["depth_array"], "render_fps": 1}
+
+    def __init__(self, task: Union[str, Path, Any], *, randomize: bool = True, solver: str = "kinematics",
+                 render_mode: Optional[str] = None) -> None:
+        self.spec_task = _load(task)
+        missing = missing_terms(self.spec_task.observation.proprio)
+        if missing:
+            raise TaskNotExecutable(f"proprioceptive term(s) {', '.join(missing)} cannot be computed yet")
+        self.runner = TaskRunner(self.spec_task, solver=solver, randomize=randomize)
+        self.stage_names = list(self.spec_task.stages)
+        self.distance = self.spec_task.stage_graph().distance_to_goal()
+        observation = self.spec_task.observation
+        self.depth_spec = observation.depth
+        spaces_: dict[str, spaces.Space] = {}
+        if self.depth_spec is not None:
+            height, width = self.depth_spec.size
+            high = max(self.depth_spec.max_range, self.depth_spec.fill)
+            spaces_["depth"] = spaces.Box(0.0, np.float32(high), (height, width), np.float32)
+        spaces_["proprio"] = spaces.Box(-np.inf, np.inf, (observation.proprio_size(),), np.float32)
+        if observation.stage_onehot:
+            spaces_["stage"] = spaces.Box(0.0, 1.0, (len(self.stage_names),), np.float32)
+        self.observation_space = spaces.Dict(spaces_)
+        # A task without action components still takes a one-element action (ignored).
+        self.action_space = spaces.Box(-1.0, 1.0, (max(1, self.spec_task.action_size),), np.float32)
+        self.render_mode = render_mode
+        self._camera = None
+        self._last_depth: Optional[np.ndarray] = None
+        self._start_stage: Optional[str] = None
+        self._midway: Optional[dict[str, dict[str, Any]]] = None
+
+    # -- Gymnasium API ------------------------------------------------------------------------------
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+        super().reset(seed=seed)
+        options = options or {}
+        episode_seed = int(self.np_random.integers(0, 2**31 - 1))
+        midway = options.get("midway_init", False)
+        if midway:
+            records = self.midway_states()
+            if midway is True:
+                names = sorted(records)
+                if not names:
+                    raise ValueError(f"task {self.spec_task.task!r}: the default run reached no midway_init stage")
+                name = names[int(self.np_random.integers(len(names)))]
+            else:
+                name = str(midway)
+                if name not in records:
+                    known = ", ".join(sorted(records)) or "none"
+                    raise ValueError(f"no mid-way state for stage {name!r} (recorded: {known})")
+            self.runner.restore(name, records[name], episode_seed)
+        else:
+            self.runner.reset(episode_seed)
+        self._camera = None
+        if self.depth_spec is not None:
+            from locoman.sim.depth import DepthCamera
+
+            self._camera = DepthCamera.from_spec(self.runner.sim.model, self.depth_spec,
+                                                 rng=np.random.default_rng(episode_seed),
+                                                 robot=self.spec_task.robot.name)
+        self._start_stage = self.runner.stage_name
+        self._return = 0.0
+        return self._observation(), self._info(None)
+
+    def step(self, action):
+        if self.runner.stage_name is None:
+            raise RuntimeError("step() after the episode ended: call reset()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(action)):
+            action = np.nan_to_num(action, nan=0.0, posinf=1.0, neginf=-1.0)
+        outcome = self.runner.run_stage(action)
+        self._return += outcome.reward
+        terminated = outcome.episode_over and outcome.done_by != "truncated"
+        truncated = outcome.episode_over and outcome.done_by == "truncated"
+        return self._observation(), float(outcome.reward), bool(terminated), bool(truncated), self._info(outcome)
+
+    def midway_states(self) -> dict[str, dict[str, Any]]:
+        """Recorded start states of the mid-way stages, cached on disk keyed by the task's content."""
+        if self._midway is None:
+            from locoman.env.midway import load_or_record
+
+            self._midway = load_or_record(self.spec_task, self.runner)
+        return self._midway
+
+    def render(self):
+        if self.render_mode == "depth_array":
+            return self._last_depth
+        return None
+
+    def close(self) -> None:
+        self._camera = None
+
+    # -- pieces -------------------------------------------------------------------------------------
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        runner = self.runner
+        obs: dict[str, np.ndarray] = {}
+        if self._camera is not None:
+            import mujoco
+
+            mujoco.mj_kinematics(runner.sim.model, runner.sim.data)
+            self._last_depth = self._camera.render(runner.sim.data)
+            obs["depth"] = self._last_depth
+        obs["proprio"] = proprioception(self.spec_task.observation.proprio, runner.signals)
+        if "stage" in self.observation_space.spaces:
+            onehot = np.zeros(len(self.stage_names), np.float32)
+            if runner.stage_name is not None:
+                onehot[self.stage_names.index(runner.stage_name)] = 1.0
+            obs["stage"] = onehot
+        return obs
+
+    def _info(self, outcome: Optional[StageOutcome]) -> dict[str, Any]:
+        runner = self.runner
+        current = runner.stage_name
+        info: dict[str, Any] = {
+            "stage": current,
+            "start_stage": self._start_stage,
+            "success": bool(outcome.success) if outcome is not None and outcome.success is not None else False,
+            "failure_reason": outcome.failure_reason if outcome is not None else None,
+            # the paper's l (eq. 6): stages from the stage reached to the final one; 0 at the end
+            "distance_to_goal": self._distance(outcome),
+            "sim_time_s": runner.sim.time - runner.signals.episode_start,
+        }
+        if outcome is not None:
+            info.update(completed_stage=outcome.stage, done_by=outcome.done_by, reward_terms=dict(outcome.terms))
+        return info
+
+    def _distance(self, outcome: Optional[StageOutcome]) -> int:
+        if outcome is not None and outcome.episode_over:
+            if outcome.success:
+                return 0
+            return int(self.distance.get(outcome.stage, len(self.stage_names)))
+        current = self.runner.stage_name
+        return int(self.distance.get(current, len(self.stage_names))) if current else 0
+
+
+def make_env(task: Union[str, Path, Any], **overrides: Any) -> TaskEnv:
+    """The Gymnasium environment of a task file (or a validated TaskSpec).
+
+    Keyword overrides: `randomize` (default True), `solver` ('kinematics' or 'dynamics'),
+    `render_mode` ('depth_array').
+    """
+    return TaskEnv(task, **overrides)
