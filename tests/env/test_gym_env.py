@@ -1,0 +1,95 @@
+"""The Gymnasium environment of a task file: spaces, determinism, the default FSM, mid-way init."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import locoman.env
+from locoman.env.episode import TaskRunner
+from locoman.paths import PROJECT_ROOT
+from locoman.spec.check import load_task
+
+TASKS = PROJECT_ROOT / "tasks"
+
+
+@pytest.fixture(autouse=True)
+def private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LOCOMAN_CACHE", str(tmp_path / "cache"))
+
+
+def test_spaces_follow_the_task_file():
+    env = locoman.env.make_env(TASKS / "door_opening.yaml")
+    assert env.observation_space["depth"].shape == (64, 64)
+    assert env.observation_space["proprio"].shape == (47,)
+    assert env.observation_space["stage"].shape == (20,)
+    assert env.action_space.shape == (4,) and env.action_space.low.min() == -1.0
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert info["stage"] == "approach" and info["start_stage"] == "approach"
+    assert info["distance_to_goal"] == 18  # 19 stages on the main path (retry_handle is off it)
+    assert obs["stage"][0] == 1.0 and obs["stage"].sum() == 1.0
+    depth = obs["depth"]
+    assert depth.max() <= 2.0 and (depth == 0.0).any() and (depth > 0.3).any()  # door seen, far masked
+
+
+def test_gymnasium_make_and_check_env():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("locoman/Task-v0", task=str(TASKS / "examples" / "reach.yaml"))
+    check_env(env.unwrapped, skip_render_check=True)
+    assert gym.spec("locoman/LoadCarrying-v0").kwargs["task"].endswith("load_carrying.yaml")
+
+
+def test_zero_action_reproduces_the_default_fsm_run():
+    task = load_task(TASKS / "examples" / "walk.yaml")
+    env = locoman.env.make_env(task)
+    env.reset(seed=5)
+    seed = env.runner.seed
+    rewards, infos, done = [], [], False
+    while not done:
+        _, reward, terminated, truncated, info = env.step(np.zeros(1))
+        rewards.append(reward)
+        infos.append(info)
+        done = terminated or truncated
+    direct = TaskRunner(task).run_episode(seed)
+    assert [o.reward for o in direct.stages] == rewards
+    assert infos[-1]["success"] is direct.success is True
+    assert infos[-1]["sim_time_s"] == pytest.approx(direct.sim_time_s)
+    assert infos[-1]["distance_to_goal"] == 0
+
+
+def test_same_seed_same_episode():
+    env = locoman.env.make_env(TASKS / "examples" / "reach.yaml")
+    first = [env.reset(seed=11)[0]["proprio"], env.step(np.zeros(1))[0]["proprio"]]
+    second = [env.reset(seed=11)[0]["proprio"], env.step(np.zeros(1))[0]["proprio"]]
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
+    other = env.reset(seed=12)[0]["proprio"]
+    assert not np.array_equal(first[0], other)
+
+
+def test_fall_terminates_not_truncates(tmp_path):
+    task = tmp_path / "shove.yaml"
+    task.write_text((TASKS / "examples" / "stand.yaml").read_text().replace("[0.0, 80.0, 0.0]", "[0.0, 2000.0, 0.0]"))
+    env = locoman.env.make_env(task)
+    env.reset(seed=0)
+    _, _, terminated, truncated, info = env.step(np.zeros(1))
+    assert terminated and not truncated
+    assert "fall" in info["failure_reason"] and info["success"] is False
+
+
+def test_midway_init_starts_where_asked_and_the_robot_stands_there():
+    env = locoman.env.make_env(TASKS / "door_opening.yaml")
+    obs, info = env.reset(seed=1, options={"midway_init": "raise_hand"})
+    assert info["stage"] == "raise_hand" and info["start_stage"] == "raise_hand"
+    assert obs["stage"][env.stage_names.index("raise_hand")] == 1.0
+    assert info["sim_time_s"] > 1.0  # it starts after the approach, not at t = 0
+    runner = env.runner
+    state = runner.sim.state()
+    assert np.degrees(state.tilt) < 5.0 and state.base_position[2] > runner.start_height - 0.05
+    _, _, terminated, _, info = env.step(np.zeros(4))  # the stage runs from there without a fall
+    assert not (terminated and "fall" in (info["failure_reason"] or ""))
+    with pytest.raises(ValueError, match="no mid-way state for stage 'walk_through'"):
+        env.reset(seed=1, options={"midway_init": "walk_through"})
