@@ -57,13 +57,15 @@ def _base_spec(target: str) -> TrainingSpec:
     from locoman.rl.envs import is_task_file
 
     if is_task_file(target):
-        import locoman.spec as task_language
+        from locoman.spec.check import TaskFileError, load_task
 
-        loader = getattr(task_language, "load_task", None)
-        if loader is not None:
-            training = getattr(loader(target), "training", None)
-            if isinstance(training, TrainingSpec):
-                return training
+        try:
+            training = getattr(load_task(target), "training", None)
+        except TaskFileError as error:
+            more = f" (and {len(error.problems) - 1} more: locoman validate {target})" if len(error.problems) > 1 else ""
+            raise TrainingConfigError(f"{error.problems[0]}{more}") from None
+        if isinstance(training, TrainingSpec):
+            return training
     return TrainingSpec()
 
 
@@ -90,6 +92,7 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
     except ImportError as error:
         _fail(f"training needs torch and gymnasium: {error}", 1)
     try:
+        make_env(target).close()  # a bad TARGET is a usage error, before any process starts
         if resume:
             config = read_run_config(out)
             if config["target"] != target:
@@ -105,7 +108,6 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
         if seed is not None:
             overrides = (*overrides, f"seed={seed}")
         spec = apply_overrides(spec, list(overrides))
-        make_env(target).close()  # a bad TARGET is a usage error, before any process starts
     except TrainingConfigError as error:
         _fail(str(error), 2)
     except TargetError as error:

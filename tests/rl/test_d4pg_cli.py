@@ -128,3 +128,21 @@ def test_an_existing_run_is_not_overwritten_without_resume(tmp_path):
     result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path))
     _assert_one_line_error(result, 2, "--resume")
     assert (tmp_path / "config.json").read_text() == "{}"
+
+
+def test_a_dead_actor_is_restarted_and_training_goes_on(tmp_path, monkeypatch):
+    from locoman.rl.train import train
+    from locoman.spec.training import TrainingSpec
+
+    monkeypatch.setenv("LOCOMAN_TEST_CRASH_DIR", str(tmp_path))
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))  # the spawned actors import crashing_env
+    spec = TrainingSpec(min_replay=200, eval_period=1000, eval_episodes=1,
+                        network={"policy_layers": [32], "critic_layers": [32]})
+    warnings = []
+    summary = train("gym:crashing_env:CrashOncePendulum-v0", tmp_path / "run", 700, spec, actors=2,
+                    warn=warnings.append)
+    assert (tmp_path / "crashed").exists()
+    restarts = [r for r in read_metrics(tmp_path / "run") if r["kind"] == "actor_restart"]
+    assert len(restarts) == 1 and restarts[0]["exitcode"] == 3
+    assert any("restarting" in w for w in warnings)
+    assert summary["env_steps"] == 700 and summary["learner_steps"] == 700 - 200 + 1  # its lost steps were redone
