@@ -18,9 +18,10 @@ import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
+from locoman.sim.simulation import Simulation
 from locoman.sim.props import add_prop, missing_builders, prop_geoms, prop_names, props_state
 
-__all__ = ["build_scene", "build_props_scene", "robot_start", "scene_state", "start_contacts", "prop_geoms", "props_state"]
+__all__ = ["build_scene", "build_props_scene", "make_simulation", "robot_start", "scene_state", "start_contacts", "prop_geoms", "props_state"]
 
 #: The camera `--video` renders from: it keeps its offset from the robot's CoM, not its turns.
 FOLLOW_CAMERA = "follow"
@@ -83,6 +84,16 @@ def build_props_scene(scene: dict[str, Any], *, timestep: float = 0.001) -> mujo
     for name, prop in scene.items():
         add_prop(spec, name, prop, scene)
     return spec
+
+
+def make_simulation(task: Any, *, timestep: float = 0.001) -> Simulation:
+    """The task's scene compiled into a `Simulation`, reset to the robot's start pose.
+
+    Passes the cached robot description, which saves parsing it again (~10 ms) per episode.
+    """
+    sim = Simulation(_description(task.robot.name), spec=build_scene(task, timestep=timestep))
+    sim.reset(**robot_start(task))
+    return sim
 
 
 def robot_start(task: Any) -> dict[str, Any]:
