@@ -136,8 +136,11 @@ def actor_process(
     counters: SharedCounters, weights, weights_lock, connection,
 ) -> None:
     """Entry point of one actor process: steps its environment and sends transitions to the learner."""
+    import signal
+
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the learner stops us
     torch.set_num_threads(1)
     spec = TrainingSpec.model_validate_json(spec_json)
     try:

@@ -7,7 +7,6 @@ training code or task file is needed to act, and loading never executes code (we
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +63,3 @@ def load_policy(path: str | Path, which: str = "best") -> LoadedPolicy:
         raise ValueError(f"{path}: not a locoman policy checkpoint")
     return LoadedPolicy(payload, info)
 
-
-def describe(policy: LoadedPolicy) -> str:
-    return json.dumps({"target": policy.target, "layout": policy.layout, **policy.info}, default=str)

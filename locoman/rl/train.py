@@ -124,6 +124,9 @@ class Trainer:
 
     # -- persistence ------------------------------------------------------------------------------
     def _restore(self) -> int:
+        if not checkpoint.complete_checkpoints(self.run_dir):  # killed before its first checkpoint
+            self.warn("warning: the run has no checkpoint yet; starting it from the beginning")
+            return 0
         try:
             payload, replay, info = checkpoint.load_latest(self.run_dir, with_replay=True, warn=self.warn)
         except checkpoint.CheckpointError as error:

@@ -146,3 +146,42 @@ def test_a_dead_actor_is_restarted_and_training_goes_on(tmp_path, monkeypatch):
     assert len(restarts) == 1 and restarts[0]["exitcode"] == 3
     assert any("restarting" in w for w in warnings)
     assert summary["env_steps"] == 700 and summary["learner_steps"] == 700 - 200 + 1  # its lost steps were redone
+
+
+def test_in_process_actor_runs_are_reproducible_and_resume_without_a_checkpoint_starts_over(tmp_path):
+    from locoman.rl.train import train
+    from locoman.spec.training import TrainingSpec
+
+    spec = TrainingSpec(min_replay=100, eval_period=150, eval_episodes=1, seed=5,
+                        network={"policy_layers": [32], "critic_layers": [32]})
+    first = train("gym:Pendulum-v1", tmp_path / "a", 400, spec, actors=0)
+    second = train("gym:Pendulum-v1", tmp_path / "b", 400, spec, actors=0)
+    assert first["final_eval_return"] == second["final_eval_return"]
+    evals = lambda run: [r["mean_return"] for r in read_metrics(tmp_path / run) if r["kind"] == "eval"]  # noqa: E731
+    assert evals("a") == evals("b") and len(evals("a")) == 3
+
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "config.json").write_text((tmp_path / "a" / "config.json").read_text())
+    warnings = []
+    resumed = train("gym:Pendulum-v1", tmp_path / "c", 400, spec, actors=0, resume=True, warn=warnings.append)
+    assert any("no checkpoint yet" in w for w in warnings)
+    assert resumed["final_eval_return"] == first["final_eval_return"]
+
+
+def test_sigterm_checkpoints_and_exits_1_with_the_resume_command(tmp_path):
+    run = tmp_path / "run"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "locoman", "train", "gym:Pendulum-v1", "--steps", "5000", "--actors", "1",
+         "--out", str(run), "--config", "min_replay=200", "--config", "checkpoint_period=100",
+         "--config", "network.policy_layers=[32]", "--config", "network.critic_layers=[32]"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (run / "checkpoints" / "step-000000100.json").exists() and time.monotonic() < deadline:
+        assert process.poll() is None, process.stderr.read()
+        time.sleep(0.05)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 1 and "Traceback" not in stderr
+    assert f"interrupted; continue with: locoman train gym:Pendulum-v1 --out {run} --resume" in stderr
+    newest = json.loads(max((run / "checkpoints").glob("step-*.json")).read_text())
+    assert newest["learner_step"] > 100  # the interrupt wrote its own checkpoint: nothing lost
