@@ -16,8 +16,7 @@ import pytest
 from locoman.paths import PROJECT_ROOT
 from locoman.robot.description import load_robot_description
 from locoman.sim.depth import DepthCamera, DepthNoise
-from locoman.sim.scene import build_props_scene, build_scene, look_at, robot_start
-from locoman.sim.simulation import Simulation
+from locoman.sim.scene import build_props_scene, look_at, make_simulation
 from locoman.spec.check import load_task
 from locoman.spec.scene import Box, Table
 
@@ -38,12 +37,6 @@ def box_in_front(distance: float = 0.4) -> tuple[mujoco.MjModel, mujoco.MjData]:
     return model, data
 
 
-def start(task) -> Simulation:
-    sim = Simulation(task.robot.name, spec=build_scene(task))
-    sim.reset(**robot_start(task))
-    return sim
-
-
 def test_the_near_face_of_the_box_is_at_its_distance_and_size():
     model, data = box_in_front(0.4)
     camera = DepthCamera(model, "eye", max_range=2.0)
@@ -59,7 +52,7 @@ def test_the_near_face_of_the_box_is_at_its_distance_and_size():
 
 
 def test_head_camera_pixels_on_the_box_agree_with_the_geometry():
-    sim = start(BOX)
+    sim = make_simulation(BOX)
     camera = DepthCamera(sim.model, "head")
     image = camera.render(sim.data)
     geoms = camera.hit_geoms()
@@ -83,7 +76,7 @@ def test_head_camera_pixels_on_the_box_agree_with_the_geometry():
 
 
 def test_head_camera_sees_past_its_own_head_and_uses_the_robot_fov():
-    sim = start(DOOR)
+    sim = make_simulation(DOOR)
     camera = DepthCamera(sim.model, "head")
     assert camera.fovy_deg == pytest.approx(load_robot_description("bhr10").camera.fovy_deg)
     image = camera.render(sim.data)
@@ -112,7 +105,7 @@ def test_range_mask_fill_and_size():
 
 
 def test_noise_model_statistics_and_seed():
-    sim = start(DOOR)  # every pixel sees the door
+    sim = make_simulation(DOOR)  # every pixel sees the door
     clean = DepthCamera(sim.model, "head").render(sim.data)
 
     def noisy(seed: int, **kw) -> np.ndarray:
@@ -132,7 +125,7 @@ def test_noise_model_statistics_and_seed():
 
 
 def test_from_the_task_files_depth_settings():
-    sim = start(BOX)
+    sim = make_simulation(BOX)
     depth = BOX.observation.depth
     camera = DepthCamera.from_spec(sim.model, depth, rng=np.random.default_rng(0))
     image = camera.render(sim.data)
@@ -144,16 +137,18 @@ def test_from_the_task_files_depth_settings():
 RENDER_CHECK = textwrap.dedent("""
     import json, sys
     import mujoco, numpy as np
+    try:  # only a missing GL context is a reason to skip; anything else fails the test
+        mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8)
+    except Exception as exc:
+        print(f"NOGL {type(exc).__name__}: {exc}")
+        sys.exit(3)
     from locoman.paths import PROJECT_ROOT
     from locoman.sim.depth import DepthCamera
-    from locoman.sim.scene import build_scene, robot_start
-    from locoman.sim.simulation import Simulation
+    from locoman.sim.scene import make_simulation
     from locoman.spec.check import load_task
     out = {}
     for name in ("load_carrying", "door_opening"):
-        task = load_task(PROJECT_ROOT / "tasks" / f"{name}.yaml")
-        sim = Simulation(task.robot.name, spec=build_scene(task))
-        sim.reset(**robot_start(task))
+        sim = make_simulation(load_task(PROJECT_ROOT / "tasks" / f"{name}.yaml"))
         renderer = mujoco.Renderer(sim.model, 64, 64)
         renderer.enable_depth_rendering()
         renderer.update_scene(sim.data, camera="head")
@@ -174,7 +169,8 @@ def test_agrees_with_opengl_depth_where_rendering_works():
         run = subprocess.run([sys.executable, "-c", RENDER_CHECK], env=env, capture_output=True, text=True, timeout=120)
         if run.returncode == 0:
             break
-        failures.append(f"{backend}: {(run.stderr.strip().splitlines() or ['?'])[-1]}")
+        assert run.returncode == 3, f"MUJOCO_GL={backend}: {run.stderr[-2000:]}"
+        failures.append(f"{backend}: {run.stdout.strip()[-200:]}")
     else:
         pytest.skip("no headless OpenGL (MUJOCO_GL=egl, osmesa): " + "; ".join(failures))
     result = json.loads(run.stdout.strip().splitlines()[-1])

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from locoman.paths import PROJECT_ROOT
-from locoman.sim.scene import (FOLLOW_CAMERA, box_support_gap, build_scene, robot_start, scene_state,
+from locoman.sim.scene import (FOLLOW_CAMERA, box_support_gap, make_simulation, robot_start, scene_state,
                                start_contacts)
-from locoman.sim.simulation import Simulation
 from locoman.spec.check import load_task
 from locoman.spec.sampling import sample_task, with_parameters
 
@@ -20,14 +19,8 @@ BOX = load_task(PROJECT_ROOT / "tasks" / "load_carrying.yaml")
 DOOR = load_task(PROJECT_ROOT / "tasks" / "door_opening.yaml")
 
 
-def start(task) -> Simulation:
-    sim = Simulation(task.robot.name, spec=build_scene(task))
-    sim.reset(**robot_start(task))
-    return sim
-
-
 def test_load_carrying_scene_has_robot_table_and_box_where_the_file_says():
-    sim = start(BOX)
+    sim = make_simulation(BOX)
     state = scene_state(sim.model, sim.data)
     assert list(state) == ["table", "box"]
     assert state["table"]["height"] == pytest.approx(0.6)
@@ -40,7 +33,7 @@ def test_load_carrying_scene_has_robot_table_and_box_where_the_file_says():
 
 def test_robot_start_pose_comes_from_the_task():
     task = with_parameters(DOOR, {"robot.start.position": [-0.08, 0.02], "robot.start.yaw_deg": 12.0})
-    sim = start(task)
+    sim = make_simulation(task)
     state = sim.state()
     assert state.base_position[:2] == pytest.approx([-0.08, 0.02], abs=1e-9)
     assert math.degrees(state.yaw) == pytest.approx(12.0)
@@ -48,7 +41,7 @@ def test_robot_start_pose_comes_from_the_task():
 
 
 def test_the_robot_stands_and_the_box_stays_on_the_table_for_a_second():
-    sim = start(BOX)
+    sim = make_simulation(BOX)
     box0 = scene_state(sim.model, sim.data)["box"]
     assert sim.step(1000) is None
     box = scene_state(sim.model, sim.data)["box"]
@@ -65,7 +58,7 @@ def test_every_randomised_scene_is_valid(task, seed):
         if "door" in sampled.scene:  # the file randomises the robot only: move the door too
             sampled = with_parameters(sampled, {"scene.door.position": [rng.uniform(0.65, 0.9), rng.uniform(-0.1, 0.1)],
                                                 "scene.door.yaw_deg": rng.uniform(-10, 10)})
-        sim = start(sampled)
+        sim = make_simulation(sampled)
         m, d = sim.model, sim.data
         assert start_contacts(m, d) == [], f"draw {i}: overlapping at the start"
         state = scene_state(m, d)
