@@ -16,88 +16,134 @@ import click
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="Seed of the first episode; episode i uses seed + i.")
 @click.option("--policy", default="zero", show_default=True,
-              help="'zero': the default FSM (every action 0, the paper's method 4).")
+              help="'zero': the default FSM (every action 0, the paper's method 4); or a training run "
+                   "directory / checkpoint from `locoman train`.")
 @click.option("--no-randomize", is_flag=True, help="Use the file's parameters, not the randomize ranges.")
 @click.option("--solver", type=click.Choice(["kinematics", "dynamics"]), default="kinematics", show_default=True,
               help="Whole-body QP: PlaCo's KinematicsSolver or DynamicsSolver (docs/controller.md).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--video", type=click.Path(dir_okay=False, path_type=Path),
               help="Render the first episode to an .mp4 or .gif (a camera following the robot).")
+@click.option("--depth-video", type=click.Path(dir_okay=False, path_type=Path),
+              help="The first episode as the policy's depth camera sees it (.mp4 or .gif).")
 def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
-        as_json: bool, video: Path | None) -> None:
-    """Run episodes of TASK in physics and report success, return and falls."""
+        as_json: bool, video: Path | None, depth_video: Path | None) -> None:
+    """Run episodes of TASK in physics (through its Gymnasium environment) and report them."""
     from locoman.spec.check import check_file
 
     if not task.exists():
         raise click.UsageError(f"no such file: {task}")
-    if policy != "zero":
-        raise click.UsageError("--policy: only 'zero' (the default FSM) runs today; trained policies need "
-                               "the task environment, which is not available yet")
-    if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
-        raise click.UsageError(f"--video {video.name!r}: use an .mp4 or .gif file")
+    for option, path in (("--video", video), ("--depth-video", depth_video)):
+        if path is not None and path.suffix.lower() not in (".mp4", ".gif"):
+            raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
     result = check_file(task)
     if not result.ok:
         for problem in result.problems:
             click.echo(str(problem), err=True)
         click.echo(f"{task}: invalid; nothing run", err=True)
         sys.exit(1)
-    if video is not None:
+    if video is not None or depth_video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")
-    from locoman.env.episode import TaskNotExecutable, TaskRunner
+    act = _policy(policy)
+    from locoman.env.episode import TaskNotExecutable
+    from locoman.env.gym_env import make_env
 
-    recorder = None
     try:
-        runner = TaskRunner(result.spec, solver=solver, randomize=not no_randomize)
+        env = make_env(result.spec, randomize=not no_randomize, solver=solver)
     except TaskNotExecutable as error:
         click.echo(f"{task}: {error}", err=True)
         sys.exit(1)
-    details = []
-    progress = click.progressbar(length=episodes, label=f"{result.spec.task}", file=sys.stderr,
-                                 show_pos=True) if not as_json else None
+    details: list[dict] = []
+    progress = None if as_json else click.progressbar(length=episodes, label=result.spec.task, file=sys.stderr,
+                                                       show_pos=True)
     try:
         for index in range(episodes):
-            if video is not None and index == 0:
-                from locoman.sim.video import VideoRecorder
-
-                recorder = VideoRecorder(video)
-                runner.on_tick = recorder.capture
-            episode = runner.run_episode(seed + index)
-            if recorder is not None:
-                runner.on_tick = None
-                recorder.close()
-                recorder = None
-            details.append(episode)
+            recorders = _recorders(env, video, depth_video) if index == 0 else []
+            try:
+                details.append(_episode(env, seed + index, act))
+            finally:
+                env.runner.on_tick = None
+                for recorder in recorders:
+                    recorder.close()
             if progress is not None:
                 progress.update(1)
     except KeyboardInterrupt:
         click.echo("interrupted: reporting the finished episodes", err=True)
     finally:
-        if recorder is not None:
-            recorder.close()
         if progress is not None:
             progress.render_finish()
     if not details:
         sys.exit(1)
+    n = len(details)
     report = {
         "task": result.spec.task,
-        "episodes": len(details),
-        "success_rate": sum(e.success for e in details) / len(details),
-        "mean_return": sum(e.episode_return for e in details) / len(details),
-        "fall_rate": sum(e.terminated_reason.startswith("fell") or e.terminated_reason.startswith("fall")
-                         for e in details) / len(details),
-        "episodes_detail": [e.to_dict() for e in details],
+        "episodes": n,
+        "success_rate": sum(e["success"] for e in details) / n,
+        "mean_return": sum(e["return"] for e in details) / n,
+        "fall_rate": sum("fall" in e["terminated_reason"] for e in details) / n,
+        "episodes_detail": details,
     }
     if as_json:
         click.echo(json.dumps(report, indent=2))
         return
     click.echo(f"{'seed':>6} {'success':>8} {'return':>9} {'stages':>7} {'sim s':>7} {'wall s':>7}  reason")
     for e in details:
-        click.echo(f"{e.seed:>6} {'yes' if e.success else 'no':>8} {e.episode_return:>9.3f} {e.stages_completed:>7} "
-                   f"{e.sim_time_s:>7.2f} {e.wall_time_s:>7.2f}  {e.terminated_reason}")
-    click.echo(f"{report['task']}: success {report['success_rate']:.0%} over {report['episodes']} episode(s), "
+        click.echo(f"{e['seed']:>6} {'yes' if e['success'] else 'no':>8} {e['return']:>9.3f} "
+                   f"{e['stages_completed']:>7} {e['sim_time_s']:>7.2f} {e['wall_time_s']:>7.2f}  "
+                   f"{e['terminated_reason']}")
+    click.echo(f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
                f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}")
+    for label, path in (("video", video), ("depth video", depth_video)):
+        if path is not None:
+            click.echo(f"{label}: {path}")
+
+
+def _policy(policy: str):
+    """The action function: None for the default FSM, else a trained policy."""
+    if policy == "zero":
+        return None
+    path = Path(policy)
+    if not path.exists():
+        raise click.UsageError(f"--policy {policy!r}: not 'zero' and no such run directory or checkpoint")
+    try:
+        from locoman.rl.policy import load_policy
+
+        return load_policy(path)
+    except (ValueError, OSError, KeyError) as error:
+        raise click.UsageError(f"--policy {policy!r}: {error}") from None
+
+
+def _recorders(env, video: Path | None, depth_video: Path | None) -> list:
+    from locoman.sim.video import DepthVideoRecorder, VideoRecorder
+
+    recorders = []
     if video is not None:
-        click.echo(f"video: {video}")
+        recorders.append(VideoRecorder(video))
+    if depth_video is not None:
+        recorders.append(DepthVideoRecorder(depth_video, env))
+    if recorders:
+        env.runner.on_tick = lambda runner: [r.capture(runner) for r in recorders]
+    return recorders
+
+
+def _episode(env, seed: int, act) -> dict:
+    import time
+
+    import numpy as np
+
+    started = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    total, stages, done = 0.0, 0, False
+    while not done:
+        action = np.zeros(env.action_space.shape, np.float32) if act is None else act(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        total += reward
+        stages += info["done_by"] in ("condition", "timeout")
+        done = terminated or truncated
+    reason = "success" if info["success"] else (info["failure_reason"] or info["done_by"])
+    return {"seed": seed, "success": bool(info["success"]), "return": round(total, 6), "stages_completed": stages,
+            "terminated_reason": reason, "sim_time_s": round(info["sim_time_s"], 4),
+            "wall_time_s": round(time.perf_counter() - started, 4)}
 
 
 COMMANDS = [run]

@@ -34,9 +34,14 @@ class VideoRecorder:
             self._renderer = mujoco.Renderer(sim.model, height, width)
             self._renderer_model = sim.model
             self._camera = mujoco.MjvCamera()
-            self._camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-            self._camera.trackbodyid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
-            self._camera.distance, self._camera.azimuth, self._camera.elevation = self.camera_pose
+            follow = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, "follow")
+            if follow >= 0:  # the scene's camera that follows the robot (locoman.sim.scene)
+                self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+                self._camera.fixedcamid = follow
+            else:
+                self._camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+                self._camera.trackbodyid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+                self._camera.distance, self._camera.azimuth, self._camera.elevation = self.camera_pose
         self._renderer.update_scene(sim.data, self._camera)
         self.frames.append(self._renderer.render().copy())
 
@@ -53,3 +58,24 @@ class VideoRecorder:
             self._renderer.close()
             self._renderer = None
         self.frames = []
+
+
+class DepthVideoRecorder(VideoRecorder):
+    """What the policy sees: the environment's depth camera at `fps`, near bright, far dark."""
+
+    def __init__(self, path: Path, env: Any, *, fps: int = 10, scale: int = 4) -> None:
+        super().__init__(path, fps=fps)
+        self.env = env
+        self.scale = scale
+
+    def capture(self, runner: Any) -> None:
+        from locoman.sim.depth import depth_to_gray
+
+        camera = self.env._camera
+        if camera is None or runner.sim.time + 1e-9 < self._next:
+            return
+        self._next = runner.sim.time + 1.0 / self.fps
+        image = camera.render(runner.sim.data)
+        gray = depth_to_gray(image, camera.max_range, camera.fill)
+        gray = np.kron(gray, np.ones((self.scale, self.scale), dtype=gray.dtype))
+        self.frames.append(np.repeat(gray[..., None], 3, axis=2))
