@@ -98,6 +98,12 @@ def props_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[s
     return prop_builders.get(types[name]).state(model, data, name)
 
 
+def prop_site(model: mujoco.MjModel, ref: str) -> int:
+    """Site id of a task file's prop reference: `box` (its centre site) or `door.handle` (a part)."""
+    name, _, part = ref.partition(".")
+    return _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/{part or 'center'}")
+
+
 def top_height(scene: Mapping[str, Prop], name: str) -> float:
     """Height of the surface on top of prop `name` (what a box `rests_on`)."""
     prop = scene[name]
@@ -176,6 +182,7 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
         body.add_geom(name=f"{name}/leg_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
                       size=[TABLE_LEG / 2, TABLE_LEG / 2, leg_h / 2], pos=[sx * dx, sy * dy, leg_h / 2], rgba=wood)
     body.add_site(name=f"{name}/top", pos=[0, 0, h])
+    body.add_site(name=f"{name}/center", pos=[0, 0, h])
 
 
 # ---------------------------------------------------------------- box
@@ -346,6 +353,7 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
                       contype=STRIKE_CONTYPE, conaffinity=STRIKE_CONAFFINITY, group=HIDDEN_GROUP,
                       rgba=[0.3, 0.3, 0.3, 1])
     body.add_site(name=f"{name}/hinge", pos=(axis_point + z * handle.height).tolist())
+    body.add_site(name=f"{name}/center", pos=[0.0, 0.0, FLOOR_GAP + H / 2])  # the doorway's centre
     for joint in ("hinge", "handle"):
         spec.add_sensor(name=f"{name}/{joint}_angle", type=mujoco.mjtSensor.mjSENS_JOINTPOS,
                         objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{name}/{joint}")

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from locoman.sim.props import missing_builders, prop_geoms, props_state
+from locoman.sim.props import missing_builders, prop_geoms, prop_site, props_state
 from locoman.sim.scene import box_support_gap, build_props_scene
 from locoman.spec.scene import Box, Door, Table, prop_types
 
@@ -158,8 +158,11 @@ def test_prop_geoms_and_parts_are_named_by_prop():
     assert names(prop_geoms(model, "box")) == {"box"}
     assert {"door/leaf", "door/handle", "door/tongue", "door/strike"} <= names(prop_geoms(model, "door"))
     assert "table/top" in names(prop_geoms(model, "table"))
-    for site in ("door/leaf", "door/handle", "door/hinge", "table/top", "box/center"):
-        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) >= 0
+    for name, model_type in (("table", Table), ("box", Box), ("door", Door)):  # every part the language names
+        for ref in [name] + [f"{name}.{part}" for part in model_type.parts]:
+            assert prop_site(model, ref) >= 0
+    assert data.site_xpos[prop_site(model, "box")] == pytest.approx(props_state(model, data, "box")["position"])
+    assert data.site_xpos[prop_site(model, "door.handle")] == pytest.approx(props_state(model, data, "door")["handle_position"])
     # the door stands on the floor: no part below it, the leaf clear of it
     door_geoms = prop_geoms(model, "door")
     lowest = min(data.geom_xpos[g][2] - np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ model.geom_size[g]
