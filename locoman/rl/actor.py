@@ -58,7 +58,7 @@ class ActorLoop:
         self.spec, self.actor_id, self.policy = spec, actor_id, policy
         self.env = env if env is not None else make_env(target)
         self.scaler = ActionScaler(self.env.action_space.low, self.env.action_space.high)
-        self.task_env = is_task_file(target)
+        self.midway_stages = is_task_file(target) and _has_midway_stages(self.env)
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.builder = NStepBuilder(spec.n_step, spec.discount, spec.reward_scale)
@@ -69,8 +69,9 @@ class ActorLoop:
 
     def reset(self, learner_steps: int) -> None:
         options = None
-        if self.task_env:  # paper §4.2: the env starts at a recorded mid-way stage with this probability
-            options = {"midway_init_probability": self.spec.midway_init.probability(learner_steps)}
+        # Paper §4.2: start at a recorded stable mid-way stage with a probability that decays.
+        if self.midway_stages and self.rng.random() < self.spec.midway_init.probability(learner_steps):
+            options = {"midway_init": True}
         seed = self.seed if self.reset_count == 0 else None  # seed once; the env's RNG goes on from there
         obs, _ = self.env.reset(seed=seed, options=options)
         self.reset_count += 1
@@ -107,6 +108,12 @@ class ActorLoop:
 
     def close(self) -> None:
         self.env.close()
+
+
+def _has_midway_stages(env) -> bool:
+    """Whether a task environment has stages marked `midway_init` (its reset accepts the option)."""
+    task = getattr(env.unwrapped, "spec_task", None)
+    return task is not None and any(stage.midway_init for stage in task.stage_graph().stages)
 
 
 @dataclass

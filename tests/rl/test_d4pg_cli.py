@@ -98,15 +98,18 @@ def test_bad_config_key_is_a_usage_error_with_a_suggestion(tmp_path):
     _assert_one_line_error(result, 2, "did you mean 'replay.priority'?")
 
 
-def test_task_file_target_needs_the_task_environment(tmp_path):
+def test_task_file_target_without_the_task_environment_is_a_clear_error(tmp_path, monkeypatch):
+    import locoman.env
+    from locoman.rl.envs import TargetError, make_env
+
     task = tmp_path / "door.yaml"
     task.write_text("task: door_opening\n")
-    import locoman.env
-
-    if hasattr(locoman.env, "make_env"):
-        pytest.skip("locoman.env.make_env exists: task files are trainable")
-    result = run_cli("train", str(task), "--out", str(tmp_path / "r"))
-    _assert_one_line_error(result, 2, "locoman.env.make_env")
+    monkeypatch.delattr(locoman.env, "make_env", raising=False)  # as before issue 5 landed
+    with pytest.raises(TargetError, match="locoman.env.make_env") as error:
+        make_env(str(task))
+    assert "\n" not in str(error.value)
+    missing = run_cli("train", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "r"))
+    _assert_one_line_error(missing, 2, "no such task file")
 
 
 @pytest.mark.parametrize(
@@ -185,3 +188,36 @@ def test_sigterm_checkpoints_and_exits_1_with_the_resume_command(tmp_path):
     assert f"interrupted; continue with: locoman train gym:Pendulum-v1 --out {run} --resume" in stderr
     newest = json.loads(max((run / "checkpoints").glob("step-*.json")).read_text())
     assert newest["learner_step"] > 100  # the interrupt wrote its own checkpoint: nothing lost
+
+
+def test_a_task_file_trains_with_the_fig4_network_and_fsm_priorities(tmp_path):
+    import locoman.env
+
+    if not hasattr(locoman.env, "make_env"):
+        pytest.skip("locoman.env.make_env (issue 5) is not available")
+    import numpy as np
+    import torch
+
+    from locoman.paths import PROJECT_ROOT
+    from locoman.rl.policy import load_policy
+    from locoman.rl.train import train
+    from locoman.spec.training import TrainingSpec
+
+    task = str(PROJECT_ROOT / "tasks" / "door_opening.yaml")
+    spec = TrainingSpec(min_replay=4, batch_size=4, samples_per_insert=4, eval_period=1000, eval_episodes=1,
+                        network={"conv_stride": 4}, replay={"priority": "fsm"})
+    summary = train(task, tmp_path / "run", 10, spec, actors=0)
+    assert summary["env_steps"] == 10 and summary["learner_steps"] == 10 - 4 + 1
+    replay = torch.load(max((tmp_path / "run" / "checkpoints").glob("step-*.replay.pt")), weights_only=True)
+    assert replay["data/obs/depth"].shape[1:] == (64, 64) and replay["data/obs/proprio"].shape[1:] == (47,)
+    distance = replay["data/distance_to_goal"].numpy()
+    expected = [spec.replay.fsm.priority(float(l)) for l in distance]
+    assert np.allclose(replay["priorities"].numpy(), expected)  # eq. 6 from info["distance_to_goal"]
+    evals = [r for r in read_metrics(tmp_path / "run") if r["kind"] == "eval"]
+    assert evals and evals[-1]["success_rate"] is not None  # the task reports success
+
+    policy = load_policy(tmp_path / "run")
+    env = locoman.env.make_env(task)
+    obs, _ = env.reset(seed=0)
+    action = policy(obs)
+    assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1)
