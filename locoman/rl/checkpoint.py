@@ -24,7 +24,7 @@ import torch
 FORMAT = 1
 
 
-class CheckpointError(Exception):
+class CheckpointError(ValueError):
     """No usable checkpoint; the message is one line for the CLI."""
 
 
