@@ -46,7 +46,7 @@ class MetricsLog:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=resume_step)
+            self._writer = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=resume_step, flush_secs=10)
 
     def write(self, kind: str, learner_step: int, env_steps: int, time: float, **values: Any) -> None:
         record = {"kind": kind, "learner_step": learner_step, "env_steps": env_steps, "time": round(time, 3), **values}
