@@ -18,10 +18,11 @@ import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
-from locoman.sim.simulation import Simulation
 from locoman.sim.props import add_prop, missing_builders, prop_geoms, prop_names, prop_site, props_state
+from locoman.sim.simulation import Simulation
 
-__all__ = ["build_scene", "build_props_scene", "make_simulation", "robot_start", "scene_state", "start_contacts", "prop_geoms", "prop_site", "props_state"]
+__all__ = ["FOLLOW_CAMERA", "build_scene", "build_props_scene", "make_simulation", "robot_start", "scene_state",
+           "start_contacts", "box_support_gap", "look_at", "prop_geoms", "prop_site", "props_state"]
 
 #: The camera `--video` renders from: it keeps its offset from the robot's CoM, not its turns.
 FOLLOW_CAMERA = "follow"

@@ -170,3 +170,20 @@ def test_prop_geoms_and_parts_are_named_by_prop():
     assert lowest >= -1e-9
     with pytest.raises(KeyError, match="no prop 'cupboard'"):
         props_state(model, data, "cupboard")
+
+
+@pytest.mark.parametrize("release_deg", [10.0, 25.0, 40.0])
+def test_latch_releases_at_the_declared_lever_angle(release_deg):
+    door = Door(type="door", handle={"release_deg": release_deg, "max_deg": max(45.0, release_deg + 10)})
+    model, data = compiled({"door": door})
+    hinge = model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/hinge")]
+    lever = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")
+    point = data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/leaf")].copy()
+    for i in range(16000):  # lever torque ramps at 0.125 N·m/s, 30 N push on the leaf
+        leaf_push(model, data, [30.0, 0.0, 0.0], point)
+        data.qfrc_applied[model.jnt_dofadr[lever]] += 0.1 + 1.25e-4 * i
+        mujoco.mj_step(model, data)
+        if math.degrees(data.qpos[hinge]) > 0.5:  # past the latch's play
+            break
+    assert math.degrees(data.qpos[hinge]) > 0.5, "never released"
+    assert math.degrees(data.qpos[model.jnt_qposadr[lever]]) == pytest.approx(release_deg, abs=1.5)
