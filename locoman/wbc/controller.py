@@ -83,6 +83,7 @@ class WholeBodyController:
                             for x in self.description.sensors.values() if x.type == "force_torque")
         self.observer = ExternalForceObserver(self.mass, sensed_mass=self.mass - below_sensors)
         self.compensate_hand_loads = compensate_hand_loads
+        self.lean_time_constant = 1.0  # s
         self.joint_names = self.description.joint_names
         self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
@@ -382,8 +383,9 @@ class WholeBodyController:
             if self.compensate_hand_loads and loaded:  # lean against what the hands hold or push
                 point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
                 lean = load_compensation(f_ext, point, com_ref, self.mass)
-            # first-order filter (0.3 s): a sudden load must not jerk the CoM reference
-            self._lean += (self.dt / 0.3) * (lean - self._lean)
+            # first-order filter: a sudden load must not jerk the CoM reference, and a box wobbling
+            # between compliant palms must not rock the robot through the observer
+            self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
             com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
         offset = self.stabiliser.correction(com_ref, dcm_ref, com_meas, state.com_velocity, omega, self.dt)
         self._com_task.target_world = com_ref + offset

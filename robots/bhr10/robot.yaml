@@ -36,10 +36,12 @@ contact_surfaces:
   right_foot: {frame: right_foot, geom: right_sole, size: [0.22, 0.12], friction: 1.0}
   # Thin pad on two passive spring hinges so the palm conforms to a box face (DESIGN 5b);
   # the simulator adds it at the palm site and takes its mass out of the hand.
-  left_palm: {frame: left_palm, size: [0.09, 0.12], friction: 1.0,
-              pad: {thickness: 0.006, mass: 0.05, stiffness: 3.0, damping: 0.05, range: 0.35}}
-  right_palm: {frame: right_palm, size: [0.09, 0.12], friction: 1.0,
-               pad: {thickness: 0.006, mass: 0.05, stiffness: 3.0, damping: 0.05, range: 0.35}}
+  # The pad overhangs the 0.10 x 0.14 m paddle so that a tilted pad never lets the paddle's edge
+  # touch the box; its surface lies `thickness` beyond the palm frame, along the frame's z.
+  left_palm: {frame: left_palm, size: [0.12, 0.16], friction: 1.0,
+              pad: {thickness: 0.01, mass: 0.05, stiffness: 3.0, damping: 0.05, range: 0.25}}
+  right_palm: {frame: right_palm, size: [0.12, 0.16], friction: 1.0,
+               pad: {thickness: 0.01, mass: 0.05, stiffness: 3.0, damping: 0.05, range: 0.25}}
 
 sensors:
   left_foot_ft: {type: force_torque, site: left_foot_ft}
