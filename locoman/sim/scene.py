@@ -18,7 +18,7 @@ import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
-from locoman.sim.props import add_prop, missing_builders, prop_geoms, prop_names, prop_site, props_state
+from locoman.sim.props import add_prop, prop_builders, prop_geoms, prop_names, prop_site, props_state
 from locoman.sim.simulation import Simulation
 
 __all__ = ["FOLLOW_CAMERA", "build_scene", "build_props_scene", "make_simulation", "robot_start", "scene_state",
@@ -41,7 +41,7 @@ def _robot_spec(name: str, timestep: float) -> mujoco.MjSpec:
 
 def build_scene(task: Any, *, timestep: float = 0.001) -> mujoco.MjSpec:
     """Robot + floor + props of `task.scene` (a validated, already sampled `TaskSpec`), uncompiled."""
-    missing = [p.type for p in task.scene.values() if p.type in missing_builders()]
+    missing = [p.type for p in task.scene.values() if p.type not in prop_builders]
     if missing:
         raise ValueError(f"the simulator has no builder for prop type(s) {', '.join(sorted(set(missing)))}")
     spec = _robot_spec(task.robot.name, timestep).copy()

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 import random
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
 
 from locoman.paths import PROJECT_ROOT
-from locoman.sim.scene import (FOLLOW_CAMERA, box_support_gap, make_simulation, robot_start, scene_state,
+from locoman.sim.scene import (FOLLOW_CAMERA, box_support_gap, build_scene, make_simulation, robot_start, scene_state,
                                start_contacts)
 from locoman.spec.check import load_task
 from locoman.spec.sampling import sample_task, with_parameters
@@ -78,3 +79,13 @@ def test_every_randomised_scene_is_valid(task, seed):
             assert abs(box_support_gap(m, d, "box")) < 0.002  # resting, neither sunk nor floating
         else:
             assert after["door"]["latched"] and abs(after["door"]["angle_deg"]) < 0.1
+
+
+def test_a_robot_inside_a_prop_is_an_invalid_start_and_unknown_props_are_refused():
+    inside = with_parameters(BOX, {"scene.table.position": [0.15, 0.0]})  # the table's edge through the robot
+    sim = make_simulation(inside)
+    bad = start_contacts(sim.model, sim.data)
+    assert bad and all("table" in g1 + g2 or "box" in g1 + g2 for g1, g2, _ in bad)
+    shelf = SimpleNamespace(task="t", robot=BOX.robot, scene={"shelf": SimpleNamespace(type="shelf")})
+    with pytest.raises(ValueError, match="no builder for prop type.*shelf"):
+        build_scene(shelf)
