@@ -121,6 +121,11 @@ def box_center_z(scene: Mapping[str, Prop], box: Box) -> float:
 # ---------------------------------------------------------------- helpers
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is ~20 µs: a tenth of building a door)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _yaw_quat(yaw_rad: float) -> list[float]:
     return [math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)]
 
@@ -297,7 +302,7 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     # leaf on the hinge: positive joint angle opens the door, whichever side and direction
     axis_point = n_open * t / 2 + side * np.array([0.0, W / 2 + DOOR_GAP, 0.0])
     leaf = body.add_body(name=f"{name}/leaf", pos=axis_point.tolist())
-    leaf.add_joint(name=f"{name}/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=np.cross(u, n_open).tolist(),
+    leaf.add_joint(name=f"{name}/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=_cross(u, n_open).tolist(),
                    damping=hinge.damping, frictionloss=hinge.frictionloss, armature=0.1,
                    range=[0.0, math.radians(hinge.max_angle_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
     mid = -n_open * t / 2  # the leaf's mid-plane, from the axis
@@ -315,7 +320,7 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     lever.mass = HANDLE_MASS
     lever.ipos = [0.0, 0.0, 0.0]  # an unset ipos (NaN) is not the body origin
     lever.inertia = [1e-3, 1e-3, 1e-3]
-    axis = np.cross(u, z)  # +angle: the lever's end (towards the hinge) goes down, the tongue up
+    axis = _cross(u, z)  # +angle: the lever's end (towards the hinge) goes down, the tongue up
     lever.add_joint(name=f"{name}/handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
                     stiffness=handle.stiffness, springref=-math.radians(HANDLE_PRELOAD_DEG), damping=HANDLE_DAMPING,
                     armature=1e-3, range=[0.0, math.radians(handle.max_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)

@@ -51,12 +51,18 @@ def build_scene(task: Any, *, timestep: float = 0.001) -> mujoco.MjSpec:
     spec.option.impratio = 10.0
     for name, prop in task.scene.items():
         add_prop(spec, name, prop, task.scene)
-    trunk = spec.body("trunk")
-    # from behind the robot, on its right, looking at a point 0.6 m in front of the trunk
-    eye, target = np.array([-0.5, -2.6, 0.6]), np.array([0.6, 0.0, -0.1])
-    trunk.add_camera(name=FOLLOW_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=eye.tolist(),
-                     quat=look_at(eye, target).tolist(), fovy=45.0)
+    spec.body("trunk").add_camera(name=FOLLOW_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+                                  pos=_FOLLOW_EYE, quat=_follow_quat(), fovy=45.0)
     return spec
+
+
+# from behind the robot, on its right, looking at a point 0.6 m in front of the trunk
+_FOLLOW_EYE, _FOLLOW_TARGET = [-0.5, -2.6, 0.6], [0.6, 0.0, -0.1]
+
+
+@functools.lru_cache(maxsize=1)
+def _follow_quat() -> list[float]:
+    return look_at(np.array(_FOLLOW_EYE), np.array(_FOLLOW_TARGET)).tolist()
 
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
