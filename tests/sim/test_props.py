@@ -187,3 +187,33 @@ def test_latch_releases_at_the_declared_lever_angle(release_deg):
             break
     assert math.degrees(data.qpos[hinge]) > 0.5, "never released"
     assert math.degrees(data.qpos[model.jnt_qposadr[lever]]) == pytest.approx(release_deg, abs=1.5)
+
+
+def test_latch_holds_and_releases_for_varied_doors():
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        mass = float(rng.uniform(10, 40))
+        door = Door(type="door", position=[float(rng.uniform(0.6, 1.0)), float(rng.uniform(-0.2, 0.2))],
+                    yaw_deg=float(rng.uniform(-30, 30)),
+                    leaf={"width": float(rng.uniform(0.7, 1.1)), "height": float(rng.uniform(1.9, 2.2)),
+                          "thickness": float(rng.uniform(0.03, 0.06)), "mass": mass},
+                    hinge={"side": ["left", "right"][i % 2], "opens": ["push", "pull"][(i // 2) % 2],
+                           "frictionloss": 0.5 * mass, "damping": mass},
+                    handle={"height": float(rng.uniform(0.9, 1.1)), "inset": float(rng.uniform(0.05, 0.1)),
+                            "release_deg": float(rng.uniform(15, 35))})
+        model, data = compiled({"door": door})
+        origin, R = door_frame(model, data)
+        direction = R[:, 0] * (1.0 if door.hinge.opens == "push" else -1.0)
+        point = data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/handle")].copy()
+        lever = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")]
+        for _ in range(500):
+            leaf_push(model, data, 50.0 * direction, point)
+            mujoco.mj_step(model, data)
+        held = props_state(model, data, "door")
+        for _ in range(1000):
+            leaf_push(model, data, 50.0 * direction, point)
+            data.qfrc_applied[lever] += 1.5
+            mujoco.mj_step(model, data)
+        opened = props_state(model, data, "door")
+        assert held["latched"] and abs(held["angle_deg"]) < 0.2, (i, door, held)
+        assert opened["angle_deg"] > 3.0 and not opened["latched"], (i, door, opened)
