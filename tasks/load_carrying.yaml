@@ -78,7 +78,7 @@ stages:
   pre_grasp:
     description: palms on both sides of the box, outside its faces
     type: grasp
-    center: [0.40, 0.0, 0.70]
+    center: [0.37, 0.0, 0.70]
     width: 0.34
     squeeze: 0.0
     duration: 1.5
@@ -112,7 +112,7 @@ stages:
   lift:
     description: raise the box off the table
     type: lift
-    offset: [0.0, 0.0, 0.10]
+    offset: [0.0, 0.0, 0.15]
     duration: 1.5
     action:
       offset: {dims: [0, 1, 2], scale: 0.03}
@@ -126,7 +126,7 @@ stages:
   regrasp:
     description: the box slipped - put it down, squeeze harder, lift again
     type: grasp
-    center: [0.40, 0.0, 0.70]
+    center: [0.37, 0.0, 0.70]
     width: 0.20
     squeeze: 0.035
     duration: 1.5
@@ -139,8 +139,8 @@ stages:
   bring_to_torso:
     description: hold the box against the torso
     type: hold
-    center: [0.28, 0.0, -0.20]
-    duration: 1.5
+    center: [0.25, 0.0, 0.95]
+    duration: 2.0
     midway_init: true
     action:
       center: {dims: [0, 1, 2], scale: 0.03}

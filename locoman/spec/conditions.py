@@ -102,7 +102,7 @@ class Force(SpecModel):
 class Fallen(SpecModel):
     """The trunk is lower than `min_height` or tilted more than `max_tilt_deg`."""
 
-    min_height: PositiveReal = Field(0.6, description="trunk height above the floor, m")
+    min_height: PositiveReal = Field(0.45, description="trunk (pelvis) height above the floor, m")
     max_tilt_deg: PositiveReal = Field(45.0, le=90, description="trunk tilt from vertical, degrees")
 
 

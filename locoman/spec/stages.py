@@ -111,10 +111,10 @@ class Lift(StageType):
 
 @register_stage_type
 class Hold(StageType):
-    """Bring a grasped object to a place relative to the trunk (e.g. against the torso) and keep it."""
+    """Bring a grasped object to a place (against the torso, say) and keep squeezing it there."""
 
     type: Literal["hold"]
-    center: Vec3 = Field(description="object centre relative to the trunk frame, m")
+    center: Vec3 = Field(description="object centre, m (robot frame: z is the height above the floor)")
     duration: PositiveReal = _duration(1.5)
     targets: ClassVar[tuple[str, ...]] = ("center",)
 

@@ -191,6 +191,8 @@ def step(stage: Any, ctx: StageContext) -> StageProgram:
 
 #: Palm surface + pad: a hand frame's centre sits this far behind the face it presses (m).
 PALM_OFFSET = 0.012 + 0.006
+#: A hand closer than this to its grasp target goes straight there (m).
+APPROACH_SKIP = 0.04
 HANDS = ("left", "right")
 
 
@@ -229,10 +231,22 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
     center = ctx.to_world(stage.center)
     yaw = math.radians(stage.yaw_deg)
     half = stage.width / 2 - stage.squeeze + PALM_OFFSET
+    program = StageProgram(stage.duration, extra_error=_midpoint_error(ctx, center))
+    hands = ctl.description.hands
     for side, target in _grasp_targets(ctx, center, half, yaw).items():
-        ctl.set_hand_target(side, target, stage.duration)
-    ctx.memory["grasp"] = {"half": half, "yaw": yaw}
-    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, center))
+        now = ctl.frame_pose(getattr(hands, side))
+        if np.linalg.norm(now[:3, 3] - target[:3, 3]) < APPROACH_SKIP:
+            ctl.set_hand_target(side, target, stage.duration)
+            continue
+        # First up (or down) to the grasp height beside the object, then in: a hand that moves
+        # straight from the hip to the object sweeps through the table's edge.
+        waypoint = target.copy()
+        back = ctx.frame[:3, :3].T @ (now[:3, 3] - target[:3, 3])
+        waypoint[:3, 3] = target[:3, 3] + ctx.frame[:3, :3] @ np.array([min(back[0], 0.0), back[1], 0.0])
+        ctl.set_hand_target(side, waypoint, stage.duration / 2)
+        program.schedule.append((stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2)))
+    ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
+    return program
 
 
 def _grasp_memory(ctx: StageContext, stage: Any) -> dict[str, Any]:
@@ -245,11 +259,13 @@ def _grasp_memory(ctx: StageContext, stage: Any) -> dict[str, Any]:
 def lift(stage: Any, ctx: StageContext) -> StageProgram:
     """Both hands move by the offset, keeping the squeeze."""
     ctl = ctx.controller
-    _grasp_memory(ctx, stage)
+    memory = _grasp_memory(ctx, stage)
     offset = ctx.frame[:3, :3] @ np.asarray(stage.offset, float)
     goals = []
     for side in HANDS:
-        goal = ctl.frame_pose(getattr(ctl.description.hands, side))  # commanded pose, world
+        goal = ctl.hand_target(side)  # the squeezing target, not where the compliant hand is
+        if memory.get("frame") == "trunk":
+            goal = ctl.frame_pose("trunk") @ goal
         goal[:3, 3] += offset
         ctl.set_hand_target(side, goal, stage.duration)
         goals.append(goal[:3, 3])
@@ -258,18 +274,17 @@ def lift(stage: Any, ctx: StageContext) -> StageProgram:
 
 @stage_program("hold")
 def hold(stage: Any, ctx: StageContext) -> StageProgram:
-    """The grasped object goes to `center` in the trunk frame; the hands then move with the trunk."""
+    """The grasped object goes to `center`, palms upright and squeezing; a later `walk` with
+    `carry: true` then keeps the hands fixed to the trunk."""
     ctl = ctx.controller
     memory = _grasp_memory(ctx, stage)
-    T_trunk = ctl.frame_pose("trunk")
-    heading = rpy_matrix(0.0, 0.0, math.atan2(T_trunk[1, 0], T_trunk[0, 0]))
-    relative_yaw = np.linalg.inv(T_trunk[:3, :3]) @ heading  # upright palms in the trunk frame
-    R = relative_yaw @ rpy_matrix(0.0, 0.0, memory["yaw"])
-    center = np.asarray(stage.center, float)
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        ctl.set_hand_target(side, pose(center + sign * memory["half"] * R[:, 1], R), stage.duration, frame="trunk")
-    world_center = (T_trunk @ np.r_[center, 1.0])[:3]
-    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, world_center))
+    center = ctx.to_world(stage.center)
+    if stage.frame == "robot":
+        center[2] = stage.center[2]
+    for side, target in _grasp_targets(ctx, center, memory["half"], memory["yaw"]).items():
+        ctl.set_hand_target(side, target, stage.duration)
+    memory["frame"] = "world"
+    return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, center))
 
 
 @stage_program("push")
