@@ -31,7 +31,6 @@ import numpy as np
 from locoman.spec.registry import Registry
 from locoman.spec.scene import Box, Door, Prop, Table, prop_types
 
-WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 1
 BOX_CONTYPE, BOX_CONAFFINITY = 1, 1 | 8
 DOOR_CONTYPE, DOOR_CONAFFINITY = 8, 2
 TONGUE_CONTYPE, TONGUE_CONAFFINITY = 4, 0
@@ -104,6 +103,14 @@ def prop_site(model: mujoco.MjModel, ref: str) -> int:
     return _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/{part or 'center'}")
 
 
+def prop_geoms(model: mujoco.MjModel, name: str) -> np.ndarray:
+    """Ids of the geoms of prop `name` (named `name` or `name/...`), for contact tests."""
+    prefix = name + "/"
+    ids = [i for i in range(model.ngeom)
+           if (g := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i)) == name or (g or "").startswith(prefix)]
+    return np.array(ids, dtype=int)
+
+
 def top_height(scene: Mapping[str, Prop], name: str) -> float:
     """Height of the surface on top of prop `name` (what a box `rests_on`)."""
     prop = scene[name]
@@ -145,15 +152,6 @@ def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray:
     i = _id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
     adr, size = model.numeric_adr[i], model.numeric_size[i]
     return model.numeric_data[adr:adr + size]
-
-
-
-def prop_geoms(model: mujoco.MjModel, name: str) -> np.ndarray:
-    """Ids of the geoms of prop `name` (named `name` or `name/...`), for contact tests."""
-    prefix = name + "/"
-    ids = [i for i in range(model.ngeom)
-           if (g := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i)) == name or (g or "").startswith(prefix)]
-    return np.array(ids, dtype=int)
 
 
 def _friction(mu: float) -> list[float]:
