@@ -96,7 +96,7 @@ def build_props_scene(scene: dict[str, Any], *, timestep: float = 0.001) -> mujo
 def make_simulation(task: Any, *, timestep: float = 0.001) -> Simulation:
     """The task's scene compiled into a `Simulation`, reset to the robot's start pose.
 
-    Passes the cached robot description, which saves parsing it again (~10 ms) per episode.
+    Passes the cached robot description: parsing it again costs ~8 ms per episode.
     """
     sim = Simulation(_description(task.robot.name), spec=build_scene(task, timestep=timestep))
     sim.reset(**robot_start(task))

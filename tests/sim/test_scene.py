@@ -89,3 +89,10 @@ def test_a_robot_inside_a_prop_is_an_invalid_start_and_unknown_props_are_refused
     shelf = SimpleNamespace(task="t", robot=BOX.robot, scene={"shelf": SimpleNamespace(type="shelf")})
     with pytest.raises(ValueError, match="no builder for prop type.*shelf"):
         build_scene(shelf)
+
+
+def test_a_task_without_props_is_the_robot_on_the_floor():
+    bare = SimpleNamespace(task="bare", robot=BOX.robot, scene={})
+    model = build_scene(bare).compile()
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor") >= 0
+    assert model.ntext == 0 and model.nbody == build_scene(BOX).compile().nbody - 2  # no table, no box
