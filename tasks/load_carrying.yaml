@@ -117,7 +117,7 @@ stages:
     action:
       offset: {dims: [0, 1, 2], scale: 0.03}
     next:
-      - {to: bring_to_torso, when: {lifted: {prop: box, min_height: 0.03}}}
+      - {to: stand_up, when: {lifted: {prop: box, min_height: 0.03}}}
       - {to: regrasp}
     reward:
       prop_height: {prop: box, weight: 10.0}
@@ -136,10 +136,18 @@ stages:
     next: lift
     reward: {time: {weight: -0.1}, fall: {weight: -5.0}}
 
+  stand_up:
+    type: com_shift
+    position: [0.0, 0.0, 0.80]
+    duration: 1.0
+    action:
+      position: {dims: [0, 1, 2], scale: [0.02, 0.02, 0.03]}
+    reward: {fall: {weight: -5.0}}
+
   bring_to_torso:
     description: hold the box against the torso
     type: hold
-    center: [0.25, 0.0, 0.95]
+    center: [0.22, 0.0, 0.90]
     duration: 2.0
     midway_init: true
     action:
@@ -148,14 +156,6 @@ stages:
     reward:
       stage_done: {weight: 1.0}
       fall: {weight: -5.0}
-
-  stand_up:
-    type: com_shift
-    position: [0.0, 0.0, 0.80]
-    duration: 1.0
-    action:
-      position: {dims: [0, 1, 2], scale: [0.02, 0.02, 0.03]}
-    reward: {fall: {weight: -5.0}}
 
   step_back: {base: carry_walk, dx: -0.20}
   turn_1: {base: carry_walk, dtheta_deg: 90.0, midway_init: true}
