@@ -241,6 +241,9 @@ TONGUE_REACH = 0.02  # how far the tongue reaches past the leaf edge, m
 STRIKE_DEPTH, STRIKE_PLAY = 0.02, 0.001  # strike thickness along the normal; tongue-strike gap, m
 HANDLE_MASS, HANDLE_PRELOAD_DEG = 0.3, 5.0  # the return spring holds the lever on its stop
 HANDLE_DAMPING = 0.1  # N·m·s/rad: about critical for the lever (an underdamped lever overshoots past release)
+#: Joint stops stiffer than MuJoCo's default (0.02 s): a palm pushing a lever up with 7 N·m bent it
+#: 3.7° past its stop. 5 ms is stable for physics steps up to 2.5 ms.
+STOP_SOLREF = [0.005, 1.0]
 
 
 def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
@@ -301,7 +304,7 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     axis_point = n_open * t / 2 + side * np.array([0.0, W / 2 + DOOR_GAP, 0.0])
     leaf = body.add_body(name=f"{name}/leaf", pos=axis_point.tolist())
     leaf.add_joint(name=f"{name}/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=_cross(u, n_open).tolist(),
-                   damping=hinge.damping, frictionloss=hinge.frictionloss, armature=0.1,
+                   damping=hinge.damping, frictionloss=hinge.frictionloss, armature=0.1, solref_limit=STOP_SOLREF,
                    range=[0.0, math.radians(hinge.max_angle_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
     mid = -n_open * t / 2  # the leaf's mid-plane, from the axis
     leaf_center = mid + u * (DOOR_GAP + W / 2) + z * (FLOOR_GAP + H / 2)
@@ -321,7 +324,8 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     axis = _cross(u, z)  # +angle: the lever's end (towards the hinge) goes down, the tongue up
     lever.add_joint(name=f"{name}/handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
                     stiffness=handle.stiffness, springref=-math.radians(HANDLE_PRELOAD_DEG), damping=HANDLE_DAMPING,
-                    armature=1e-3, range=[0.0, math.radians(handle.max_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+                    armature=1e-3, solref_limit=STOP_SOLREF, range=[0.0, math.radians(handle.max_deg)],
+                    limited=mujoco.mjtLimited.mjLIMITED_TRUE)
     out = np.array([-SPINDLE, 0.0, 0.0])  # the lever stands off the face, towards the robot
     metal = [0.78, 0.78, 0.8, 1]
     lever.add_geom(name=f"{name}/spindle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.01, 0, 0],

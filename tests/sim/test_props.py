@@ -217,3 +217,19 @@ def test_latch_holds_and_releases_for_varied_doors():
         opened = props_state(model, data, "door")
         assert held["latched"] and abs(held["angle_deg"]) < 0.2, (i, door, held)
         assert opened["angle_deg"] > 3.0 and not opened["latched"], (i, door, opened)
+
+
+def test_the_lever_and_the_leaf_stop_firmly_at_their_limits():
+    door = Door(type="door")
+    model, data = compiled({"door": door})
+    lever = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")
+    for torque, limit in ((-7.0, 0.0), (7.0, door.handle.max_deg)):  # a palm pushing the lever up, or hard down
+        for _ in range(500):
+            data.qfrc_applied[model.jnt_dofadr[lever]] = torque
+            mujoco.mj_step(model, data)
+        assert math.degrees(data.qpos[model.jnt_qposadr[lever]]) == pytest.approx(limit, abs=1.0)
+    point = data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/leaf")].copy()
+    for _ in range(500):  # pull a push door shut against its stop with 200 N
+        leaf_push(model, data, [-200.0, 0.0, 0.0], point)
+        mujoco.mj_step(model, data)
+    assert props_state(model, data, "door")["angle_deg"] > -0.3
