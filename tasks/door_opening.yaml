@@ -86,14 +86,14 @@ stages:
     description: right palm above the lever (approach it from above, not from the side)
     type: reach
     effector: right_hand
-    position: [0.50, -0.30, 1.12]
+    position: [0.42, -0.30, 1.20]
     duration: 1.2
     midway_init: true
     action:
       position: {dims: [0, 1, 2], scale: 0.05, clip: [-0.10, 0.10]}
     done: {any: [{converged: 0.02}, {timeout: 3.0}]}
     reward:
-      hand_to: {effector: right_hand, target: door.handle, offset: [0.0, 0.0, 0.1], weight: -2.0}
+      hand_to: {effector: right_hand, target: door.handle, offset: [0.0, 0.0, 0.15], weight: -2.0}
       fall: {weight: -5.0}
 
   press_handle:

@@ -191,6 +191,10 @@ def step(stage: Any, ctx: StageContext) -> StageProgram:
 
 #: Palm surface + pad: a hand frame's centre sits this far behind the face it presses (m).
 PALM_OFFSET = 0.012 + 0.006
+#: From a hand frame's centre to the paddle's lower edge (m), robots/bhr10/bhr10.xml.
+PADDLE_HALF_LENGTH = 0.07
+#: From a hand frame's centre to the paddle's front edge (m).
+PADDLE_HALF_WIDTH = 0.05
 #: A hand closer than this to its grasp target goes straight there (m).
 APPROACH_SKIP = 0.04
 HANDS = ("left", "right")
@@ -289,37 +293,44 @@ def hold(stage: Any, ctx: StageContext) -> StageProgram:
 
 @stage_program("push")
 def push(stage: Any, ctx: StageContext) -> StageProgram:
-    """Palm to the touch point facing the push direction, then along it at `max_speed` at most."""
+    """The paddle to the touch point, then along the push direction at `max_speed` at most.
+
+    Only the position is controlled (the paddle's leading edge pushes): turning the palm to face
+    the push direction swings the arm hard enough next to a door to topple the robot.
+    """
     ctl = ctx.controller
     kind, side = _side(stage.effector, ctl)
     if kind != "hand":
         raise ValueError(f"push: {stage.effector!r} is not a hand")
     direction = ctx.frame[:3, :3] @ np.asarray(stage.direction, float)
     direction /= np.linalg.norm(direction)
-    R = _palm_rotation(side, direction)
-    touch = ctx.to_world(stage.position) - PALM_OFFSET * direction
+    touch = ctx.to_world(stage.position) - PADDLE_HALF_WIDTH * direction
     end = touch + stage.distance * direction
-    ctl.set_hand_target(side, pose(touch, R), stage.duration)
+    ctl.set_hand_target(side, touch, stage.duration, orientation=False)
     travel = max(stage.distance / stage.max_speed, 0.05)
     program = StageProgram(stage.duration + travel, tracked=[(stage.effector, end)])
-    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, pose(end, R), travel)))
+    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, end, travel, orientation=False)))
     return program
 
 
 @stage_program("turn_handle")
 def turn_handle(stage: Any, ctx: StageContext) -> StageProgram:
-    """Palm down onto the lever from above, then press it down by `press` (0.1 m/s)."""
+    """The paddle's lower edge onto the lever from above, then down by `press` (0.1 m/s).
+
+    Only the hand's position is controlled: turning the palm face-down takes the 7-DoF arm
+    through large joint motions next to the door, and the edge presses the lever just as well.
+    """
     ctl = ctx.controller
     kind, side = _side(stage.effector, ctl)
     if kind != "hand":
         raise ValueError(f"turn_handle: {stage.effector!r} is not a hand")
-    R = _palm_rotation(side, np.array([0.0, 0.0, -1.0]))
-    above = ctx.to_world(stage.position) + np.array([0.0, 0.0, PALM_OFFSET])
+    lift = np.array([0.0, 0.0, PADDLE_HALF_LENGTH])
+    above = ctx.to_world(stage.position) + lift
     pressed = above - np.array([0.0, 0.0, stage.press])
-    ctl.set_hand_target(side, pose(above, R), stage.duration)
+    ctl.set_hand_target(side, above, stage.duration, orientation=False)
     travel = max(stage.press / 0.1, 0.1)
     program = StageProgram(stage.duration + travel, tracked=[(stage.effector, pressed)])
-    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, pose(pressed, R), travel)))
+    program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, pressed, travel, orientation=False)))
     return program
 
 
@@ -336,9 +347,8 @@ def release(stage: Any, ctx: StageContext) -> StageProgram:
         retreat = np.asarray(stage.retreat, float) * ([1.0, -1.0, 1.0] if side == "left" else 1.0)
         if ctl.hand_target(side) is None:
             continue  # a free hand has nothing to let go of
-        goal = ctl.frame_pose(frame)  # the commanded pose, in the world
-        goal[:3, 3] += ctx.frame[:3, :3] @ retreat
-        ctl.set_hand_target(side, goal, stage.duration)
+        goal = ctl.frame_pose(frame)[:3, 3] + ctx.frame[:3, :3] @ retreat  # from the commanded pose
+        ctl.set_hand_target(side, goal, stage.duration, orientation=False)
     ctx.memory.pop("grasp", None)
     program = StageProgram(stage.duration)
     program.schedule.append((stage.duration, lambda: [ctl.release_hand(s) for s in sides]))
