@@ -32,6 +32,7 @@ class RobotState:
     com_velocity: np.ndarray  # world, m/s
     foot_force: dict[str, np.ndarray] = field(default_factory=dict)  # floor reaction on each sole (world, N)
     foot_pose: dict[str, np.ndarray] = field(default_factory=dict)  # 4x4 world pose of each sole frame (leg kinematics)
+    hand_pose: dict[str, np.ndarray] = field(default_factory=dict)  # 4x4 world pose of each hand frame (arm kinematics)
     imu_quat_wxyz: np.ndarray | None = None
     imu_gyro: np.ndarray | None = None
     imu_acc: np.ndarray | None = None
@@ -79,7 +80,9 @@ class Simulation:
                 adr, dim = self._sensor[f"{side}_foot_ft_force"]
                 site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
                 self._feet.append((side, site, slice(adr, adr + dim)))
-        self._foot_sites = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(self.description.feet, side))
+        # sole and hand frames: left foot, right foot, left hand, right hand
+        self._limb_sites = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(group, side))
+                                     for group in (self.description.feet, self.description.hands)
                                      for side in ("left", "right")])
         # one gather per tick: the F/T sites and their force sensors' addresses
         self._ft_sides = [side for side, _, _ in self._feet]
@@ -162,17 +165,17 @@ class Simulation:
         R = d.site_xmat[self._ft_sites].reshape(-1, 3, 3)
         forces = -np.einsum("nij,nj->ni", R, d.sensordata[self._ft_adr])
         feet = dict(zip(self._ft_sides, forces))
-        T = np.zeros((2, 4, 4))
-        T[:, :3, :3] = d.site_xmat[self._foot_sites].reshape(2, 3, 3)
-        T[:, :3, 3] = d.site_xpos[self._foot_sites]
+        T = np.zeros((4, 4, 4))
+        T[:, :3, :3] = d.site_xmat[self._limb_sites].reshape(4, 3, 3)
+        T[:, :3, 3] = d.site_xpos[self._limb_sites]
         T[:, 3, 3] = 1.0
-        poses = {"left": T[0], "right": T[1]}
         imu = self._imu
         return RobotState(
             time=float(d.time), base_position=d.qpos[0:3].copy(), base_quat_wxyz=d.qpos[3:7].copy(),
             base_linear_velocity=d.qvel[0:3].copy(), base_angular_velocity=d.qvel[3:6].copy(),
             q=d.qpos[jm.mj_qpos], qd=d.qvel[jm.mj_dof],  # fancy indexing copies
-            com=d.subtree_com[root].copy(), com_velocity=d.subtree_linvel[root].copy(), foot_force=feet, foot_pose=poses,
+            com=d.subtree_com[root].copy(), com_velocity=d.subtree_linvel[root].copy(), foot_force=feet,
+            foot_pose={"left": T[0], "right": T[1]}, hand_pose={"left": T[2], "right": T[3]},
             imu_quat_wxyz=d.sensordata[imu["imu_quat"]] if imu else None,
             imu_gyro=d.sensordata[imu["imu_gyro"]] if imu else None,
             imu_acc=d.sensordata[imu["imu_acc"]] if imu else None,

@@ -84,6 +84,9 @@ class WholeBodyController:
         self.observer = ExternalForceObserver(self.mass, sensed_mass=self.mass - below_sensors)
         self.compensate_hand_loads = compensate_hand_loads
         self.lean_time_constant = 1.0  # s
+        #: m: how far a hand's reference may lead the measured hand. A palm pressed on a door or a
+        #: lever stops there instead of building up servo force (DESIGN 5b: rate-limit hand targets)
+        self.max_hand_lead = 0.04
         self.joint_names = self.description.joint_names
         self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
@@ -370,15 +373,24 @@ class WholeBodyController:
             for f in self._feet.values():
                 if f["traj"] is not None:
                     f["task"].T_world_frame = f["traj"].sample(t)
+        measured_hands = getattr(state, "hand_pose", None)
         for side, h in self._hands.items():
-            h["task"].T_world_frame = self._hand_reference(side)
+            T = self._hand_reference(side)
+            if measured_hands:
+                lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
+                norm = float(np.linalg.norm(lead))
+                if norm > self.max_hand_lead:
+                    T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
+            h["task"].T_world_frame = T
         if self._posture_traj is not None:
             target = self._posture_traj.sample(t)[0]
             self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
         com_meas = self._update_drift(state, support)
         if self._has_ft:
             f_ext = self.observer.update(state.com_velocity, sum(state.foot_force.values()), self.dt)
-            loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")]
+            # hands in a declared contact; else any controlled hand, since an undeclared contact
+            # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
+            loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
             lean = np.zeros(3)
             if self.compensate_hand_loads and loaded:  # lean against what the hands hold or push
                 point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
