@@ -138,14 +138,11 @@ stages:
   push_left_1: {base: push_left}
   release_left_1: {base: release_both, effectors: [left_hand]}
   step_2: {base: step_forward}
-  push_right_1: {base: push_right, position: [0.50, -0.10, 1.05]}
+  push_right_1: {base: push_right, position: [0.45, 0.05, 1.05], distance: 0.20}
   release_right_1: {base: release_both, effectors: [right_hand]}
   step_3: {base: step_forward, midway_init: true}
-  push_left_2: {base: push_left, position: [0.50, 0.10, 1.05], distance: 0.20}
+  push_left_2: {base: push_left, position: [0.42, 0.22, 1.05], distance: 0.25}
   release_left_2: {base: release_both, effectors: [left_hand]}
-  step_4: {base: step_forward}
-  push_right_2: {base: push_right, position: [0.45, 0.05, 1.05], distance: 0.25}
-  release_right_2: {base: release_both}
 
   arms_in:
     description: tuck the arms to pass the doorway
