@@ -86,7 +86,7 @@ class WholeBodyController:
         self.lean_time_constant = 1.0  # s
         #: m: how far a hand's reference may lead the measured hand. A palm pressed on a door or a
         #: lever stops there instead of building up servo force (DESIGN 5b: rate-limit hand targets)
-        self.max_hand_lead = 0.04
+        self.max_hand_lead = 0.025
         self.joint_names = self.description.joint_names
         self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
