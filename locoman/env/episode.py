@@ -96,7 +96,7 @@ class TaskRunner:
     # -- episode ---------------------------------------------------------------------------------
 
     def reset(self, seed: int) -> None:
-        from locoman.sim.simulation import Simulation
+        from locoman.sim.scene import make_simulation
         from locoman.wbc.controller import WholeBodyController
         from locoman.wbc.loop import ControlLoop
         from locoman.wbc.stages import stance_frame
@@ -104,15 +104,8 @@ class TaskRunner:
         self.seed = seed
         task = sample_task(self.task, random.Random(seed)) if self.randomize else self.task
         self.episode_task = task
-        spec = None
-        if task.scene:
-            from locoman.sim.scene import build_scene
-
-            spec = build_scene(task)
-        self.sim = Simulation(task.robot.name, spec=spec)
-        start = task.robot.start
-        posture = None if start.posture == "default" else {k: np.radians(v) for k, v in start.posture.items()}
-        state = self.sim.reset(posture, xy=tuple(start.position), yaw=float(np.radians(start.yaw_deg)))
+        self.sim = make_simulation(task)
+        state = self.sim.state()
         self.start_height = float(state.base_position[2])
         self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt)
         self.controller.reset(state)

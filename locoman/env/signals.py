@@ -299,15 +299,10 @@ def contact_force(s: Signals, geoms: set[int], others: set[int] | None) -> float
 
 
 def prop_position(s: Signals, ref: str) -> np.ndarray:
-    """A point that stands for a prop or part: a box's centre, a table's top, a door's handle / doorway."""
-    name, _, part = ref.partition(".")
-    state = s.prop(name)
-    if part == "handle":
-        return np.asarray(state["handle_position"], float)
-    for key in ("position", "top_center", "plane_point"):
-        if key in state:
-            return np.asarray(state[key], float)
-    raise KeyError(f"prop {ref!r} has no position readout")
+    """World position of a prop's centre site or of a named part (`door.handle`)."""
+    from locoman.sim.props import prop_site
+
+    return np.asarray(s.sim.data.site_xpos[prop_site(s.sim.model, ref)], float)
 
 
 @predicate("contact")
