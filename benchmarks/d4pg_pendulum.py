@@ -5,7 +5,7 @@
 Goal (issue 6): mean deterministic return >= -200 after 20 000 steps (published TD3/DDPG: ~-150).
 Settings from DESIGN.md §6: rewards x0.1, support [-170, 5], n-step 5, lr 3e-4, soft tau 0.005, one
 learner step per environment step at batch 256 (samples_per_insert 256). Networks 256-256 (as in
-the TD3/DDPG figures) instead of Acme's 256-256-256 / 512-512-256, ~4x cheaper on this CPU.
+the TD3/DDPG figures) instead of Acme's 256-256-256 / 512-512-256, ~2x cheaper on this CPU.
 Prints one line per seed and a summary; the figure is recorded in docs/training.md.
 """
 

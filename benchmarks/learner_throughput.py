@@ -9,8 +9,8 @@ allocator vs `tune_malloc()` (DESIGN.md §6), it times
 - learner step: what `locoman train` does per step: replay sample (2000 stored transitions),
   tensors, categorical projection, both losses, one backward, gradient clipping, Adam, soft
   target update, TD-error priorities;
-and prints updates/s and the overhead ratio learner/raw. Each configuration runs in a fresh
-process (the allocator setting cannot be undone). Observation: depth (64, 64), proprio (47,),
+and prints updates/s and the overhead ratio learner/raw (medians of interleaved steps). Each
+configuration runs in a fresh process (the allocator setting cannot be undone). Observation: depth (64, 64), proprio (47,),
 stage one-hot (10,); action 9.
 """
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import time
@@ -67,15 +68,16 @@ def _measure(stride: int, tuned: bool, threads: int, steps: int, priority: str) 
         net.zero_grad(set_to_none=True)
         loss.backward()
 
-    def timed(step) -> float:
-        for _ in range(2):
-            step()  # warm-up: allocator and kernels
-        start = time.perf_counter()
-        for _ in range(steps):
+    for _ in range(3):  # warm-up: allocator, kernels
+        raw_step()
+        learner_step()
+    raw_times, full_times = [], []
+    for _ in range(steps):  # interleaved, medians: robust to other load on a shared machine
+        for step, times in ((raw_step, raw_times), (learner_step, full_times)):
+            start = time.perf_counter()
             step()
-        return (time.perf_counter() - start) / steps
-
-    raw, full = timed(raw_step), timed(learner_step)
+            times.append(time.perf_counter() - start)
+    raw, full = statistics.median(raw_times), statistics.median(full_times)
     return {"conv_stride": stride, "malloc_tuned": tuned, "threads": threads, "batch": spec.batch_size,
             "encoder_params": count_parameters(net.policy.encoder), "params": count_parameters(net),
             "raw_ms": round(1e3 * raw, 1), "learner_ms": round(1e3 * full, 1),

@@ -104,7 +104,7 @@ def test_learner_finds_the_best_action_of_a_one_step_bandit():
                         network={"policy_layers": [32], "critic_layers": [64, 64]})
     learner = D4PGLearner({"obs": (1,)}, 1, spec)
     rng = np.random.default_rng(0)
-    for _ in range(300):
+    for _ in range(600):
         actions = rng.uniform(-1, 1, size=(128, 1)).astype(np.float32)
         batch = _batch(128, 1.0, 0.0, 0.0, 0.0)
         batch["action"] = torch.from_numpy(actions)
