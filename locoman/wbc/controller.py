@@ -87,9 +87,12 @@ class WholeBodyController:
         #: m: how far a hand's reference may lead the measured hand. A palm pressed on a door or a
         #: lever stops there instead of building up servo force (DESIGN 5b: rate-limit hand targets)
         self.max_hand_lead = 0.025
+        self.feedforward_time_constant = 0.02  # s, velocity feed-forward low-pass
         self.joint_names = self.description.joint_names
         self._q_index = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
+        arms = set(self.description.chains["left_arm"]) | set(self.description.chains["right_arm"])
+        self._arm_index = np.array([i for i, n in enumerate(self.joint_names) if n in arms])
         foot = self.description.spec.contact_surfaces.get("left_foot")
         self.foot_size = tuple(foot.size) if foot else (0.22, 0.12)
         self.context = ""
@@ -114,6 +117,7 @@ class WholeBodyController:
         self.time = float(state.time)
         self._build_solver()
         self._q_prev = state.q.copy()
+        self._qd_ff = np.zeros_like(self._q_prev)
         self.stabiliser.reset()
         self._has_ft = bool(getattr(state, "foot_force", None))
         if self._has_ft:
@@ -417,7 +421,13 @@ class WholeBodyController:
         q = self.robot.state.q[self._q_index].copy()
         if not np.isfinite(q).all():
             return self._fail("NaN in the solver's joint solution")
+        # velocity feed-forward; the arms' is low-passed: the raw difference of QP solutions jitters
+        # while a hand is in contact, and through the velocity servos that shook a squeezed box loose
+        # (the legs keep the raw one: filtering it made walks overshoot)
         qd = (q - self._q_prev) / self.dt
+        alpha = self.dt / (self.dt + self.feedforward_time_constant)
+        self._qd_ff += alpha * (qd - self._qd_ff)
+        qd[self._arm_index] = self._qd_ff[self._arm_index]
         self._q_prev = q
         return TickResult(q=q, qd=qd, solve_time_s=solve_time, info={"com_offset": offset, "com_reference": com_ref})
 

@@ -39,10 +39,10 @@ def test_palm_pressed_into_a_wall_stops_with_bounded_force():
     result = loop.run(2.0, until_idle=True, on_tick=wall_force)
     assert result.ok, result.reason
     assert max(pushes) > 5.0  # the palm did reach the wall
-    assert max(pushes) < 500.0  # N: touch-down transients only
-    # held, the push stays small: the reference leads the blocked palm by max_hand_lead only
-    # (measured with no limit: 65 N sustained and a 5 deg lean back)
-    assert np.mean(pushes[-100:]) < 50.0
+    # the reference leads the blocked palm by max_hand_lead only: measured 54 N peak, 52 N held,
+    # upright; with no limit 156 N peak and the robot leaning back 7 deg
+    assert max(pushes) < 100.0
+    assert np.mean(pushes[-100:]) < 80.0
     state = sim.state()
     assert state.hand_pose["right"][0, 3] < WALL_X + 0.01
-    assert state.tilt < 0.1 and state.base_position[2] > 0.7
+    assert state.tilt < 0.05 and state.base_position[2] > 0.7

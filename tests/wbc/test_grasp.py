@@ -11,46 +11,47 @@ from locoman.sim.simulation import Simulation
 from locoman.wbc.controller import WholeBodyController, pose, rpy_matrix
 from locoman.wbc.loop import ControlLoop
 
-BOX_X, BOX_Z, HALF = 0.34, 0.80, 0.10  # a 0.2 m box on a pedestal, 0.34 m ahead of the trunk
+BOX_X, BOX_Z = 0.34, 0.80  # a box on a pedestal, 0.34 m ahead of the trunk
 PALM_TO_HAND = 0.01 + 0.012  # pad thickness + half the paddle: pad surface to hand centre
 
 
-def box_scene(mass: float) -> Simulation:
+def box_scene(mass: float, half: float) -> Simulation:
     spec = build_mjspec("bhr10")
-    pedestal = spec.worldbody.add_body(name="pedestal", pos=[BOX_X, 0, (BOX_Z - HALF) / 2])
-    pedestal.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.08, (BOX_Z - HALF) / 2])
+    pedestal = spec.worldbody.add_body(name="pedestal", pos=[BOX_X, 0, (BOX_Z - half) / 2])
+    pedestal.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.04, 0.04, (BOX_Z - half) / 2])
     box = spec.worldbody.add_body(name="box", pos=[BOX_X, 0, BOX_Z])
     box.add_freejoint(name="box")
-    box.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[HALF] * 3, mass=mass, friction=[1, 0.02, 0.001])
+    box.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[half] * 3, mass=mass, friction=[1, 0.02, 0.001])
     return Simulation(spec=spec)
 
 
-def hands_to(controller, inward: float, z: float, duration: float) -> None:
+def hands_to(controller, half: float, inward: float, z: float, duration: float) -> None:
     """Both hands fingers-forward, palms facing each other, pad surfaces `inward` inside the box faces."""
     R = rpy_matrix(0.0, -np.pi / 2, 0.0)
     for side, sign in (("left", 1), ("right", -1)):
-        controller.set_hand_target(side, pose([BOX_X, sign * (HALF + PALM_TO_HAND - inward), z], R), duration)
+        controller.set_hand_target(side, pose([BOX_X, sign * (half + PALM_TO_HAND - inward), z], R), duration)
 
 
 @pytest.mark.slow
-def test_palms_squeeze_and_lift_a_box():
-    sim = box_scene(mass=1.0)
+@pytest.mark.parametrize("mass, half", [(1.0, 0.10), (5.0, 0.10), (3.0, 0.05)])  # paper: 3 ± 2 kg, 0.2 ± 0.1 m
+def test_palms_squeeze_and_lift_a_box(mass, half):
+    sim = box_scene(mass, half)
     wbc = WholeBodyController()
     wbc.reset(sim.reset())
     loop = ControlLoop(sim, wbc)
     box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
     wbc.shift_com([-0.02, 0.0, -0.05], 1.0)  # squat a little: the box is at the edge of the reach
-    hands_to(wbc, inward=-0.06, z=BOX_Z + 0.02, duration=1.5)  # open, beside the box
+    hands_to(wbc, half, inward=-0.06, z=BOX_Z + 0.02, duration=1.5)  # open, beside the box
     assert loop.run(0.3, until_idle=True).ok
-    hands_to(wbc, inward=0.02, z=BOX_Z + 0.02, duration=1.0)  # squeeze: targets 2 cm inside
+    hands_to(wbc, half, inward=0.02, z=BOX_Z + 0.02, duration=1.0)  # squeeze: targets 2 cm inside
     wbc.add_contact("left_hand")
     wbc.add_contact("right_hand")
     assert loop.run(0.3, until_idle=True).ok
-    hands_to(wbc, inward=0.02, z=BOX_Z + 0.12, duration=1.5)  # lift 10 cm
+    hands_to(wbc, half, inward=0.02, z=BOX_Z + 0.12, duration=1.5)  # lift 10 cm
     result = loop.run(2.0, until_idle=True)  # and hold 2 s
     assert result.ok, result.reason
     assert sim.data.xpos[box][2] > BOX_Z + 0.05  # off the pedestal, in the palms
-    assert np.allclose(wbc.external_force(), [0.0, 0.0, -9.81], atol=3.0)  # the observer feels the box
+    assert np.allclose(wbc.external_force(), [0.0, 0.0, -9.81 * mass], atol=3.0)  # the observer feels the box
     touching = set()
     for c in sim.data.contact[: sim.data.ncon]:
         bodies = {sim.model.geom_bodyid[c.geom1], sim.model.geom_bodyid[c.geom2]}
