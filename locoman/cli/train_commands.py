@@ -107,7 +107,12 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
             steps = steps or 100_000
         if seed is not None:
             overrides = (*overrides, f"seed={seed}")
+        stored = spec
         spec = apply_overrides(spec, list(overrides))
+        if resume and (spec.network != stored.network or spec.atoms != stored.atoms
+                       or spec.support() != stored.support()):
+            _fail("--resume: the networks and the critic support of a run cannot change (network.*, atoms, "
+                  "v_min, v_max, reward_bounds); start a new run with another --out", 2)
     except TrainingConfigError as error:
         _fail(str(error), 2)
     except TargetError as error:

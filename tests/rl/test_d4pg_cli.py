@@ -126,6 +126,13 @@ def test_usage_errors_are_one_line(tmp_path, args, code, text):
     _assert_one_line_error(result, code, text)
 
 
+def test_resume_refuses_to_change_the_networks(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"target": "gym:Pendulum-v1", "steps": 10, "actors": 1,
+                                                      "training": {}}))
+    result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path), "--resume", "--config", "atoms=11")
+    _assert_one_line_error(result, 2, "cannot change")
+
+
 def test_an_existing_run_is_not_overwritten_without_resume(tmp_path):
     (tmp_path / "config.json").write_text("{}")
     result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path))
