@@ -310,14 +310,22 @@ def _contact(p: Any, s: Signals) -> bool:
     return contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop)) >= p.min_force
 
 
+def robot_geoms(s: Signals) -> set[int]:
+    from locoman.robot.models import ROBOT_CONTYPE
+
+    cache = s.__dict__
+    if "_robot_geoms" not in cache:
+        cache["_robot_geoms"] = {int(g) for g in np.flatnonzero(s.sim.model.geom_contype == ROBOT_CONTYPE)}
+    return cache["_robot_geoms"]
+
+
 @predicate("held")
 def _held(p: Any, s: Signals) -> bool:
-    hands = s.controller.description.hands
     box = target_geoms(s, p.prop)
-    grips = [contact_force(s, effector_geoms(s, h), box) for h in (hands.left, hands.right)]
-    robot = effector_geoms(s, hands.left) | effector_geoms(s, hands.right)
-    elsewhere = contact_force(s, box, None) - sum(grips)
-    return min(grips) >= p.min_force and elsewhere < 1.0 and bool(robot)
+    robot = robot_geoms(s)
+    by_robot = contact_force(s, box, robot)
+    elsewhere = contact_force(s, box, None) - by_robot
+    return by_robot >= p.min_force and elsewhere < 1.0
 
 
 @predicate("lifted")

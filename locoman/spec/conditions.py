@@ -147,10 +147,10 @@ class Lifted(SpecModel):
 
 @register_predicate("held", scopes=("stage", "task"))
 class Held(SpecModel):
-    """A prop is touched by both hands and by nothing else (it is off its support)."""
+    """The robot alone carries a prop: it touches the robot (palms, arms, torso) and nothing else."""
 
     prop: PropRef
-    min_force: NonNegativeReal = Field(5.0, description="normal force per hand, N")
+    min_force: NonNegativeReal = Field(5.0, description="total normal force from the robot, N")
 
 
 @register_predicate("dropped", scopes=("stage", "task"))

@@ -166,11 +166,17 @@ def _walk(ctx: StageContext, stage: Any, dx: float, dy: float, dtheta: float, st
     ctl.walk_parameters.double_support_ratio = ratio / (1 - ratio)
     ctl.walk_parameters.foot_height = stage.step_height
     if stage.carry:
+        grasp = ctx.memory.get("grasp")
         for side in ("left", "right"):
-            if ctl.hand_target(side) is not None:
-                hand = getattr(ctl.description.hands, side)
-                T = np.linalg.inv(ctl.frame_pose("trunk")) @ ctl.frame_pose(hand)
-                ctl.set_hand_target(side, T, 0.01, frame="trunk")
+            goal = ctl.hand_target(side)
+            if goal is None:
+                continue
+            # keep the squeezing target (not where the blocked palm is) fixed to the trunk
+            if grasp is None or grasp.get("frame") != "trunk":
+                goal = np.linalg.inv(ctl.frame_pose("trunk")) @ goal
+            ctl.set_hand_target(side, goal, 0.01, frame="trunk")
+        if grasp is not None:
+            grasp["frame"] = "trunk"
     duration = ctl.walk(dx / steps, dy / steps, dtheta / steps, steps)
     return StageProgram(duration)
 
@@ -195,6 +201,8 @@ PALM_OFFSET = 0.012 + 0.006
 PADDLE_HALF_LENGTH = 0.07
 #: From a hand frame's centre to the paddle's front edge (m).
 PADDLE_HALF_WIDTH = 0.05
+#: How far a squeezing hand's reference may lead the measured hand (m).
+GRASP_HAND_LEAD = 0.10
 #: A hand closer than this to its grasp target goes straight there (m).
 APPROACH_SKIP = 0.04
 HANDS = ("left", "right")
@@ -250,6 +258,10 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
         ctl.set_hand_target(side, waypoint, stage.duration / 2)
         program.schedule.append((stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2)))
     ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
+    # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
+    # by the squeeze depth plus the arm's compliance, more than a push is allowed to.
+    ctx.memory.setdefault("free_hand_lead", ctl.max_hand_lead)
+    ctl.max_hand_lead = max(ctl.max_hand_lead, GRASP_HAND_LEAD)
     return program
 
 
@@ -350,6 +362,8 @@ def release(stage: Any, ctx: StageContext) -> StageProgram:
         goal = ctl.frame_pose(frame)[:3, 3] + ctx.frame[:3, :3] @ retreat  # from the commanded pose
         ctl.set_hand_target(side, goal, stage.duration, orientation=False)
     ctx.memory.pop("grasp", None)
+    if "free_hand_lead" in ctx.memory:
+        ctl.max_hand_lead = ctx.memory.pop("free_hand_lead")
     program = StageProgram(stage.duration)
     program.schedule.append((stage.duration, lambda: [ctl.release_hand(s) for s in sides]))
     return program
