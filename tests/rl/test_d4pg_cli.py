@@ -228,3 +228,20 @@ def test_a_task_file_trains_with_the_fig4_network_and_fsm_priorities(tmp_path):
     obs, _ = env.reset(seed=0)
     action = policy(obs)
     assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1)
+
+
+def test_td_priorities_follow_the_learners_td_errors_in_a_run(tmp_path):
+    import numpy as np
+    import torch
+
+    from locoman.rl.train import train
+    from locoman.spec.training import TrainingSpec
+
+    spec = TrainingSpec(min_replay=100, eval_period=1000, eval_episodes=1, checkpoint_period=1000,
+                        replay={"priority": "td"}, network={"policy_layers": [32], "critic_layers": [32]})
+    train("gym:Pendulum-v1", tmp_path / "run", 300, spec, actors=0)
+    replay = torch.load(max((tmp_path / "run" / "checkpoints").glob("step-*.replay.pt")), weights_only=True)
+    priorities = replay["priorities"].numpy()
+    assert len(priorities) == 300 - 4  # n-step windows still open at the end are not stored
+    assert len(np.unique(np.round(priorities, 6))) > 100  # sampled items carry (|delta| + eps)^alpha
+    assert json.loads(replay["meta"])["priority"] == "td"
