@@ -84,8 +84,9 @@ class WholeBodyController:
         self.observer = ExternalForceObserver(self.mass, sensed_mass=self.mass - below_sensors)
         self.compensate_hand_loads = compensate_hand_loads
         self.lean_time_constant = 1.0  # s
-        #: m: how far a hand's reference may lead the measured hand. A palm pressed on a door or a
-        #: lever stops there instead of building up servo force (DESIGN 5b: rate-limit hand targets)
+        #: m: how far a world-frame hand reference may lead the measured hand. A palm pressed on a
+        #: door or a lever stops there instead of building up servo force (DESIGN 5b: rate-limit
+        #: hand targets). Not applied to trunk-frame targets or hands in a declared contact.
         self.max_hand_lead = 0.025
         self.feedforward_time_constant = 0.02  # s, velocity feed-forward low-pass
         self.joint_names = self.description.joint_names
@@ -380,7 +381,11 @@ class WholeBodyController:
         measured_hands = getattr(state, "hand_pose", None)
         for side, h in self._hands.items():
             T = self._hand_reference(side)
-            if measured_hands:
+            # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
+            # object (trunk-frame target, or a declared hand contact) moves with the robot: its
+            # squeeze must survive the arms' tracking lag while walking, so no limit there
+            limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
+            if measured_hands and limited:
                 lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
                 norm = float(np.linalg.norm(lead))
                 if norm > self.max_hand_lead:

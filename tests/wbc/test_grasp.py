@@ -59,3 +59,28 @@ def test_palms_squeeze_and_lift_a_box(mass, half):
             touching |= {mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies - {box}}
     assert touching == {"left_palm_pad", "right_palm_pad"}
     assert sim.state().tilt < 0.05
+
+
+@pytest.mark.slow
+def test_carries_a_box_while_turning_and_stepping_back():
+    sim = box_scene(3.0, 0.10)
+    wbc = WholeBodyController()
+    wbc.reset(sim.reset())
+    loop = ControlLoop(sim, wbc)
+    box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
+    wbc.shift_com([-0.02, 0.0, -0.05], 1.0)
+    for inward, lift, duration in ((-0.06, 0.02, 1.5), (0.02, 0.02, 1.0), (0.02, 0.12, 1.5)):  # open, squeeze, lift
+        hands_to(wbc, 0.10, inward=inward, z=BOX_Z + lift, duration=duration)
+        assert loop.run(0.3, until_idle=True).ok
+    for side in ("left", "right"):  # carry: the palms follow the trunk
+        T = np.linalg.inv(wbc.frame_pose("trunk")) @ wbc.frame_pose(f"{side}_hand")
+        wbc.set_hand_target(side, T, 0.01, frame="trunk")
+    lowest = []
+    wbc.walk(dx=-0.10, steps=2)  # step back from the pedestal
+    assert loop.run(0.3, until_idle=True, on_tick=lambda lp: lowest.append(sim.data.xpos[box][2])).ok
+    wbc.walk(dtheta=0.25, steps=4)  # and turn ~57 deg with the box
+    result = loop.run(0.5, until_idle=True, on_tick=lambda lp: lowest.append(sim.data.xpos[box][2]))
+    assert result.ok, result.reason
+    assert min(lowest) > BOX_Z + 0.03  # never dropped
+    assert np.degrees(sim.state().yaw) > 45.0
+    assert np.allclose(wbc.external_force(), [0.0, 0.0, -29.4], atol=3.0)
