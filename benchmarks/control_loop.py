@@ -56,6 +56,7 @@ def walk(solver: str, steps: int) -> dict:
     substeps = round(wbc.dt / sim.timestep)
     wbc.walk(dx=0.2, steps=steps)
     plan_ms = wbc._walk.plan_time_s * 1e3
+    table_ms = getattr(wbc._walk, "sample_time_s", 0.0) * 1e3
     ticks, physics, solves = [], [], []
     start_sim, start = sim.time, time.perf_counter()
     while wbc.busy():
@@ -73,7 +74,7 @@ def walk(solver: str, steps: int) -> dict:
         solves.append(result.solve_time_s)
     rtf = (sim.time - start_sim) / (time.perf_counter() - start)
     return {"rtf": rtf, "walked": float(sim.state().base_position[0]), "ticks": ticks, "physics": physics,
-            "solves": solves, "plan_ms": plan_ms, "substeps": substeps}
+            "solves": solves, "plan_ms": plan_ms, "table_ms": table_ms, "substeps": substeps}
 
 
 def main() -> None:
@@ -91,7 +92,7 @@ def main() -> None:
         ticks, physics, solves = (np.asarray(w[k]) for k in ("ticks", "physics", "solves"))
         overhead = ticks - physics - solves
         print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor {w['rtf']:.1f}x,"
-              f" plan {w['plan_ms']:.1f} ms (once, at the stage start)")
+              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (once, at the stage start)")
         print(f"  full control tick ({w['substeps']} mj_step + solve + rest):", _us(ticks))
         print("  mj_step while walking (per step):       ", _us(physics / w["substeps"]))
         print("  WBC solve while walking:                 ", _us(solves))

@@ -312,7 +312,7 @@ class WholeBodyController:
         """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the walk's duration (s)."""
         self._require_ready()
         self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time,
-                              com_start=self._com_traj.sample(self.time)[0])
+                              com_start=self._com_traj.sample(self.time)[0], sample_dt=self.dt)
         return self._walk.duration
 
     @property
@@ -400,14 +400,18 @@ class WholeBodyController:
             # hands in a declared contact; else any controlled hand, since an undeclared contact
             # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
             loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
-            lean = np.zeros(3)
-            if self.compensate_hand_loads and loaded:  # lean against what the hands hold or push
-                point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
-                lean = load_compensation(f_ext, point, com_ref, self.mass)
-            # first-order filter: a sudden load must not jerk the CoM reference, and a box wobbling
-            # between compliant palms must not rock the robot through the observer
-            self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
-            com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
+            leaning = self.compensate_hand_loads and loaded
+            if leaning or self._lean.any():
+                lean = np.zeros(3)
+                if leaning:  # lean against what the hands hold or push
+                    point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
+                    lean = load_compensation(f_ext, point, com_ref, self.mass)
+                # first-order filter: a sudden load must not jerk the CoM reference, and a box
+                # wobbling between compliant palms must not rock the robot through the observer
+                self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
+                if not leaning and np.abs(self._lean).max() < 1e-5:
+                    self._lean[:] = 0.0
+                com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
         offset = self.stabiliser.correction(com_ref, dcm_ref, com_meas, state.com_velocity, omega, self.dt)
         self._com_task.target_world = com_ref + offset
 

@@ -120,10 +120,16 @@ def plan_footsteps(T_left: np.ndarray, T_right: np.ndarray, dx: float, dy: float
 
 
 class WalkPlan:
-    """A planned walk, sampled by time since its start."""
+    """A planned walk, sampled by time since its start.
+
+    With `sample_dt` (the control period) the references are tabulated once, right after planning
+    (~15 µs a sample), so a control tick reads them instead of evaluating the trajectory's splines
+    (10-20 µs a tick, the largest part of the walking tick outside physics and the QP).
+    """
 
     def __init__(self, robot: placo.HumanoidRobot, params: WalkParameters, foot_size: tuple[float, float],
-                 dx: float, dy: float, dtheta: float, steps: int, t_start: float, com_start=None):
+                 dx: float, dy: float, dtheta: float, steps: int, t_start: float, com_start=None,
+                 sample_dt: float | None = None):
         # start from the CoM reference, not the model's CoM (which carries the stabiliser's offset)
         com = np.array(robot.com_world() if com_start is None else com_start, float)
         self.omega = float(np.sqrt(GRAVITY / com[2]))
@@ -147,11 +153,23 @@ class WalkPlan:
         self.t_start = t_start
         self.duration = float(self.trajectory.t_end)
         self.footsteps = len(supports)
+        self.sample_dt = sample_dt
+        self._table: list[WalkSample] | None = None
+        if sample_dt:
+            started = time.perf_counter()
+            n = int(np.ceil(self.duration / sample_dt)) + 1
+            self._table = [self._evaluate(min(k * sample_dt, self.duration), True) for k in range(n)]
+            self.sample_time_s = time.perf_counter() - started
 
     def sample(self, t: float, *, contacts: bool = False) -> WalkSample:
         """References at time t; `contacts` also asks which feet are in support (costs two calls)."""
-        tr = self.trajectory
         tau = min(max(t - self.t_start, 0.0), self.duration)
+        if self._table is not None:  # the nearest tabulated tick (ticks fall on the grid)
+            return self._table[min(int(round(tau / self.sample_dt)), len(self._table) - 1)]
+        return self._evaluate(tau, contacts)
+
+    def _evaluate(self, tau: float, contacts: bool) -> WalkSample:
+        tr = self.trajectory
         com = tr.get_p_world_CoM(tau)
         com_velocity = tr.get_v_world_CoM(tau) if tau < self.duration else np.zeros(3)
         left = right = True
