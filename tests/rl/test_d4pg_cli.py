@@ -194,7 +194,9 @@ def test_sigterm_checkpoints_and_exits_1_with_the_resume_command(tmp_path):
     assert process.returncode == 1 and "Traceback" not in stderr
     assert f"interrupted; continue with: locoman train gym:Pendulum-v1 --out {run} --resume" in stderr
     newest = json.loads(max((run / "checkpoints").glob("step-*.json")).read_text())
-    assert newest["learner_step"] > 100  # the interrupt wrote its own checkpoint: nothing lost
+    records = read_metrics(run)
+    assert records[-1]["kind"] == "checkpoint"  # the interrupt wrote its own checkpoint last: nothing lost
+    assert newest["learner_step"] == max(r["learner_step"] for r in records) >= 100
 
 
 def test_a_task_file_trains_with_the_fig4_network_and_fsm_priorities(tmp_path):
