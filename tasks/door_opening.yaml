@@ -127,13 +127,18 @@ stages:
     reward: {time: {weight: -0.1}, fall: {weight: -5.0}}
 
   push_unlatched:
-    description: keep the lever down and push the leaf off its latch
+    description: keep the lever down and push the leaf well off its latch
     base: push_right
     position: [0.60, -0.30, 1.00]
-    distance: 0.10
-    done: {any: [{door_angle: {prop: door, min_deg: 5.0}}, {timeout: 3.0}]}
+    distance: 0.20
+    done: {any: [{door_angle: {prop: door, min_deg: 12.0}}, {timeout: 3.0}]}
 
-  release_handle: {base: release_both, effectors: [right_hand]}
+  release_handle:
+    description: lift the palm off the lever (pulling back would drag the door shut)
+    base: release_both
+    effectors: [right_hand]
+    retreat: [0.0, 0.0, 0.08]
+
   step_1: {base: step_forward, midway_init: true}
   push_left_1: {base: push_left}
   release_left_1: {base: release_both, effectors: [left_hand]}
