@@ -150,11 +150,11 @@ class JointMap:
     mj_dof: np.ndarray  # qvel address
     mj_pos_actuator: np.ndarray
     mj_vel_actuator: np.ndarray
-    placo_q: np.ndarray  # index in placo's state.q
+    placo_q: np.ndarray  # index in placo's state.q (empty without a PlaCo model)
     placo_v: np.ndarray  # index in placo's state.qd
 
     @classmethod
-    def build(cls, desc: RobotDescription, model: mujoco.MjModel, robot: placo.HumanoidRobot) -> JointMap:
+    def build(cls, desc: RobotDescription, model: mujoco.MjModel, robot: placo.HumanoidRobot | None = None) -> JointMap:
         names = desc.joint_names
         jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         act = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names]
@@ -167,8 +167,8 @@ class JointMap:
             mj_dof=np.array([model.jnt_dofadr[i] for i in jid]),
             mj_pos_actuator=np.array(act),
             mj_vel_actuator=np.array(vact),
-            placo_q=np.array([robot.get_joint_offset(n) for n in names]),
-            placo_v=np.array([robot.get_joint_v_offset(n) for n in names]),
+            placo_q=np.array([robot.get_joint_offset(n) for n in names] if robot is not None else [], dtype=int),
+            placo_v=np.array([robot.get_joint_v_offset(n) for n in names] if robot is not None else [], dtype=int),
         )
 
 

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
-from locoman.robot.models import JointMap, build_mjspec, load_placo
+from locoman.robot.models import JointMap, build_mjspec
 
 
 @dataclass
@@ -66,7 +66,7 @@ class Simulation:
                                                                elliptic_cones=elliptic_cones)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
-        self.jmap = JointMap.build(self.description, self.model, load_placo(self.description))
+        self.jmap = JointMap.build(self.description, self.model)  # MuJoCo side only: no PlaCo load
         self.trunk_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
         self.fault: str | None = None
         self._pushes: list[tuple[int, float, float, np.ndarray]] = []  # (body, t_start, t_end, force)
