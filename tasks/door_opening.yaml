@@ -71,9 +71,9 @@ templates:
   release_both:
     type: release
     effectors: [left_hand, right_hand]
-    retreat: [-0.08, 0.0, -0.05]
-    duration: 0.8
-    done: {any: [{converged: 0.02}, {timeout: 2.0}]}
+    retreat: [-0.20, 0.0, -0.10]
+    duration: 1.5
+    done: {any: [{converged: 0.02}, {timeout: 3.0}]}
     reward: {stage_done: {weight: 0.1}, fall: {weight: -5.0}}
 
 stages:
@@ -139,27 +139,28 @@ stages:
     effectors: [right_hand]
     retreat: [0.0, 0.0, 0.08]
 
-  step_1: {base: step_forward, midway_init: true}
-  push_left_1: {base: push_left}
+  step_1: {base: step_forward, dx: 0.25, midway_init: true}
+  push_left_1: {base: push_left, position: [0.40, 0.20, 1.00], distance: 0.20}
   release_left_1: {base: release_both, effectors: [left_hand]}
   step_2: {base: step_forward}
-  push_right_1: {base: push_right, position: [0.45, 0.05, 1.05], distance: 0.20}
-  release_right_1: {base: release_both, effectors: [right_hand]}
-  step_3: {base: step_forward, midway_init: true}
-  push_left_2: {base: push_left, position: [0.42, 0.22, 1.05], distance: 0.25}
+  push_left_2: {base: push_left, position: [0.34, 0.10, 1.00], distance: 0.20}
   release_left_2: {base: release_both, effectors: [left_hand]}
 
   arms_in:
-    description: tuck the arms to pass the doorway
+    description: arms down along the body to pass the doorway
     type: posture
-    joints_deg: {left_shoulder_roll: 10.0, right_shoulder_roll: -10.0, left_elbow: -60.0, right_elbow: -60.0}
-    duration: 1.0
+    joints_deg: {left_shoulder_pitch: 0.0, right_shoulder_pitch: 0.0, left_shoulder_roll: 5.0,
+                 right_shoulder_roll: -5.0, left_elbow: -15.0, right_elbow: -15.0}
+    duration: 1.5
+    done: {timeout: 2.5}
     midway_init: true
     reward: {fall: {weight: -5.0}}
 
   walk_through:
+    description: through the doorway, right of the open leaf
     base: step_forward
-    dx: 0.9
+    dx: 0.6
+    dy: -0.1
     done: {any: [{converged: 0.03}, {timeout: 12.0}]}
     reward:
       progress: {axis: x, weight: 2.0}

@@ -136,9 +136,8 @@ class TaskEnv(gym.Env):
         runner = self.runner
         obs: dict[str, np.ndarray] = {}
         if self._camera is not None:
-            import mujoco
-
-            mujoco.mj_kinematics(runner.sim.model, runner.sim.data)
+            # Poses are those of the last physics step's start (1 ms old): recomputing them with
+            # mj_kinematics would make observing change the episode, and runs must not depend on it.
             self._last_depth = self._camera.render(runner.sim.data)
             obs["depth"] = self._last_depth
         obs["proprio"] = proprioception(self.spec_task.observation.proprio, runner.signals)

@@ -90,6 +90,11 @@ def start_stage(stage: Any, ctx: StageContext) -> StageProgram:
         program = stage_programs[stage.type]
     except KeyError:
         raise NotImplementedError(f"stage type {stage.type!r} has no controller program") from None
+    # Each stage starts from the controller's own limit on how far a hand's reference may lead
+    # the measured hand; programs that need more (a squeeze, a push) raise it for their stage.
+    ctl = ctx.controller
+    default = ctx.memory.setdefault("default_hand_lead", ctl.max_hand_lead)
+    ctl.max_hand_lead = max(default, GRASP_HAND_LEAD) if "grasp" in ctx.memory else default
     return program(stage, ctx)
 
 
@@ -203,6 +208,8 @@ PADDLE_HALF_LENGTH = 0.07
 PADDLE_HALF_WIDTH = 0.05
 #: How far a squeezing hand's reference may lead the measured hand (m).
 GRASP_HAND_LEAD = 0.10
+#: ... and a pushing hand's (m): a door leaf gives way, a latched door or a lever must not be pushed.
+PUSH_HAND_LEAD = 0.06
 #: A hand closer than this to its grasp target goes straight there (m).
 APPROACH_SKIP = 0.04
 HANDS = ("left", "right")
@@ -259,8 +266,7 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
         program.schedule.append((stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2)))
     ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
     # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
-    # by the squeeze depth plus the arm's compliance, more than a push is allowed to.
-    ctx.memory.setdefault("free_hand_lead", ctl.max_hand_lead)
+    # by the squeeze depth plus the arm's compliance, more than a lever press may.
     ctl.max_hand_lead = max(ctl.max_hand_lead, GRASP_HAND_LEAD)
     return program
 
@@ -319,6 +325,7 @@ def push(stage: Any, ctx: StageContext) -> StageProgram:
     touch = ctx.to_world(stage.position) - PADDLE_HALF_WIDTH * direction
     end = touch + stage.distance * direction
     ctl.set_hand_target(side, touch, stage.duration, orientation=False)
+    ctl.max_hand_lead = max(ctl.max_hand_lead, PUSH_HAND_LEAD)  # far reaches lag the reference
     travel = max(stage.distance / stage.max_speed, 0.05)
     program = StageProgram(stage.duration + travel, tracked=[(stage.effector, end)])
     program.schedule.append((stage.duration, lambda: ctl.set_hand_target(side, end, travel, orientation=False)))
@@ -362,8 +369,6 @@ def release(stage: Any, ctx: StageContext) -> StageProgram:
         goal = ctl.frame_pose(frame)[:3, 3] + ctx.frame[:3, :3] @ retreat  # from the commanded pose
         ctl.set_hand_target(side, goal, stage.duration, orientation=False)
     ctx.memory.pop("grasp", None)
-    if "free_hand_lead" in ctx.memory:
-        ctl.max_hand_lead = ctx.memory.pop("free_hand_lead")
     program = StageProgram(stage.duration)
     program.schedule.append((stage.duration, lambda: [ctl.release_hand(s) for s in sides]))
     return program
