@@ -22,12 +22,14 @@ def test_spaces_follow_the_task_file():
     env = locoman.env.make_env(TASKS / "door_opening.yaml")
     assert env.observation_space["depth"].shape == (64, 64)
     assert env.observation_space["proprio"].shape == (47,)
-    assert env.observation_space["stage"].shape == (17,)
+    task = env.spec_task
+    assert env.observation_space["stage"].shape == (len(task.stages),)
     assert env.action_space.shape == (4,) and env.action_space.low.min() == -1.0
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs)
     assert info["stage"] == "approach" and info["start_stage"] == "approach"
-    assert info["distance_to_goal"] == 15  # 16 stages on the main path (retry_handle is off it)
+    main_path = [n for n in task.stages if n != "retry_handle"]  # the retry branch is off the main path
+    assert info["distance_to_goal"] == len(main_path) - 1
     assert obs["stage"][0] == 1.0 and obs["stage"].sum() == 1.0
     depth = obs["depth"]
     assert depth.max() <= 2.0 and (depth == 0.0).any() and (depth > 0.3).any()  # door seen, far masked

@@ -27,8 +27,8 @@ def test_per_component_scale_and_clip():
     assert moved.position == pytest.approx([0.03 + 0.03, 0.02, 0.72 + 0.04])
     push = DOOR.stages["push_left_1"]
     far = adjust_targets(push, [5.0, 5.0, 5.0, 5.0])  # out-of-range actions are clipped to ±1
-    assert far.position == pytest.approx([0.52 + 0.05, 0.20 + 0.05, 1.05 + 0.05])
-    assert far.distance == pytest.approx(0.15 + 0.05)
+    assert far.position == pytest.approx([p + 0.05 for p in push.position])  # scale 0.05, clip ±0.08
+    assert far.distance == pytest.approx(push.distance + 0.05)
 
 
 def test_zero_action_is_the_default_stage():
