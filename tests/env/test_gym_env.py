@@ -95,3 +95,55 @@ def test_midway_init_starts_where_asked_and_the_robot_stands_there():
     assert not (terminated and "fall" in (info["failure_reason"] or ""))
     with pytest.raises(ValueError, match="no mid-way state for stage 'walk_through'"):
         env.reset(seed=1, options={"midway_init": "walk_through"})
+
+
+def test_rewards_and_distance_follow_the_task_file(tmp_path):
+    text = (TASKS / "examples" / "walk.yaml").read_text().replace(
+        "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n    next: settle",
+        "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n"
+        "    reward: {progress: {axis: x, weight: 2.0}, time: {weight: -0.5}}\n    next: settle")
+    task = tmp_path / "walk.yaml"
+    task.write_text(text)
+    env = locoman.env.make_env(task, randomize=False)
+    _, info = env.reset(seed=0)
+    assert info["distance_to_goal"] == 1
+    _, reward, _, _, info = env.step(np.zeros(1))
+    terms = info["reward_terms"]
+    assert set(terms) == {"progress", "time"}
+    assert terms["progress"] == pytest.approx(2.0 * 2.2, abs=0.3)  # walked about 2.2 m
+    assert terms["time"] < 0 and reward == pytest.approx(sum(terms.values()))
+    assert info["distance_to_goal"] == 0 and info["stage"] == "settle"
+
+
+def test_an_action_moves_the_mapped_target_by_its_scale(tmp_path):
+    from locoman.spec.actions import adjust_targets
+
+    env = locoman.env.make_env(TASKS / "door_opening.yaml", randomize=False)
+    env.reset(seed=0)
+    seen = {}
+    original = env.runner.run_stage
+
+    def spy(action):
+        seen["stage"] = adjust_targets(env.runner.episode_task.stages[env.runner.stage_name], action)
+        return original(action)
+
+    env.runner.run_stage = spy
+    env.step(np.array([1.0, -1.0, 0.0, 0.0], np.float32))
+    approach = env.spec_task.stages["approach"]
+    assert seen["stage"].dx == pytest.approx(approach.dx + 0.05)  # dims 0, scale 0.05
+    assert seen["stage"].dy == pytest.approx(approach.dy - 0.03)  # dims 1, scale 0.03
+
+
+def test_async_vector_env():
+    import gymnasium as gym
+
+    path = str(TASKS / "examples" / "reach.yaml")
+    envs = gym.vector.AsyncVectorEnv([lambda: locoman.env.make_env(path) for _ in range(2)])
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        assert obs["proprio"].shape == (2, 47) and obs["depth"].shape == (2, 64, 64)
+        obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 1), np.float32))
+        assert rewards.shape == (2,) and not terminated.any()
+        assert list(infos["stage"]) == ["right", "right"]
+    finally:
+        envs.close()
