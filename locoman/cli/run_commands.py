@@ -80,7 +80,7 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
         "episodes": n,
         "success_rate": sum(e["success"] for e in details) / n,
         "mean_return": sum(e["return"] for e in details) / n,
-        "fall_rate": sum("fall" in e["terminated_reason"] for e in details) / n,
+        "fall_rate": sum(_fell(e["terminated_reason"]) for e in details) / n,
         "episodes_detail": details,
     }
     if as_json:
@@ -96,6 +96,11 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
     for label, path in (("video", video), ("depth video", depth_video)):
         if path is not None:
             click.echo(f"{label}: {path}")
+
+
+def _fell(reason: str) -> bool:
+    """The controller reports `fall: ...`, the task's `fallen` predicate `fell in stage ...`."""
+    return reason.startswith(("fall", "fell"))
 
 
 def _policy(policy: str):
