@@ -29,19 +29,12 @@ import click
 def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
         as_json: bool, video: Path | None, depth_video: Path | None) -> None:
     """Run episodes of TASK in physics (through its Gymnasium environment) and report them."""
-    from locoman.spec.check import check_file
+    from locoman.cli.task_commands import checked_task
 
-    if not task.exists():
-        raise click.UsageError(f"no such file: {task}")
     for option, path in (("--video", video), ("--depth-video", depth_video)):
         if path is not None and path.suffix.lower() not in (".mp4", ".gif"):
             raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
-    result = check_file(task)
-    if not result.ok:
-        for problem in result.problems:
-            click.echo(str(problem), err=True)
-        click.echo(f"{task}: invalid; nothing run", err=True)
-        sys.exit(1)
+    spec = checked_task(task, "nothing run")
     if video is not None or depth_video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")
     act = _policy(policy)
@@ -49,12 +42,12 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
     from locoman.env.gym_env import make_env
 
     try:
-        env = make_env(result.spec, randomize=not no_randomize, solver=solver)
+        env = make_env(spec, randomize=not no_randomize, solver=solver)
     except TaskNotExecutable as error:
         click.echo(f"{task}: {error}", err=True)
         sys.exit(1)
     details: list[dict] = []
-    progress = None if as_json else click.progressbar(length=episodes, label=result.spec.task, file=sys.stderr,
+    progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
                                                        show_pos=True)
     try:
         for index in range(episodes):
@@ -76,7 +69,7 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
         sys.exit(1)
     n = len(details)
     report = {
-        "task": result.spec.task,
+        "task": spec.task,
         "episodes": n,
         "success_rate": sum(e["success"] for e in details) / n,
         "mean_return": sum(e["return"] for e in details) / n,

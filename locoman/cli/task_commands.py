@@ -50,6 +50,21 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
     sys.exit(0 if all(r.ok for r in results) else 1)
 
 
+def checked_task(task: Path, consequence: str):
+    """The validated spec of TASK, or every problem on stderr and exit 1 (2: no such file)."""
+    from locoman.spec.check import check_file
+
+    if not task.exists():
+        raise click.UsageError(f"no such file: {task}")
+    result = check_file(task)
+    if not result.ok:
+        for problem in result.problems:
+            click.echo(str(problem), err=True)
+        click.echo(f"{task}: invalid; {consequence}", err=True)
+        sys.exit(1)
+    return result.spec
+
+
 def _count(number: int, noun: str) -> str:
     return f"{number} {noun}{'' if number == 1 else 's'}"
 
@@ -77,27 +92,19 @@ def schema(output: Path | None) -> None:
 def graph(task: Path, output: Path, columns: int | None) -> None:
     """Draw a task's state machine; the format follows the output's extension."""
     from locoman.fsm.render import EXTENSIONS, write_diagram
-    from locoman.spec.check import check_file
 
     if output.suffix.lower() not in EXTENSIONS:  # refused before anything is checked
         raise click.UsageError(f"cannot tell the diagram format of {output.name!r}; use one of: "
                                + ", ".join(EXTENSIONS))
-    if not task.exists():
-        raise click.UsageError(f"no such file: {task}")
-    result = check_file(task)
-    if not result.ok:
-        for problem in result.problems:
-            click.echo(str(problem), err=True)
-        click.echo(f"{task}: invalid; nothing drawn", err=True)
-        sys.exit(1)
+    spec = checked_task(task, "nothing drawn")
     try:
-        fmt = write_diagram(result.spec.stage_graph(), output, columns=columns)
+        fmt = write_diagram(spec.stage_graph(), output, columns=columns)
     except ValueError as error:
         raise click.UsageError(str(error)) from None
     except OSError as error:
         click.echo(f"cannot write {output}: {error.strerror or error}", err=True)
         sys.exit(1)
-    click.echo(f"wrote {output} ({fmt}, {len(result.spec.stages)} stages)")
+    click.echo(f"wrote {output} ({fmt}, {len(spec.stages)} stages)")
 
 
 @click.command()

@@ -14,6 +14,7 @@ import numpy as np
 
 from locoman.env.signals import Signals, effector_geoms
 from locoman.spec.observation import proprio_terms
+from locoman.spec.registry import implementation_binder
 
 ProprioFunction = Callable[[Signals], np.ndarray]
 proprio_functions: dict[str, ProprioFunction] = {}
@@ -22,14 +23,8 @@ proprio_functions: dict[str, ProprioFunction] = {}
 CONTACT_FORCE = 20.0
 
 
-def proprio(name: str) -> Callable[[ProprioFunction], ProprioFunction]:
-    def decorate(function: ProprioFunction) -> ProprioFunction:
-        if name not in proprio_terms:
-            raise ValueError(f"no proprioceptive term {name!r} is registered in the task language")
-        proprio_functions[name] = function
-        return function
-
-    return decorate
+#: `@proprio(name)`: the implementation of a registered proprioceptive term.
+proprio = implementation_binder(proprio_terms, proprio_functions)
 
 
 def rpy(R: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from typing import Any, Callable
 import numpy as np
 
 from locoman.spec.conditions import condition_key, condition_value, predicates
+from locoman.spec.registry import implementation_binder
 from locoman.spec.rewards import reward_terms
 
 
@@ -64,24 +65,9 @@ predicate_functions: dict[str, Predicate] = {}
 reward_functions: dict[str, RewardFunction] = {}
 
 
-def predicate(name: str) -> Callable[[Predicate], Predicate]:
-    def decorate(function: Predicate) -> Predicate:
-        if name not in predicates:
-            raise ValueError(f"no predicate {name!r} is registered in the task language")
-        predicate_functions[name] = function
-        return function
-
-    return decorate
-
-
-def reward(name: str) -> Callable[[RewardFunction], RewardFunction]:
-    def decorate(function: RewardFunction) -> RewardFunction:
-        if name not in reward_terms:
-            raise ValueError(f"no reward term {name!r} is registered in the task language")
-        reward_functions[name] = function
-        return function
-
-    return decorate
+#: `@predicate(name)` / `@reward(name)`: the implementation of a language predicate / reward term.
+predicate = implementation_binder(predicates, predicate_functions)
+reward = implementation_binder(reward_terms, reward_functions)
 
 
 def holds(condition: Any, signals: Signals) -> bool:

@@ -85,3 +85,19 @@ def cached_on_registries(build: Callable[[], Any]) -> Callable[[], Any]:
     wrapper.__name__ = build.__name__
     wrapper.__doc__ = build.__doc__
     return wrapper
+
+
+def implementation_binder(registry: Registry[Any], table: dict[str, Any]) -> Callable[[str], Callable[[T], T]]:
+    """A decorator factory for execution layers: `@bind(name)` stores a function in `table` under
+    a name the language registry knows (an unknown name is a programming error, said at import)."""
+
+    def bind(name: str) -> Callable[[T], T]:
+        def decorate(function: T) -> T:
+            if name not in registry:
+                raise RegistryError(f"no {registry.kind} {name!r} is registered in the task language")
+            table[name] = function
+            return function
+
+        return decorate
+
+    return bind

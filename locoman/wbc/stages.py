@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from locoman.spec.registry import implementation_binder
 from locoman.spec.stages import stage_types
 from locoman.wbc.controller import WholeBodyController, pose, rpy_matrix
 
@@ -73,16 +74,8 @@ Program = Callable[[Any, StageContext], StageProgram]
 stage_programs: dict[str, Program] = {}
 
 
-def stage_program(name: str) -> Callable[[Program], Program]:
-    """Register the program of the stage type `name` (it must be a registered stage type)."""
-
-    def decorate(function: Program) -> Program:
-        if name not in stage_types:
-            raise ValueError(f"no stage type {name!r} is registered in the task language")
-        stage_programs[name] = function
-        return function
-
-    return decorate
+#: `@stage_program(name)`: the controller program of a registered stage type.
+stage_program = implementation_binder(stage_types, stage_programs)
 
 
 def start_stage(stage: Any, ctx: StageContext) -> StageProgram:
