@@ -5,3 +5,10 @@ The package is layered, imports flow one way (spec <- fsm <- robot/sim/wbc <- en
 """
 
 __version__ = "0.1.0"
+
+
+def make_env(task, **overrides):
+    """The Gymnasium environment of a task file or TaskSpec (`locoman.env.make_env`; loads lazily)."""
+    from locoman.env import make_env as _make_env
+
+    return _make_env(task, **overrides)

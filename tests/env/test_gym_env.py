@@ -147,3 +147,14 @@ def test_async_vector_env():
         assert list(infos["stage"]) == ["right", "right"]
     finally:
         envs.close()
+
+
+def test_package_level_make_env_and_module_prefixed_id():
+    import gymnasium as gym
+
+    import locoman
+
+    env = locoman.make_env(TASKS / "examples" / "stand.yaml")
+    assert env.observation_space["proprio"].shape == (47,)
+    door = gym.make("locoman.env:locoman/DoorOpening-v0")
+    assert door.action_space.shape == (4,)
