@@ -124,7 +124,7 @@
         <geom name="head" type="sphere" pos="0 0 0.10" size="0.10"/>
         <!-- depth camera: MuJoCo camera convention (looks along -z, y up), pitched 0.6 rad (34 deg)
              below the horizon; quat = xyaxes "0 -1 0 sin(0.6) 0 cos(0.6)" (pinocchio reads quat only) -->
-        <site name="head_camera" pos="0.10 0 0.10" quat="0.62542835 0.32990814 -0.32990814 -0.62542835"/>
+        <site name="head_camera" pos="0.10 0 0.10" quat="0.66446302 0.24184476 -0.24184476 -0.66446302"/>
       </body>
 
       <!-- left leg -->
