@@ -143,8 +143,8 @@ stages:
   push_left_1: {base: push_left, position: [0.40, 0.20, 1.00], distance: 0.20}
   release_left_1: {base: release_both, effectors: [left_hand]}
   step_2: {base: step_forward}
-  push_left_2: {base: push_left, position: [0.34, 0.10, 1.00], distance: 0.20}
-  release_left_2: {base: release_both, effectors: [left_hand]}
+  push_right_2: {base: push_right, position: [0.38, 0.02, 1.10], distance: 0.20}
+  release_right_2: {base: release_both, effectors: [right_hand]}
 
   arms_in:
     description: arms down along the body to pass the doorway
