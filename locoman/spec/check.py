@@ -85,7 +85,7 @@ def check_file(path: Union[str, Path], *, robot_check: bool = True) -> CheckResu
         return _fail(name, "no such file")
     except OSError as error:
         return _fail(name, f"cannot read: {error.strerror or error}")
-    return check_bytes(data, name, robot_check=robot_check, base_dir=path.parent)
+    return check_bytes(data, name, robot_check=robot_check)
 
 
 def _fail(name: str, message: str) -> CheckResult:
@@ -96,8 +96,7 @@ def check_text(text: str, file: str = "<text>", *, robot_check: bool = True) -> 
     return check_bytes(text.encode("utf-8"), file, robot_check=robot_check)
 
 
-def check_bytes(data: bytes, file: str, *, robot_check: bool = True,
-                base_dir: Optional[Path] = None) -> CheckResult:
+def check_bytes(data: bytes, file: str, *, robot_check: bool = True) -> CheckResult:
     raw, problems = load_yaml(data, file)
     if problems:
         return CheckResult(file, None, problems)

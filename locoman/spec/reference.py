@@ -16,7 +16,7 @@ from locoman.spec.conditions import predicates
 from locoman.spec.observation import proprio_terms
 from locoman.spec.rewards import RewardTerm, reward_terms
 from locoman.spec.scene import prop_types
-from locoman.spec.stages import StageType, stage_types
+from locoman.spec.stages import stage_types
 
 
 def _type_name(annotation: Any, metadata: tuple = ()) -> str:

@@ -31,7 +31,6 @@ from locoman.spec.scene import prop_union
 from locoman.spec.stages import StageType, stage_types
 from locoman.spec.training import TrainingSpec
 
-Scalar = Real
 Bound = Union[Real, list[Real]]
 
 
