@@ -214,7 +214,9 @@ class TaskRunner:
             self.stage_name = None
             return StageOutcome(name, None, reward, terms, done_by, success,
                                 None if success else "success condition not met", self.sim.time)
-        target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)))
+        target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)), None)
+        if target is None:  # the checker rules this out for task files; a hand-built spec may not
+            return self._end(stage, name, "failure", f"no transition out of stage {name!r} applies", info)
         info.update(done_by=done_by)
         reward, terms = reward_of(stage.reward, self.signals, info)
         if self.stages_run >= task.episode.max_stages:
