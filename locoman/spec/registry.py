@@ -101,3 +101,10 @@ def implementation_binder(registry: Registry[Any], table: dict[str, Any]) -> Cal
         return decorate
 
     return bind
+
+
+def add_by_type_literal(registry: Registry[Any], model: Any) -> Any:
+    """Register a discriminated-union member under the value of its `type: Literal[...]` field."""
+    (name,) = model.model_fields["type"].annotation.__args__
+    registry.add(name, model)
+    return model

@@ -20,7 +20,7 @@ from locoman.spec.base import (
     Vec2,
     Vec3,
 )
-from locoman.spec.registry import Registry, cached_on_registries
+from locoman.spec.registry import Registry, add_by_type_literal, cached_on_registries
 
 prop_types: Registry[type["Prop"]] = Registry("prop type")
 
@@ -34,9 +34,7 @@ class Prop(SpecModel):
 
 def register_prop(model: type[Prop]) -> type[Prop]:
     """Register a prop model; its name is the value of its `type` literal."""
-    (name,) = model.model_fields["type"].annotation.__args__
-    prop_types.add(name, model)
-    return model
+    return add_by_type_literal(prop_types, model)
 
 
 @register_prop

@@ -22,7 +22,7 @@ from locoman.spec.base import (
     SpecModel,
     Vec3,
 )
-from locoman.spec.registry import Registry
+from locoman.spec.registry import Registry, add_by_type_literal
 
 stage_types: Registry[type["StageType"]] = Registry("stage type")
 
@@ -43,9 +43,7 @@ class StageType(SpecModel):
 
 def register_stage_type(model: type[StageType]) -> type[StageType]:
     """Register a stage type; its name is the value of its `type` literal."""
-    (name,) = model.model_fields["type"].annotation.__args__
-    stage_types.add(name, model)
-    return model
+    return add_by_type_literal(stage_types, model)
 
 
 def _duration(default: float) -> Any:
