@@ -16,14 +16,21 @@ import click
 def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> None:
     """Check task files completely; print every problem as FILE:LINE:COL: error: MESSAGE.
 
-    Exit status: 0 when every file is valid, 1 when any is invalid, 2 for usage errors.
+    A folder stands for every *.yaml file below it. Exit status: 0 when every file is valid,
+    1 when any is invalid, 2 for usage errors.
     """
     from locoman.spec.check import check_file
 
     missing = [p for p in paths if not p.exists()]
     if missing:
         raise click.UsageError(f"no such file: {missing[0]}")
-    results = [check_file(path, robot_check=not no_robot_check) for path in paths]
+    files: list[Path] = []
+    for path in paths:
+        found = sorted(path.rglob("*.yaml")) if path.is_dir() else [path]
+        if not found:
+            raise click.UsageError(f"{path}: a folder with no .yaml task files")
+        files += found
+    results = [check_file(path, robot_check=not no_robot_check) for path in files]
     if as_json:
         report = {
             "valid": all(r.ok for r in results),

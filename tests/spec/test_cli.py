@@ -123,3 +123,10 @@ def test_python_dash_m_locoman():
     output = subprocess.run([sys.executable, "-m", "locoman", "validate", str(DOOR)],
                             capture_output=True, text=True)
     assert output.returncode == 0 and "ok" in output.stdout
+
+
+def test_validate_a_folder_checks_every_task_file_below_it(tmp_path):
+    result = run("validate", str(PROJECT_ROOT / "tasks"))
+    assert result.exit_code == 0, result.output
+    assert result.output.count(": ok:") == 6  # the two paper tasks and the four examples
+    assert run("validate", str(tmp_path)).exit_code == 2  # nothing to check
