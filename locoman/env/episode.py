@@ -167,7 +167,11 @@ class TaskRunner:
             program = start_stage(stage, context)
         except ValueError as error:  # an impossible target the controller refuses
             return self._end(stage, name, "failure", f"{task.task}/{name}: {error}", outcome_info)
-        s.tracking_error = lambda: program.error(StageContext(ctl, s.state(), frame, s.frame_pose))
+        def tracking_error() -> float:
+            context.state = s.state()  # the context of the stage, with this tick's measurement
+            return program.error(context)
+
+        s.tracking_error = tracking_error
         s.targets_moving = lambda: program.phases_left or ctl.busy()
         done = stage.done
         timeout = program.duration + 3.0
