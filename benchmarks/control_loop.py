@@ -48,33 +48,67 @@ def standing_with_reach(solver: str, seconds: float = 3.0) -> ControlLoop:
     return loop
 
 
+class _TimedMjStep:
+    """Wraps mujoco.mj_step to add up the time spent inside it: the raw physics of each tick."""
+
+    def __init__(self):
+        self.raw, self.total = mujoco.mj_step, 0.0
+
+    def __call__(self, *args):
+        t = time.perf_counter()
+        self.raw(*args)
+        self.total += time.perf_counter() - t
+
+    def __enter__(self):
+        mujoco.mj_step = self
+        return self
+
+    def __exit__(self, *exc):
+        mujoco.mj_step = self.raw
+
+
 def walk(solver: str, steps: int) -> dict:
-    """Walk `steps` steps of 0.2 m; times each part of every control tick."""
+    """Walk `steps` steps of 0.2 m through the framework's `ControlLoop.tick`; times each part of every tick.
+
+    physics = time inside mj_step, solve = the controller's QP (with its kinematics update);
+    overhead = the rest of the tick: state readout, references, stabiliser, observer, commands.
+    """
     sim = Simulation()
     wbc = WholeBodyController(solver=solver)
     wbc.reset(sim.reset())
-    substeps = round(wbc.dt / sim.timestep)
+    loop = ControlLoop(sim, wbc)
     wbc.walk(dx=0.2, steps=steps)
     plan_ms = wbc._walk.plan_time_s * 1e3
     table_ms = getattr(wbc._walk, "sample_time_s", 0.0) * 1e3
     ticks, physics, solves = [], [], []
     start_sim, start = sim.time, time.perf_counter()
-    while wbc.busy():
-        t0 = time.perf_counter()
-        result = wbc.tick(sim.state())
-        if not result.ok:
-            print("  walk failed:", result.reason)
-            break
-        sim.set_command(result.q, result.qd)
-        t1 = time.perf_counter()
-        sim.step(substeps)
-        t2 = time.perf_counter()
-        ticks.append(t2 - t0)
-        physics.append(t2 - t1)
-        solves.append(result.solve_time_s)
+    with _TimedMjStep() as mj:
+        while wbc.busy():
+            mj.total = 0.0
+            t0 = time.perf_counter()
+            reason = loop.tick()
+            t1 = time.perf_counter()
+            if reason:
+                print("  walk failed:", reason)
+                break
+            ticks.append(t1 - t0)
+            physics.append(mj.total)
+            solves.append(loop.last.solve_time_s)
     rtf = (sim.time - start_sim) / (time.perf_counter() - start)
     return {"rtf": rtf, "walked": float(sim.state().base_position[0]), "ticks": ticks, "physics": physics,
-            "solves": solves, "plan_ms": plan_ms, "table_ms": table_ms, "substeps": substeps}
+            "solves": solves, "plan_ms": plan_ms, "table_ms": table_ms, "substeps": loop.substeps}
+
+
+def walk_untimed(solver: str, steps: int) -> float:
+    """Real-time factor of the same walk with no timers in the loop."""
+    sim = Simulation()
+    wbc = WholeBodyController(solver=solver)
+    wbc.reset(sim.reset())
+    loop = ControlLoop(sim, wbc)
+    wbc.walk(dx=0.2, steps=steps)
+    start_sim, start = sim.time, time.perf_counter()
+    result = loop.run(0.0, until_idle=True)
+    return (sim.time - start_sim) / (time.perf_counter() - start) if result.ok else float("nan")
 
 
 def main() -> None:
@@ -91,13 +125,15 @@ def main() -> None:
         w = walk(solver, args.walk_steps)
         ticks, physics, solves = (np.asarray(w[k]) for k in ("ticks", "physics", "solves"))
         overhead = ticks - physics - solves
-        print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor {w['rtf']:.1f}x,"
-              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (once, at the stage start)")
+        print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor"
+              f" {walk_untimed(solver, args.walk_steps):.1f}x (untimed loop),"
+              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms")
         print(f"  full control tick ({w['substeps']} mj_step + solve + rest):", _us(ticks))
         print("  mj_step while walking (per step):       ", _us(physics / w["substeps"]))
         print("  WBC solve while walking:                 ", _us(solves))
-        print(f"  framework overhead (tick - physics - solve): {np.median(overhead) * 1e6:.1f} µs"
-              f" = {100 * np.median(overhead) / np.median(physics + solves):.0f} % of physics + solve")
+        print(f"  framework overhead (tick - mj_step - solve): median {np.median(overhead) * 1e6:.1f} µs"
+              f" = {100 * np.median(overhead) / np.median(physics + solves):.0f} % of physics + solve"
+              f" (totals: {100 * overhead.sum() / (physics + solves).sum():.0f} %)")
 
 
 if __name__ == "__main__":

@@ -15,8 +15,9 @@ with velocity feed-forward, and close the loop with a DCM stabiliser on the meas
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -34,16 +35,19 @@ Side = Literal["left", "right"]
 WEIGHTS = {"foot": 1000.0, "com": 100.0, "trunk": 10.0, "hand": 100.0, "hand_orientation": 10.0, "posture": 0.001}
 
 
-@dataclass
+@dataclass(slots=True)
 class TickResult:
-    """One control period's output: joint targets (description order) or a failure reason."""
+    """One control period's output: joint targets (description order) or a failure reason.
+
+    `com_offset`: the stabiliser's (x, y) correction of the CoM reference this tick (m).
+    """
 
     q: np.ndarray
     qd: np.ndarray
     ok: bool = True
     reason: str | None = None
     solve_time_s: float = 0.0
-    info: dict = field(default_factory=dict)
+    com_offset: tuple[float, float] = (0.0, 0.0)
 
 
 def pose(position, rotation=None) -> np.ndarray:
@@ -94,6 +98,10 @@ class WholeBodyController:
         self._v_index = np.array([self.robot.get_joint_v_offset(n) for n in self.joint_names])
         arms = set(self.description.chains["left_arm"]) | set(self.description.chains["right_arm"])
         self._arm_index = np.array([i for i, n in enumerate(self.joint_names) if n in arms])
+        # the model's sole poses; PlaCo's humanoid has direct getters for its 'left_foot'/'right_foot'
+        self._model_foot = {side: (getattr(self.robot, f"get_T_world_{side}") if frame == f"{side}_foot" else
+                                   (lambda frame=frame: self.robot.get_T_world_frame(frame)))
+                            for side, frame in (("left", self.description.feet.left), ("right", self.description.feet.right))}
         foot = self.description.spec.contact_surfaces.get("left_foot")
         self.foot_size = tuple(foot.size) if foot else (0.22, 0.12)
         self.context = ""
@@ -124,6 +132,11 @@ class WholeBodyController:
         if self._has_ft:
             self.observer.reset(state.com_velocity)
         self._lean = np.zeros(3)
+        self._leaning = False  # the lean filter still holds a non-zero offset
+        self._drift_tick = 0
+        self._walk_sent = (None, None, None)
+        self._ff_alpha = self.dt / (self.dt + self.feedforward_time_constant)
+        self._drift_xy = [0.0, 0.0]
         # where the measured world is, seen from the model's: soles that slip or land off their
         # planned spot move the robot, not the model; targets and the measured CoM are mapped
         self._drift = np.zeros(3)
@@ -338,82 +351,83 @@ class WholeBodyController:
 
     def fallen(self, state) -> str | None:
         """Why the measured state counts as fallen, or None."""
-        if state.com[2] < self.fall_height:
-            return f"fall: CoM at {state.com[2]:.2f} m"
-        if state.tilt > self.fall_tilt:
+        return self._fallen(float(state.com[2]), state)
+
+    def _fallen(self, height: float, state) -> str | None:
+        if height < self.fall_height:
+            return f"fall: CoM at {height:.2f} m"
+        w, x, y, z = state.base_quat_wxyz.tolist()
+        if 1.0 - 2.0 * (x * x + y * y) < math.cos(self.fall_tilt) + 1e-9 and state.tilt > self.fall_tilt:  # R[2, 2] first
             return f"fall: trunk tilted {np.degrees(state.tilt):.0f} deg"
         return None
 
     def tick(self, state) -> TickResult:
-        """One control period: update references, solve the QP, return joint targets for the servos."""
-        self._require_ready()
-        self.time = float(state.time)
-        fall = self.fallen(state)
+        """One control period: update references, solve the QP, return joint targets for the servos.
+
+        This runs at 250 Hz next to the physics, so it avoids numpy calls on tiny vectors where it
+        can (docs/controller.md: the framework's overhead).
+        """
+        if not self._ready:
+            self._require_ready()
+        t = self.time = float(state.time)
+        com_meas, com_vel = state.com.tolist(), state.com_velocity.tolist()  # floats: see above
+        fall = self._fallen(com_meas[2], state)
         if fall:
             return self._fail(fall)
-        t = self.time
-        support = ("left", "right")
-        if self._walk is not None:
-            w = self._walk.sample(t, contacts=True)
-            support = tuple(s for s, on in (("left", w.left_in_contact), ("right", w.right_in_contact)) if on)
-            com_ref, com_vel_ref, dcm_ref = w.com, w.com_velocity, w.dcm
-            self._feet["left"]["task"].T_world_frame = w.T_left
-            self._feet["right"]["task"].T_world_frame = w.T_right
-            self._trunk_task.R_world_frame = w.R_trunk
+        walk = self._walk
+        if walk is not None:
+            w = walk.sample(t)
+            support = w.support
+            com_ref, dcm_ref = w.com, w.dcm
+            ref, dcm = w.com_list, w.dcm_list
+            sent = self._walk_sent  # the table reuses an unchanged reference: skip resending it
+            if w.T_left is not sent[0]:
+                self._feet["left"]["task"].T_world_frame = w.T_left
+            if w.T_right is not sent[1]:
+                self._feet["right"]["task"].T_world_frame = w.T_right
+            if w.R_trunk is not sent[2]:
+                self._trunk_task.R_world_frame = w.R_trunk
+            self._walk_sent = (w.T_left, w.T_right, w.R_trunk)
             if self.solver_kind == "dynamics":  # the swing foot is no contact
                 for side, on in (("left", w.left_in_contact), ("right", w.right_in_contact)):
                     contact = self._contacts.get(f"{side}_foot")
                     if contact not in (None, True):
                         contact.active = bool(on)
-            omega = self._walk.omega
-            if self._walk.done(t):  # hold the end of the walk
+            omega = walk.omega
+            if walk.done(t):  # hold the end of the walk
                 self._com_traj = MinJerkVector(w.com, w.com, t, 0.0)
                 self._trunk_traj = MinJerkPose(pose([0, 0, 0], w.R_trunk), pose([0, 0, 0], w.R_trunk), t, 0.0)
                 self._walk = None
         else:
+            support = ("left", "right")
             com_ref, com_vel_ref = self._com_traj.sample(t)
             omega = float(np.sqrt(GRAVITY / max(com_ref[2], 0.1)))
             dcm_ref = com_ref + com_vel_ref / omega
+            ref, dcm = com_ref.tolist(), dcm_ref.tolist()
             self._trunk_task.R_world_frame = self._trunk_traj.sample(t)[:3, :3]
             for f in self._feet.values():
                 if f["traj"] is not None:
                     f["task"].T_world_frame = f["traj"].sample(t)
-        measured_hands = getattr(state, "hand_pose", None)
-        for side, h in self._hands.items():
-            T = self._hand_reference(side)
-            # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
-            # object (trunk-frame target, or a declared hand contact) moves with the robot: its
-            # squeeze must survive the arms' tracking lag while walking, so no limit there
-            limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
-            if measured_hands and limited:
-                lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
-                norm = float(np.linalg.norm(lead))
-                if norm > self.max_hand_lead:
-                    T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
-            h["task"].T_world_frame = T
+        if self._hands:
+            self._update_hands(state)
         if self._posture_traj is not None:
             target = self._posture_traj.sample(t)[0]
             self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
-        com_meas = self._update_drift(state, support)
+        self._drift_tick += 1
+        if not self._drift_tick % 5:  # every 20 ms is plenty for a 0.1 s filter
+            self._update_drift(state, support)
+        com_meas[0] -= self._drift_xy[0]  # the measured CoM in the model's world
+        com_meas[1] -= self._drift_xy[1]
         if self._has_ft:
-            f_ext = self.observer.update(state.com_velocity, sum(state.foot_force.values()), self.dt)
-            # hands in a declared contact; else any controlled hand, since an undeclared contact
-            # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
-            loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
-            leaning = self.compensate_hand_loads and loaded
-            if leaning or self._lean.any():
-                lean = np.zeros(3)
-                if leaning:  # lean against what the hands hold or push
-                    point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
-                    lean = load_compensation(f_ext, point, com_ref, self.mass)
-                # first-order filter: a sudden load must not jerk the CoM reference, and a box
-                # wobbling between compliant palms must not rock the robot through the observer
-                self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
-                if not leaning and np.abs(self._lean).max() < 1e-5:
-                    self._lean[:] = 0.0
-                com_ref, dcm_ref = com_ref + self._lean, dcm_ref + self._lean
-        offset = self.stabiliser.correction(com_ref, dcm_ref, com_meas, state.com_velocity, omega, self.dt)
-        self._com_task.target_world = com_ref + offset
+            total = getattr(state, "foot_force_total", None)
+            if total is None:  # a state without the fast readout
+                total = sum(state.foot_force.values()).tolist()
+            f_ext = self.observer.update(com_vel, total, self.dt)
+            if self._hands or self._leaning:
+                com_ref, dcm_ref = self._lean_against(np.array(f_ext), com_ref, dcm_ref)
+                ref, dcm = com_ref.tolist(), dcm_ref.tolist()
+        ox, oy = self.stabiliser.correction(ref, dcm, com_meas, com_vel, omega, self.dt)
+        self._com_task.target_world = np.array([ref[0] + ox, ref[1] + oy, ref[2]])
 
         started = time.perf_counter()
         try:
@@ -427,29 +441,74 @@ class WholeBodyController:
         except RuntimeError as exc:
             return self._fail(f"infeasible QP: {exc}")
         solve_time = time.perf_counter() - started
-        q = self.robot.state.q[self._q_index].copy()
-        if not np.isfinite(q).all():
+        q = self.robot.state.q[self._q_index]  # fancy indexing copies
+        if not math.isfinite(q.sum()):  # NaN and inf both make the sum non-finite
             return self._fail("NaN in the solver's joint solution")
         # velocity feed-forward; the arms' is low-passed: the raw difference of QP solutions jitters
         # while a hand is in contact, and through the velocity servos that shook a squeezed box loose
         # (the legs keep the raw one: filtering it made walks overshoot)
         qd = (q - self._q_prev) / self.dt
-        alpha = self.dt / (self.dt + self.feedforward_time_constant)
-        self._qd_ff += alpha * (qd - self._qd_ff)
-        qd[self._arm_index] = self._qd_ff[self._arm_index]
+        ff, arms = self._qd_ff, self._arm_index
+        ff += self._ff_alpha * (qd - ff)
+        qd[arms] = ff[arms]
         self._q_prev = q
-        return TickResult(q=q, qd=qd, solve_time_s=solve_time, info={"com_offset": offset, "com_reference": com_ref})
+        return TickResult(q, qd, True, None, solve_time, (ox, oy))
 
-    def _update_drift(self, state, support) -> np.ndarray:
-        """Update the world drift from the loaded support soles; returns the measured CoM in the model's world."""
-        poses = getattr(state, "foot_pose", None)
-        self._drift_tick = getattr(self, "_drift_tick", 0) + 1
-        if poses and self._drift_tick % 5 == 0:  # every 20 ms is plenty for a 0.1 s filter
-            offsets = [poses[s][:2, 3] - self.robot.get_T_world_frame(self._feet[s]["frame"])[:2, 3]
-                       for s in support if not self._has_ft or state.foot_force[s][2] > 100.0]
-            if offsets:
-                self._drift[:2] += (5 * self.dt / 0.1) * (np.mean(offsets, axis=0) - self._drift[:2])
-        return state.com - self._drift
+    def _update_hands(self, state) -> None:
+        measured_hands = getattr(state, "hand_pose", None)
+        for side, h in self._hands.items():
+            T = self._hand_reference(side)
+            # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
+            # object (trunk-frame target, or a declared hand contact) moves with the robot: its
+            # squeeze must survive the arms' tracking lag while walking, so no limit there
+            limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
+            if measured_hands and limited:
+                lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
+                norm = float(np.linalg.norm(lead))
+                if norm > self.max_hand_lead:
+                    T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
+            h["task"].T_world_frame = T
+
+    def _lean_against(self, f_ext, com_ref, dcm_ref):
+        """CoM and DCM references shifted against the load on the hands (filtered)."""
+        # hands in a declared contact; else any controlled hand, since an undeclared contact
+        # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
+        loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
+        leaning = self.compensate_hand_loads and loaded
+        lean = np.zeros(3)
+        if leaning:  # lean against what the hands hold or push
+            point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
+            lean = load_compensation(f_ext, point, com_ref, self.mass)
+        # first-order filter: a sudden load must not jerk the CoM reference, and a box
+        # wobbling between compliant palms must not rock the robot through the observer
+        self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
+        if not leaning and np.abs(self._lean).max() < 1e-5:
+            self._lean[:] = 0.0
+        self._leaning = bool(self._lean.any())
+        return com_ref + self._lean, dcm_ref + self._lean
+
+    def _update_drift(self, state, support) -> None:
+        """Update the world drift from the loaded support soles (the tick calls it every 5th period)."""
+        soles = getattr(state, "sole_xy", None)
+        if soles is None:  # a state without the fast readouts
+            poses = getattr(state, "foot_pose", None)
+            if not poses:
+                return
+            soles = {side: T[:2, 3].tolist() for side, T in poses.items()}
+        if self._has_ft:
+            load = getattr(state, "foot_normal_force", None) or {s: float(f[2]) for s, f in state.foot_force.items()}
+            support = [s for s in support if load[s] > 100.0]
+        if not support:
+            return
+        ox = oy = 0.0
+        for side in support:
+            x, y = self._model_foot[side]()[:2, 3].tolist()
+            ox += soles[side][0] - x
+            oy += soles[side][1] - y
+        gain = 5 * self.dt / 0.1
+        dx, dy = self._drift_xy
+        self._drift_xy = [dx + gain * (ox / len(support) - dx), dy + gain * (oy / len(support) - dy)]
+        self._drift[:2] = self._drift_xy
 
     # ------------------------------------------------------------------ model readout
     def frame_pose(self, frame: str) -> np.ndarray:

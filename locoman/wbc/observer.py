@@ -20,20 +20,32 @@ class ExternalForceObserver:
     def __init__(self, mass: float, sensed_mass: float | None = None, gain: float = 20.0):
         self.mass, self.gain = mass, gain
         self.sensed_mass = mass if sensed_mass is None else sensed_mass
-        self._weight = self.sensed_mass * GRAVITY_VECTOR
-        self.estimate = np.zeros(3)
-        self._integral = np.zeros(3)
-        self._p0 = np.zeros(3)
+        self._weight = (self.sensed_mass * GRAVITY_VECTOR).tolist()
+        self._estimate = [0.0, 0.0, 0.0]
+        self._integral = [0.0, 0.0, 0.0]
+        self._p0 = [0.0, 0.0, 0.0]
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The external force estimate (world, N)."""
+        return np.array(self._estimate)
 
     def reset(self, com_velocity) -> None:
-        self._p0 = self.mass * np.asarray(com_velocity, float)
-        self._integral[:] = 0.0
-        self.estimate[:] = 0.0
+        self._p0 = (self.mass * np.asarray(com_velocity, float)).tolist()
+        self._integral = [0.0, 0.0, 0.0]
+        self._estimate = [0.0, 0.0, 0.0]
 
-    def update(self, com_velocity, foot_force_total, dt: float) -> np.ndarray:
-        self._integral += dt * (self._weight + foot_force_total + self.estimate)
-        self.estimate = self.gain * (self.mass * com_velocity - self._p0 - self._integral)
-        return self.estimate
+    def update(self, com_velocity, foot_force_total, dt: float) -> list[float]:
+        """One step with the measured CoM velocity and the total sole force (world; sequences of 3
+        floats); returns the estimate as a list. Plain floats: this runs every control tick and
+        numpy's per-call overhead dominates 3-vectors."""
+        v, f, i, p0 = com_velocity, foot_force_total, self._integral, self._p0
+        w, r, m, k = self._weight, self._estimate, self.mass, self.gain
+        i[0] += dt * (w[0] + f[0] + r[0])
+        i[1] += dt * (w[1] + f[1] + r[1])
+        i[2] += dt * (w[2] + f[2] + r[2])
+        self._estimate = [k * (m * v[0] - p0[0] - i[0]), k * (m * v[1] - p0[1] - i[1]), k * (m * v[2] - p0[2] - i[2])]
+        return self._estimate
 
 
 def load_compensation(force, point, com, mass: float, limit: float = 0.06) -> np.ndarray:

@@ -67,6 +67,12 @@ class WalkSample:
     R_trunk: np.ndarray
     left_in_contact: bool
     right_in_contact: bool
+    support: tuple[str, ...] = ("left", "right")  # the feet in support, for the drift estimate
+    com_list: list[float] | None = None  # com and dcm as plain floats, for the stabiliser
+    dcm_list: list[float] | None = None
+
+    def __post_init__(self):
+        self.com_list, self.dcm_list = self.com.tolist(), self.dcm.tolist()
 
 
 def _planar(x: float, y: float, yaw: float) -> np.ndarray:
@@ -159,13 +165,22 @@ class WalkPlan:
             started = time.perf_counter()
             n = int(np.ceil(self.duration / sample_dt)) + 1
             self._table = [self._evaluate(min(k * sample_dt, self.duration), True) for k in range(n)]
+            # an unchanged reference is the previous sample's object, so a tick can skip resending it
+            for before, now in zip(self._table, self._table[1:]):
+                for name in ("T_left", "T_right", "R_trunk"):
+                    if np.array_equal(getattr(before, name), getattr(now, name)):
+                        setattr(now, name, getattr(before, name))
             self.sample_time_s = time.perf_counter() - started
 
     def sample(self, t: float, *, contacts: bool = False) -> WalkSample:
-        """References at time t; `contacts` also asks which feet are in support (costs two calls)."""
-        tau = min(max(t - self.t_start, 0.0), self.duration)
-        if self._table is not None:  # the nearest tabulated tick (ticks fall on the grid)
-            return self._table[min(int(round(tau / self.sample_dt)), len(self._table) - 1)]
+        """References at time t. Untabulated, `contacts` also asks which feet are in support
+        (costs two calls); tabulated samples always carry it."""
+        tau = t - self.t_start
+        tau = 0.0 if tau < 0.0 else self.duration if tau > self.duration else tau
+        table = self._table
+        if table is not None:  # the nearest tabulated tick (ticks fall on the grid)
+            k = round(tau / self.sample_dt)
+            return table[k] if k < len(table) else table[-1]
         return self._evaluate(tau, contacts)
 
     def _evaluate(self, tau: float, contacts: bool) -> WalkSample:
@@ -178,7 +193,8 @@ class WalkPlan:
             right = not left
         return WalkSample(com=com, com_velocity=com_velocity, dcm=com + com_velocity / self.omega,
                           T_left=tr.get_T_world_left(tau), T_right=tr.get_T_world_right(tau),
-                          R_trunk=tr.get_R_world_trunk(tau), left_in_contact=left, right_in_contact=right)
+                          R_trunk=tr.get_R_world_trunk(tau), left_in_contact=left, right_in_contact=right,
+                          support=tuple(side for side, on in (("left", left), ("right", right)) if on))
 
     def done(self, t: float) -> bool:
         return t - self.t_start >= self.duration
@@ -197,22 +213,23 @@ class DcmStabiliser:
     k_integral: float = 1.0  # 1/s
     leak: float = 0.2  # 1/s
     max_offset: float = 0.04  # m
-    _integral: np.ndarray | None = None
+    _integral: list[float] | None = None
 
     def reset(self) -> None:
-        self._integral = np.zeros(2)
+        self._integral = [0.0, 0.0]
 
-    def correction(self, com_ref, dcm_ref, com_meas, com_vel_meas, omega: float, dt: float) -> np.ndarray:
+    def correction(self, com_ref, dcm_ref, com_meas, com_vel_meas, omega: float, dt: float) -> tuple[float, float]:
+        """(x, y) CoM offset; the arguments are sequences of floats (lists are fastest: this runs every tick)."""
         if self._integral is None:
             self.reset()
-        # plain floats: this runs every tick and numpy's per-call overhead dominates 2-vectors
         i = self._integral
-        ex, ey = com_ref[0] - com_meas[0], com_ref[1] - com_meas[1]
-        i[0] += dt * (ex - self.leak * i[0])
-        i[1] += dt * (ey - self.leak * i[1])
-        ox = -self.k_dcm * (com_meas[0] + com_vel_meas[0] / omega - dcm_ref[0]) + self.k_integral * i[0]
-        oy = -self.k_dcm * (com_meas[1] + com_vel_meas[1] / omega - dcm_ref[1]) + self.k_integral * i[1]
+        rx, ry = com_ref[0], com_ref[1]
+        mx, my = com_meas[0], com_meas[1]
+        i[0] += dt * ((rx - mx) - self.leak * i[0])
+        i[1] += dt * ((ry - my) - self.leak * i[1])
+        ox = -self.k_dcm * (mx + com_vel_meas[0] / omega - dcm_ref[0]) + self.k_integral * i[0]
+        oy = -self.k_dcm * (my + com_vel_meas[1] / omega - dcm_ref[1]) + self.k_integral * i[1]
         norm = (ox * ox + oy * oy) ** 0.5
         if norm > self.max_offset:
             ox, oy = ox * self.max_offset / norm, oy * self.max_offset / norm
-        return np.array([ox, oy, 0.0])
+        return ox, oy
