@@ -20,6 +20,11 @@ import numpy as np
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import JointMap, build_mjspec
 
+try:  # np.einsum(optimize=False) is this C function behind a Python wrapper that costs as much again
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # numpy < 2
+    _einsum = np.einsum
+
 #: rad/s (or m/s): a generalised velocity beyond this is taken for a physics instability
 MAX_JOINT_SPEED = 100.0
 
@@ -103,7 +108,7 @@ class RobotState:
             force = self._sensors[layout.ft_force_rows]
             if layout.ft_force_stride:
                 force = force.reshape(-1, layout.ft_force_stride)[:, :3]
-            self._reaction = (-np.einsum("nij,nj->ni", R, force)).tolist()
+            self._reaction = (-_einsum("nij,nj->ni", R, force)).tolist()
         return self._reaction
 
     @property
