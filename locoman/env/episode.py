@@ -107,7 +107,11 @@ class TaskRunner:
         self.sim = make_simulation(task)
         state = self.sim.state()
         self.start_height = float(state.base_position[2])
-        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt)
+        # episodes run faster than real time: a walk planned in the background could only make its
+        # handoff tick wait for the plan, and the walk would start later. Planning inline keeps
+        # every episode's timing as measured (docs/controller.md, "Walk planning").
+        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt,
+                                              planner="inline")
         self.controller.reset(state)
         self.controller.set_context(task.task)
         self.loop = ControlLoop(self.sim, self.controller)

@@ -15,6 +15,7 @@ with velocity feed-forward, and close the loop with a DCM stabiliser on the meas
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -27,7 +28,8 @@ from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import load_placo, quat_wxyz_to_xyzw
 from locoman.wbc.interpolation import MinJerkPose, MinJerkVector
 from locoman.wbc.observer import ExternalForceObserver, load_compensation
-from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan
+from locoman.wbc.planner import DEFAULT_LEAD, BackgroundPlanner, InlinePlanner, WalkRequest, walk_duration
+from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan, plan_footsteps
 
 Side = Literal["left", "right"]
 
@@ -72,7 +74,8 @@ class WholeBodyController:
 
     def __init__(self, robot: RobotDescription | str = "bhr10", *, solver: Literal["kinematics", "dynamics"] = "kinematics",
                  dt: float = 0.004, walk: WalkParameters | None = None, stabiliser: DcmStabiliser | None = None,
-                 fall_height: float = 0.5, fall_tilt: float = 0.7, compensate_hand_loads: bool = True):
+                 fall_height: float = 0.5, fall_tilt: float = 0.7, compensate_hand_loads: bool = True,
+                 planner: Literal["background", "inline"] = "background", planner_lead: float = DEFAULT_LEAD):
         if solver not in ("kinematics", "dynamics"):
             raise ValueError(f"solver must be 'kinematics' or 'dynamics', not {solver!r}")
         self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
@@ -82,6 +85,12 @@ class WholeBodyController:
         self.stabiliser = stabiliser or DcmStabiliser()
         self.fall_height, self.fall_tilt = fall_height, fall_tilt
         self.robot = load_placo(self.description)
+        if planner not in ("background", "inline"):
+            raise ValueError(f"planner must be 'background' or 'inline', not {planner!r}")
+        #: plans walks: in a planner process, the walk starting `lead` s after it is asked for
+        #: (the loop never waits on PlaCo), or inline, at once (docs/controller.md)
+        self.planner = BackgroundPlanner(self.robot, planner_lead) if planner == "background" else InlinePlanner(self.robot)
+        self.last_walk: WalkPlan | None = None
         self.mass = float(self.robot.total_mass())
         below_sensors = sum(self.description.mass_below_site.get(x.site, 0.0)
                             for x in self.description.sensors.values() if x.type == "force_torque")
@@ -141,6 +150,9 @@ class WholeBodyController:
         # planned spot move the robot, not the model; targets and the measured CoM are mapped
         self._drift = np.zeros(3)
         self._walk: WalkPlan | None = None
+        if getattr(self, "_pending_walk", None) is not None:
+            self._pending_walk[0].cancel()
+        self._pending_walk = None  # (ticket, start time) of a walk being planned
         self._ready = True
 
     def _build_solver(self) -> None:
@@ -322,20 +334,49 @@ class WholeBodyController:
         return [k for k, v in self._contacts.items() if v]
 
     def walk(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, steps: int = 4) -> float:
-        """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the walk's duration (s)."""
+        """Plan `steps` footsteps of (dx, dy, dθ) in the robot's frame; returns the time until the walk ends (s).
+
+        The plan is made off the control loop (`planner`): the walk starts `planner.lead` seconds
+        from now (0 with the inline planner), the current references hold until then. A walk
+        asked for while another is under way or pending replaces it when the new one starts.
+        """
+        request = self.walk_request(dx, dy, dtheta, steps)
+        duration = walk_duration(request, self.robot)
+        if self._pending_walk is not None:
+            self._pending_walk[0].cancel()
+        start = self.time + self.planner.lead
+        self._pending_walk = (self.planner.submit(request), start)
+        return start - self.time + duration
+
+    def walk_request(self, dx: float = 0.0, dy: float = 0.0, dtheta: float = 0.0, steps: int = 4) -> WalkRequest:
+        """What `walk` asks the planner for: footsteps from where the model's feet are now."""
         self._require_ready()
-        self._walk = WalkPlan(self.robot, self.walk_parameters, self.foot_size, dx, dy, dtheta, steps, self.time,
-                              com_start=self._com_traj.sample(self.time)[0], sample_dt=self.dt)
-        return self._walk.duration
+        T_left = placo.flatten_on_floor(self.robot.get_T_world_left())
+        T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
+        params = self.walk_parameters
+        poses, sides = plan_footsteps(T_left, T_right, dx, dy, dtheta, steps, params.feet_spacing,
+                                      min_spacing=self.foot_size[1] + 0.02)
+        # start from the CoM reference, not the model's CoM (which carries the stabiliser's offset)
+        return WalkRequest(robot_model=str(self.description.model_path), params=dataclasses.replace(params),
+                           foot_size=self.foot_size, footsteps=tuple(poses), sides=tuple(sides),
+                           com_start=self._com_traj.sample(self.time)[0], sample_dt=self.dt)
+
+    def _start_walk(self, ticket, start: float) -> None:
+        if not ticket.ready():
+            self.planner.waits += 1  # simulation outran the planner: this tick waits for its plan
+        self._walk = self.last_walk = WalkPlan(ticket.result(), start)
+        self._pending_walk = None
+        self._walk_sent = (-1, -1, -1)
 
     @property
     def walking(self) -> bool:
-        return self._walk is not None
+        """A walk is under way or planned."""
+        return self._walk is not None or self._pending_walk is not None
 
     def busy(self) -> bool:
         """True while any target is still moving or a walk is under way."""
         t = self.time
-        if self._walk is not None or not self._com_traj.done(t) or not self._trunk_traj.done(t):
+        if self.walking or not self._com_traj.done(t) or not self._trunk_traj.done(t):
             return True
         if self._posture_traj is not None and not self._posture_traj.done(t):
             return True
@@ -374,29 +415,33 @@ class WholeBodyController:
         fall = self._fallen(com_meas[2], state)
         if fall:
             return self._fail(fall)
+        pending = self._pending_walk
+        if pending is not None and t >= pending[1] - 1e-9:  # a planned walk takes over now
+            self._start_walk(*pending)
         walk = self._walk
         if walk is not None:
-            w = walk.sample(t)
-            support = w.support
-            com_ref, dcm_ref = w.com, w.dcm
-            ref, dcm = w.com_list, w.dcm_list
-            sent = self._walk_sent  # the table reuses an unchanged reference: skip resending it
-            if w.T_left is not sent[0]:
-                self._feet["left"]["task"].T_world_frame = w.T_left
-            if w.T_right is not sent[1]:
-                self._feet["right"]["task"].T_world_frame = w.T_right
-            if w.R_trunk is not sent[2]:
-                self._trunk_task.R_world_frame = w.R_trunk
-            self._walk_sent = (w.T_left, w.T_right, w.R_trunk)
+            k, table = walk.index(t), walk.table
+            support = walk.support[k]
+            com_ref, dcm_ref = table.com[k], walk.dcm[k]
+            ref, dcm = walk.com_list[k], walk.dcm_list[k]
+            sent, versions = self._walk_sent, walk.versions  # a reference that did not change is not resent
+            if versions[0][k] != sent[0]:
+                self._feet["left"]["task"].T_world_frame = table.T_left[k]
+            if versions[1][k] != sent[1]:
+                self._feet["right"]["task"].T_world_frame = table.T_right[k]
+            if versions[2][k] != sent[2]:
+                self._trunk_task.R_world_frame = table.R_trunk[k]
+            self._walk_sent = (versions[0][k], versions[1][k], versions[2][k])
             if self.solver_kind == "dynamics":  # the swing foot is no contact
-                for side, on in (("left", w.left_in_contact), ("right", w.right_in_contact)):
+                for side, on in (("left", walk.left_in_contact[k]), ("right", walk.right_in_contact[k])):
                     contact = self._contacts.get(f"{side}_foot")
                     if contact not in (None, True):
                         contact.active = bool(on)
             omega = walk.omega
             if walk.done(t):  # hold the end of the walk
-                self._com_traj = MinJerkVector(w.com, w.com, t, 0.0)
-                self._trunk_traj = MinJerkPose(pose([0, 0, 0], w.R_trunk), pose([0, 0, 0], w.R_trunk), t, 0.0)
+                R = table.R_trunk[k]
+                self._com_traj = MinJerkVector(com_ref, com_ref, t, 0.0)
+                self._trunk_traj = MinJerkPose(pose([0, 0, 0], R), pose([0, 0, 0], R), t, 0.0)
                 self._walk = None
         else:
             support = ("left", "right")

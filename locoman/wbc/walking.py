@@ -1,13 +1,13 @@
 """Walking references from PlaCo's walk pattern generator (LIPM/ZMP preview), and a DCM stabiliser.
 
-A walk stage asks for `steps` footsteps of (dx, dy, dθ); the whole walk is planned once when the
-stage starts (the planner's horizon covers it), so no replanning happens inside the control loop.
-The stabiliser closes the loop on the measured CoM (paper §6.3, DESIGN 5b).
+A walk stage asks for `steps` footsteps of (dx, dy, dθ); the whole walk is planned when the stage
+starts, from where the feet and the CoM reference are (the planner's horizon covers it), off the
+control loop (`locoman.wbc.planner`). The stabiliser closes the loop on the measured CoM (paper
+§6.3, DESIGN 5b).
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,12 +67,6 @@ class WalkSample:
     R_trunk: np.ndarray
     left_in_contact: bool
     right_in_contact: bool
-    support: tuple[str, ...] = ("left", "right")  # the feet in support, for the drift estimate
-    com_list: list[float] | None = None  # com and dcm as plain floats, for the stabiliser
-    dcm_list: list[float] | None = None
-
-    def __post_init__(self):
-        self.com_list, self.dcm_list = self.com.tolist(), self.dcm.tolist()
 
 
 def _planar(x: float, y: float, yaw: float) -> np.ndarray:
@@ -126,75 +120,44 @@ def plan_footsteps(T_left: np.ndarray, T_right: np.ndarray, dx: float, dy: float
 
 
 class WalkPlan:
-    """A planned walk, sampled by time since its start.
+    """A walk under way: its planned table (`locoman.wbc.planner.WalkTable`), sampled by time since `t_start`.
 
-    With `sample_dt` (the control period) the references are tabulated once, right after planning
-    (~15 µs a sample), so a control tick reads them instead of evaluating the trajectory's splines
-    (10-20 µs a tick, the largest part of the walking tick outside physics and the QP).
+    The control tick reads the table by index, with the references it needs every tick as plain
+    floats and a version number per foot and trunk reference that changes only when the
+    reference does (a support foot's target is not resent).
     """
 
-    def __init__(self, robot: placo.HumanoidRobot, params: WalkParameters, foot_size: tuple[float, float],
-                 dx: float, dy: float, dtheta: float, steps: int, t_start: float, com_start=None,
-                 sample_dt: float | None = None):
-        # start from the CoM reference, not the model's CoM (which carries the stabiliser's offset)
-        com = np.array(robot.com_world() if com_start is None else com_start, float)
-        self.omega = float(np.sqrt(GRAVITY / com[2]))
-        self.params = params.to_placo(foot_size[0], foot_size[1], float(com[2]))
-        T_left = placo.flatten_on_floor(robot.get_T_world_left())
-        T_right = placo.flatten_on_floor(robot.get_T_world_right())
-        poses, sides = plan_footsteps(T_left, T_right, dx, dy, dtheta, steps, params.feet_spacing,
-                                      min_spacing=foot_size[1] + 0.02)
-        footsteps = placo.Footsteps()
-        for T, side in zip(poses, sides):
-            f = placo.Footstep(foot_size[1], foot_size[0])  # (width, length)
-            f.side = placo.HumanoidRobot_Side.left if side == "left" else placo.HumanoidRobot_Side.right
-            f.frame = T
-            footsteps.append(f)
-        self.footstep_poses = poses
-        supports = placo.FootstepsPlanner.make_supports(footsteps, 0.0, True, self.params.has_double_support(), True)
-        started = time.perf_counter()
-        self._generator = placo.WalkPatternGenerator(robot, self.params)
-        self.trajectory = self._generator.plan(supports, com, 0.0)
-        self.plan_time_s = time.perf_counter() - started
-        self.t_start = t_start
-        self.duration = float(self.trajectory.t_end)
-        self.footsteps = len(supports)
-        self.sample_dt = sample_dt
-        self._table: list[WalkSample] | None = None
-        if sample_dt:
-            started = time.perf_counter()
-            n = int(np.ceil(self.duration / sample_dt)) + 1
-            self._table = [self._evaluate(min(k * sample_dt, self.duration), True) for k in range(n)]
-            # an unchanged reference is the previous sample's object, so a tick can skip resending it
-            for before, now in zip(self._table, self._table[1:]):
-                for name in ("T_left", "T_right", "R_trunk"):
-                    if np.array_equal(getattr(before, name), getattr(now, name)):
-                        setattr(now, name, getattr(before, name))
-            self.sample_time_s = time.perf_counter() - started
+    def __init__(self, table, t_start: float):
+        self.table, self.t_start = table, t_start
+        self.duration, self.omega, self.sample_dt = table.duration, table.omega, table.sample_dt
+        self.plan_time_s, self.sample_time_s = table.plan_time_s, table.sample_time_s
+        self.footstep_poses = list(table.footsteps)
+        self.dcm = table.com + table.com_velocity / self.omega
+        self.com_list, self.dcm_list = table.com.tolist(), self.dcm.tolist()
+        left, right = table.left_in_contact.tolist(), table.right_in_contact.tolist()
+        self.left_in_contact, self.right_in_contact = left, right
+        both, only = ("left", "right"), {(True, False): ("left",), (False, True): ("right",), (False, False): ()}
+        self.support = [both if a and b else only[(a, b)] for a, b in zip(left, right)]
+        self.versions = [self._versions(table.T_left), self._versions(table.T_right), self._versions(table.R_trunk)]
+        self._last = len(self.com_list) - 1
 
-    def sample(self, t: float, *, contacts: bool = False) -> WalkSample:
-        """References at time t. Untabulated, `contacts` also asks which feet are in support
-        (costs two calls); tabulated samples always carry it."""
+    @staticmethod
+    def _versions(samples: np.ndarray) -> list[int]:
+        changed = (samples[1:] != samples[:-1]).reshape(len(samples) - 1, -1).any(axis=1)
+        return np.concatenate([[0], np.cumsum(changed)]).tolist()
+
+    def index(self, t: float) -> int:
+        """The table row for time t: the nearest sample (ticks fall on the grid)."""
         tau = t - self.t_start
         tau = 0.0 if tau < 0.0 else self.duration if tau > self.duration else tau
-        table = self._table
-        if table is not None:  # the nearest tabulated tick (ticks fall on the grid)
-            k = round(tau / self.sample_dt)
-            return table[k] if k < len(table) else table[-1]
-        return self._evaluate(tau, contacts)
+        k = round(tau / self.sample_dt)
+        return k if k < self._last else self._last
 
-    def _evaluate(self, tau: float, contacts: bool) -> WalkSample:
-        tr = self.trajectory
-        com = tr.get_p_world_CoM(tau)
-        com_velocity = tr.get_v_world_CoM(tau) if tau < self.duration else np.zeros(3)
-        left = right = True
-        if contacts and not tr.support_is_both(tau):
-            left = tr.support_side(tau) == placo.HumanoidRobot_Side.left
-            right = not left
-        return WalkSample(com=com, com_velocity=com_velocity, dcm=com + com_velocity / self.omega,
-                          T_left=tr.get_T_world_left(tau), T_right=tr.get_T_world_right(tau),
-                          R_trunk=tr.get_R_world_trunk(tau), left_in_contact=left, right_in_contact=right,
-                          support=tuple(side for side, on in (("left", left), ("right", right)) if on))
+    def sample(self, t: float) -> WalkSample:
+        k, tb = self.index(t), self.table
+        return WalkSample(com=tb.com[k], com_velocity=tb.com_velocity[k], dcm=self.dcm[k], T_left=tb.T_left[k],
+                          T_right=tb.T_right[k], R_trunk=tb.R_trunk[k], left_in_contact=self.left_in_contact[k],
+                          right_in_contact=self.right_in_contact[k])
 
     def done(self, t: float) -> bool:
         return t - self.t_start >= self.duration
