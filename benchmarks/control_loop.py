@@ -76,7 +76,7 @@ def walk(solver: str, steps: int) -> dict:
     overhead = the rest of the tick: state readout, references, stabiliser, observer, commands.
     """
     sim = Simulation()
-    wbc = WholeBodyController(solver=solver)
+    wbc = WholeBodyController(solver=solver, planner="inline")  # planning is timed on its own below
     wbc.reset(sim.reset())
     loop = ControlLoop(sim, wbc)
     wbc.walk(dx=0.2, steps=steps)
@@ -103,7 +103,7 @@ def walk(solver: str, steps: int) -> dict:
 def walk_untimed(solver: str, steps: int) -> float:
     """Real-time factor of the same walk with no timers in the loop."""
     sim = Simulation()
-    wbc = WholeBodyController(solver=solver)
+    wbc = WholeBodyController(solver=solver, planner="inline")
     wbc.reset(sim.reset())
     loop = ControlLoop(sim, wbc)
     wbc.walk(dx=0.2, steps=steps)
@@ -119,6 +119,7 @@ def paced_walks(planner: str, walks: int = 3, steps: int = 4) -> dict:
     wbc = WholeBodyController(planner=planner)
     wbc.reset(sim.reset())
     loop = ControlLoop(sim, wbc)
+    loop.run(1.0)  # settle (and let a new planner process load its robot)
     missed, late, walk_calls = 0, [], []
     deadline = time.perf_counter()
     for _ in range(walks):
@@ -161,7 +162,7 @@ def main() -> None:
         overhead = ticks - physics - solves
         print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor"
               f" {walk_untimed(solver, args.walk_steps):.1f}x (untimed loop),"
-              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (in the planner process)")
+              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (once, inline)")
         print(f"  full control tick ({w['substeps']} mj_step + solve + rest):", _us(ticks))
         print("  mj_step while walking (per step):       ", _us(physics / w["substeps"]))
         print("  WBC solve while walking:                 ", _us(solves))

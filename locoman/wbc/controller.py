@@ -89,7 +89,8 @@ class WholeBodyController:
             raise ValueError(f"planner must be 'background' or 'inline', not {planner!r}")
         #: plans walks: in a planner process, the walk starting `lead` s after it is asked for
         #: (the loop never waits on PlaCo), or inline, at once (docs/controller.md)
-        self.planner = BackgroundPlanner(self.robot, planner_lead) if planner == "background" else InlinePlanner(self.robot)
+        self.planner = (BackgroundPlanner(self.robot, str(self.description.model_path), planner_lead)
+                        if planner == "background" else InlinePlanner(self.robot))
         self.last_walk: WalkPlan | None = None
         self.mass = float(self.robot.total_mass())
         below_sensors = sum(self.description.mass_below_site.get(x.site, 0.0)

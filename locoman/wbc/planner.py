@@ -166,10 +166,11 @@ class Ticket:
 class BackgroundPlanner:
     """Plans in a planner process; each walk starts `lead` seconds (simulated) after its request."""
 
-    def __init__(self, robot: placo.HumanoidRobot, lead: float = DEFAULT_LEAD):
+    def __init__(self, robot: placo.HumanoidRobot, robot_model: str, lead: float = DEFAULT_LEAD):
         self.robot, self.lead = robot, lead
         self.waits = 0  # handoffs that had to wait for the plan (simulation outran the planner)
-        _Worker.shared()  # start it now: it loads PlaCo while the controller gets ready
+        # start it now and have it load the robot: that takes it ~0.3 s, the controller's first walk should not
+        _Worker.shared().preload(robot_model)
 
     def submit(self, request: WalkRequest) -> Ticket:
         worker = _Worker.shared()
@@ -191,7 +192,7 @@ class _Worker:
         return cls._instance
 
     def __init__(self):
-        self.dead, self._next, self._answers, self._discarded = False, 0, {}, set()
+        self.dead, self._next, self._answers, self._discarded, self._preloaded = False, 0, {}, set(), set()
         self._robots: dict[str, placo.HumanoidRobot] = {}
         try:
             self._process = subprocess.Popen([sys.executable, "-c", "from locoman.wbc.planner import serve; serve()"],
@@ -209,6 +210,15 @@ class _Worker:
             except (OSError, ValueError) as exc:
                 self._give_up(f"the planner process is gone ({exc})")
         return self._next
+
+    def preload(self, robot_model: str) -> None:
+        """Have the worker load a robot model before its first request (no answer comes back)."""
+        if not self.dead and robot_model not in self._preloaded:
+            self._preloaded.add(robot_model)
+            try:
+                _write(self._process.stdin, (0, robot_model))
+            except (OSError, ValueError) as exc:
+                self._give_up(f"the planner process is gone ({exc})")
 
     def discard(self, number: int) -> None:
         if self._answers.pop(number, None) is None:
@@ -311,6 +321,12 @@ def serve() -> None:
             number, request = _read(stdin)
         except EOFError:
             return
+        if isinstance(request, str):  # a model to load ahead of the requests
+            try:
+                robots.setdefault(request, _load_robot(request))
+            except Exception:  # noqa: BLE001 - the first real request reports it
+                pass
+            continue
         try:
             if request.robot_model not in robots:
                 robots[request.robot_model] = _load_robot(request.robot_model)

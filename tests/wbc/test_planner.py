@@ -22,7 +22,7 @@ def test_the_planner_process_gives_the_inline_plan_bit_for_bit():
     wbc = _standing("inline").controller
     request = wbc.walk_request(dx=0.15, dtheta=0.1, steps=3)
     inline = InlinePlanner(wbc.robot).submit(request).result()
-    background = BackgroundPlanner(wbc.robot).submit(request).result()
+    background = BackgroundPlanner(wbc.robot, request.robot_model).submit(request).result()
     assert (inline.planned_by, background.planned_by) == ("inline", "background")
     assert background.duration == inline.duration
     for name in ("com", "com_velocity", "T_left", "T_right", "R_trunk", "left_in_contact", "right_in_contact"):
