@@ -339,7 +339,9 @@ class WholeBodyController:
 
         The plan is made off the control loop (`planner`): the walk starts `planner.lead` seconds
         from now (0 with the inline planner), the current references hold until then. A walk
-        asked for while another is under way or pending replaces it when the new one starts.
+        asked for while another is still being planned replaces it. One asked for while a walk is
+        under way replaces that one when it starts, planned from where the model's feet were at
+        the call (as before): stage programs ask between stages, mid-stride replanning is not built.
         """
         request = self.walk_request(dx, dy, dtheta, steps)
         duration = walk_duration(request, self.robot)

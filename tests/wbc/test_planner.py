@@ -70,3 +70,15 @@ def test_a_dead_planner_process_falls_back_to_planning_inline():
     assert loop.controller.last_walk.table.planned_by == "inline"
     assert loop.sim.state().base_position[0] > 0.2
     assert not _Worker.shared().dead  # the next controller gets a fresh planner process
+
+
+
+def test_a_walk_still_being_planned_is_replaced_by_the_next_one():
+    loop = _standing("background")
+    wbc = loop.controller
+    wbc.walk(dx=0.3, steps=2)
+    wbc.walk(dx=0.1, steps=2)  # still being planned: replaced
+    assert loop.run(0.5, until_idle=True).ok
+    steps = wbc.last_walk.footstep_poses
+    assert steps[-1][0, 3] - steps[0][0, 3] == pytest.approx(0.2)  # the 2 x 0.1 m walk, not 2 x 0.3 m
+    assert 0.1 < loop.sim.state().base_position[0] < 0.4
