@@ -133,9 +133,6 @@ class InlinePlanner:
     def submit(self, request: WalkRequest) -> Ticket:
         return Ticket(table=plan_walk(request, self.robot))
 
-    def close(self) -> None:
-        pass
-
 
 @dataclass
 class Ticket:
@@ -176,9 +173,6 @@ class BackgroundPlanner:
         worker = _Worker.shared()
         return Ticket(request=request, number=worker.send(request), worker=worker)
 
-    def close(self) -> None:
-        pass
-
 
 class _Worker:
     """The planner process of this Python process (one, shared by its controllers), and its pipe."""
@@ -195,8 +189,9 @@ class _Worker:
         self.dead, self._next, self._answers, self._discarded, self._preloaded = False, 0, {}, set(), set()
         self._robots: dict[str, placo.HumanoidRobot] = {}
         try:
+            # unbuffered pipes: select() on the answers' pipe must see every byte not yet read
             self._process = subprocess.Popen([sys.executable, "-c", "from locoman.wbc.planner import serve; serve()"],
-                                             stdin=subprocess.PIPE,
+                                             stdin=subprocess.PIPE, bufsize=0,
                                              stdout=subprocess.PIPE, env=os.environ | {"PYTHONUNBUFFERED": "1"})
             atexit.register(self.stop)
         except OSError as exc:
@@ -279,8 +274,11 @@ class _Worker:
 
 
 def _write(stream, obj) -> None:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    stream.write(struct.pack("<Q", len(data)) + data)
+    payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    data = memoryview(struct.pack("<Q", len(payload)) + payload)
+    while data:  # an unbuffered pipe may take part of it
+        written = stream.write(data)
+        data = data[written if written is not None else len(data):]
     stream.flush()
 
 

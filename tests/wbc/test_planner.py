@@ -82,3 +82,12 @@ def test_a_walk_still_being_planned_is_replaced_by_the_next_one():
     steps = wbc.last_walk.footstep_poses
     assert steps[-1][0, 3] - steps[0][0, 3] == pytest.approx(0.2)  # the 2 x 0.1 m walk, not 2 x 0.3 m
     assert 0.1 < loop.sim.state().base_position[0] < 0.4
+
+
+def test_several_plans_in_flight_all_come_back_from_the_planner_process():
+    wbc = _standing("inline").controller
+    planner = BackgroundPlanner(wbc.robot, str(wbc.description.model_path))
+    tickets = [planner.submit(wbc.walk_request(dx=0.1, steps=n)) for n in (1, 2, 3, 4)]
+    tables = [ticket.result() for ticket in reversed(tickets)]  # answers read out of order
+    assert [t.planned_by for t in tables] == ["background"] * 4
+    assert [len(t.footsteps) for t in reversed(tables)] == [4, 5, 6, 7]
