@@ -172,7 +172,7 @@ class RobotState:
     @property
     def tilt(self) -> float:
         """Angle between the trunk's z axis and the world's (rad)."""
-        w, x, y, z = self._qpos[3:7].tolist()
+        _, x, y, _ = self._qpos[3:7].tolist()
         r22 = 1.0 - 2.0 * (x * x + y * y)  # R[2, 2] of the unit quaternion
         return math.acos(min(1.0, max(-1.0, r22)))
 
@@ -211,7 +211,7 @@ class Simulation:
         for side in ("left", "right"):
             sensor = self.description.sensors.get(f"{side}_foot_ft")
             if sensor is not None:
-                adr, dim = self._sensor[f"{side}_foot_ft_force"]
+                adr, _ = self._sensor[f"{side}_foot_ft_force"]
                 site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
                 feet.append((side, site, adr))
         # sole and hand frames: left foot, right foot, left hand, right hand

@@ -28,8 +28,20 @@ from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import load_placo, quat_wxyz_to_xyzw
 from locoman.wbc.interpolation import MinJerkPose, MinJerkVector
 from locoman.wbc.observer import ExternalForceObserver, load_compensation
-from locoman.wbc.planner import DEFAULT_LEAD, BackgroundPlanner, InlinePlanner, WalkRequest, walk_duration
-from locoman.wbc.walking import GRAVITY, DcmStabiliser, WalkParameters, WalkPlan, plan_footsteps
+from locoman.wbc.planner import (
+    DEFAULT_LEAD,
+    BackgroundPlanner,
+    InlinePlanner,
+    WalkRequest,
+    walk_duration,
+)
+from locoman.wbc.walking import (
+    GRAVITY,
+    DcmStabiliser,
+    WalkParameters,
+    WalkPlan,
+    plan_footsteps,
+)
 
 Side = Literal["left", "right"]
 
@@ -400,7 +412,7 @@ class WholeBodyController:
     def _fallen(self, height: float, state) -> str | None:
         if height < self.fall_height:
             return f"fall: CoM at {height:.2f} m"
-        w, x, y, z = state.base_quat_wxyz.tolist()
+        _, x, y, _ = state.base_quat_wxyz.tolist()
         if 1.0 - 2.0 * (x * x + y * y) < math.cos(self.fall_tilt) + 1e-9 and state.tilt > self.fall_tilt:  # R[2, 2] first
             return f"fall: trunk tilted {np.degrees(state.tilt):.0f} deg"
         return None
