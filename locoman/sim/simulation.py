@@ -36,11 +36,9 @@ class StateLayout:
     qpos: np.ndarray  # qpos address of each joint, description order
     dof: np.ndarray  # qvel address of each joint
     ft_sides: tuple[str, ...]  # feet with a force/torque sensor
-    ft_adr: np.ndarray  # (n, 3) sensordata addresses of their force sensors
-    ft_sites: np.ndarray  # their sites
     limb_sites: np.ndarray  # left sole, right sole, left hand, right hand
     imu: dict[str, slice]  # imu_quat, imu_gyro, imu_acc in sensordata
-    ft_site_rows: slice | np.ndarray  # ft_sites as a slice where evenly spaced (a view, not a gather)
+    ft_site_rows: slice | np.ndarray  # their sites, as a slice where evenly spaced (a view, not a gather)
     ft_force_rows: slice | np.ndarray  # the force sensors' block (slice) or their (n, 3) addresses
     ft_force_stride: int  # row length of that block, 0 with addresses
 
@@ -220,12 +218,12 @@ class Simulation:
                                for side in ("left", "right")])
         ft_adr = np.array([[adr + k for k in range(3)] for _, _, adr in feet], dtype=int).reshape(-1, 3)
         ft_sites = np.array([site for _, site, _ in feet], dtype=int)
+        force_rows, force_stride = _force_rows(ft_adr)
         self._layout = StateLayout(
             qpos=self.jmap.mj_qpos, dof=self.jmap.mj_dof, ft_sides=tuple(side for side, _, _ in feet),
-            ft_adr=ft_adr, ft_sites=ft_sites, limb_sites=limb_sites,
-            imu={k: slice(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")},
-            ft_site_rows=_as_slice(ft_sites) if len(ft_sites) else ft_sites, ft_force_rows=_force_rows(ft_adr)[0],
-            ft_force_stride=_force_rows(ft_adr)[1])
+            limb_sites=limb_sites, imu={k: slice(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")},
+            ft_site_rows=_as_slice(ft_sites) if len(ft_sites) else ft_sites, ft_force_rows=force_rows,
+            ft_force_stride=force_stride)
         self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                                       mujoco.mjtWarning.mjWARN_BADQVEL)]
         self._dt = float(self.model.opt.timestep)

@@ -26,7 +26,7 @@ import subprocess
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import placo
@@ -142,7 +142,6 @@ class Ticket:
     request: WalkRequest | None = None
     number: int = 0
     worker: _Worker | None = None
-    waited_s: float = field(default=0.0)
 
     def ready(self) -> bool:
         return self.table is not None or (self.worker is not None and self.worker.answered(self.number))
@@ -154,9 +153,7 @@ class Ticket:
 
     def result(self) -> WalkTable:
         if self.table is None:
-            started = time.perf_counter()
             self.table = self.worker.take(self.number, self.request)
-            self.waited_s = time.perf_counter() - started
         return self.table
 
 

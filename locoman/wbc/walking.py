@@ -57,18 +57,6 @@ class WalkParameters:
         return p
 
 
-@dataclass
-class WalkSample:
-    com: np.ndarray
-    com_velocity: np.ndarray
-    dcm: np.ndarray
-    T_left: np.ndarray
-    T_right: np.ndarray
-    R_trunk: np.ndarray
-    left_in_contact: bool
-    right_in_contact: bool
-
-
 def _planar(x: float, y: float, yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.eye(4)
@@ -152,12 +140,6 @@ class WalkPlan:
         tau = 0.0 if tau < 0.0 else self.duration if tau > self.duration else tau
         k = round(tau / self.sample_dt)
         return k if k < self._last else self._last
-
-    def sample(self, t: float) -> WalkSample:
-        k, tb = self.index(t), self.table
-        return WalkSample(com=tb.com[k], com_velocity=tb.com_velocity[k], dcm=self.dcm[k], T_left=tb.T_left[k],
-                          T_right=tb.T_right[k], R_trunk=tb.R_trunk[k], left_in_contact=self.left_in_contact[k],
-                          right_in_contact=self.right_in_contact[k])
 
     def done(self, t: float) -> bool:
         return t - self.t_start >= self.duration
