@@ -112,7 +112,7 @@ def test_task_commands_do_not_import_torch_mujoco_or_placo():
         "assert r.exit_code == 0, r.output\n"
         f"r = CliRunner().invoke(main, ['graph', {str(DOOR)!r}, '-o', '/dev/null.svg'])\n"
         "CliRunner().invoke(main, ['schema'])\n"
-        "heavy = sorted(m for m in ('torch', 'mujoco', 'placo', 'gymnasium') if m in sys.modules)\n"
+        "heavy = sorted(m for m in ('torch', 'mujoco', 'placo', 'gymnasium', 'matplotlib') if m in sys.modules)\n"
         "print(','.join(heavy))\n"
     )
     output = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
