@@ -26,7 +26,7 @@ randomize:
   robot.start.yaw_deg: {offset: [-15.0, 15.0]}
 
 observation:
-  depth: {camera: head, size: [64, 64], max_range: 2.0, fill: 0.0, noise: {std: 0.005, dropout: 0.01}}
+  depth: {camera: head, size: [64, 64], max_range: 2.0, fill: 2.0, noise: {std: 0.005, dropout: 0.01}}
   proprio: [com_position, com_velocity, trunk_orientation, trunk_angular_velocity,
             left_hand_pose, right_hand_pose, left_foot_pose, right_foot_pose,
             left_foot_force, right_foot_force, hand_load, foot_contact]   # 47 values

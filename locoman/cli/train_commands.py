@@ -25,6 +25,12 @@ def _warn(message: str) -> None:
     click.echo(message, err=True)
 
 
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
+
+
 class _ProgressLine:
     """One status line on stderr: rewritten in place on a terminal, every 30 s otherwise."""
 
@@ -38,11 +44,14 @@ class _ProgressLine:
         gain = "--" if progress.episode_gain is None else f"{progress.episode_gain:.1f}"
         success = "--" if progress.success_rate is None else f"{100 * progress.success_rate:.0f}%"
         evaluation = "--" if progress.eval_return is None else f"{progress.eval_return:.1f}"
-        line = (f"env {progress.env_steps}/{progress.total_steps} ({progress.env_steps_per_s:.0f}/s) | "
+        eval_success = "" if progress.eval_success is None else f" ({100 * progress.eval_success:.0f}%)"
+        eta = "--" if progress.eta_s is None else _duration(progress.eta_s)
+        line = (f"env {progress.env_steps}/{progress.total_steps} ({progress.env_steps_per_s:.1f}/s) | "
                 f"learner {progress.learner_steps} ({progress.learner_steps_per_s:.1f}/s) | "
-                f"episode gain {gain} | success {success} | eval {evaluation}")
+                f"episode gain {gain} | success {success} | eval {evaluation}{eval_success} | "
+                f"{_duration(progress.elapsed_s)} elapsed, ETA {eta}")
         if self.tty:
-            click.echo("\r" + line.ljust(110), err=True, nl=False)
+            click.echo("\r" + line.ljust(150), err=True, nl=False)
         elif time.monotonic() - self._last >= 30 or progress.env_steps >= progress.total_steps:
             self._last = time.monotonic()
             click.echo(line, err=True)
@@ -69,13 +78,17 @@ def _base_spec(target: str) -> TrainingSpec:
     return TrainingSpec()
 
 
+DEFAULT_STEPS = 100_000  # without a training.steps budget
+
+
 def _interrupt(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit 1
     raise KeyboardInterrupt
 
 
 @click.command()
 @click.argument("target")
-@click.option("--steps", type=click.IntRange(min=1), default=None, help="Environment steps in total [default: 100000, or the resumed run's].")
+@click.option("--steps", type=click.IntRange(min=1), default=None,
+              help="Environment steps in total [default: the resumed run's, else training.steps, else 100000].")
 @click.option("--actors", type=click.IntRange(min=0), default=None, help="Actor processes K (0: in the learner process) [default: number of cores].")
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides training.seed).")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run directory [default: runs/<target>].")
@@ -104,11 +117,11 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
             if (out / "config.json").exists():
                 _fail(f"{out} already holds a run: continue it with --resume, or choose another --out", 2)
             spec = _base_spec(target)
-            steps = steps or 100_000
         if seed is not None:
             overrides = (*overrides, f"seed={seed}")
         stored = spec
         spec = apply_overrides(spec, list(overrides))
+        steps = steps or spec.steps or DEFAULT_STEPS
         if resume and (spec.network != stored.network or spec.atoms != stored.atoms
                        or spec.support() != stored.support()):
             _fail("--resume: the networks and the critic support of a run cannot change (network.*, atoms, "

@@ -2,14 +2,19 @@
 
 After a stage ends the policy observes the depth image, the proprioception and the one-hot of
 the next stage; its action adjusts that stage's targets (`w = w0 + δw(a)`), `step` runs the stage
-in physics and returns the stage's reward. `terminated` when the FSM ends (success or not) or a
-failure holds (a fall, a drop); `truncated` on the task's limits (time, number of stages).
+in physics and returns the stage's reward. `terminated` whenever the episode ends: the FSM ends
+(success or not), a failure holds (a fall, a drop), or one of the task's limits (`episode.max_time`,
+`episode.max_stages`) is reached. The limits belong to the task, and the `clock` observation shows
+how much of them is used, so the state stays Markov and a learner never bootstraps past the end
+(`truncated` is left to wrappers such as Gymnasium's TimeLimit).
 
 Observation (`Dict`):
 - `depth` (H, W) float32 metres, from the head camera by ray casting; pixels farther than
   `max_range` (or with no hit) hold the task's `fill` value (0.0 by default);
 - `proprio` (P,) float32: the task's proprioceptive terms in order (`docs/env.md` lists units);
-- `stage` (n_stages,) float32 one-hot of the stage the next action applies to (all zero at the end).
+- `stage` (n_stages,) float32 one-hot of the stage the next action applies to (all zero at the end);
+- `clock` (2,) float32: simulated time over `episode.max_time` and stages run over
+  `episode.max_stages` (`observation.clock`, on by default).
 """
 
 from __future__ import annotations
@@ -60,6 +65,8 @@ class TaskEnv(gym.Env):
         spaces_["proprio"] = spaces.Box(-np.inf, np.inf, (observation.proprio_size(),), np.float32)
         if observation.stage_onehot:
             spaces_["stage"] = spaces.Box(0.0, 1.0, (len(self.stage_names),), np.float32)
+        if observation.clock:
+            spaces_["clock"] = spaces.Box(0.0, np.inf, (2,), np.float32)
         self.observation_space = spaces.Dict(spaces_)
         # A task without action components still takes a one-element action (ignored).
         self.action_space = spaces.Box(-1.0, 1.0, (max(1, self.spec_task.action_size),), np.float32)
@@ -110,9 +117,7 @@ class TaskEnv(gym.Env):
             action = np.nan_to_num(action, nan=0.0, posinf=1.0, neginf=-1.0)
         outcome = self.runner.run_stage(action)
         self._return += outcome.reward
-        terminated = outcome.episode_over and outcome.done_by != "truncated"
-        truncated = outcome.episode_over and outcome.done_by == "truncated"
-        return self._observation(), float(outcome.reward), bool(terminated), bool(truncated), self._info(outcome)
+        return self._observation(), float(outcome.reward), bool(outcome.episode_over), False, self._info(outcome)
 
     def midway_states(self) -> dict[str, dict[str, Any]]:
         """Recorded start states of the mid-way stages, cached on disk keyed by the task's content."""
@@ -146,6 +151,10 @@ class TaskEnv(gym.Env):
             if runner.stage_name is not None:
                 onehot[self.stage_names.index(runner.stage_name)] = 1.0
             obs["stage"] = onehot
+        if "clock" in self.observation_space.spaces:
+            episode = self.spec_task.episode
+            elapsed = runner.sim.time - runner.signals.episode_start
+            obs["clock"] = np.array([elapsed / episode.max_time, runner.stages_run / episode.max_stages], np.float32)
         return obs
 
     def _info(self, outcome: Optional[StageOutcome]) -> dict[str, Any]:
@@ -156,7 +165,7 @@ class TaskEnv(gym.Env):
             "start_stage": self._start_stage,
             "success": bool(outcome.success) if outcome is not None and outcome.success is not None else False,
             "failure_reason": outcome.failure_reason if outcome is not None else None,
-            # the paper's l (eq. 6): stages from the stage reached to the final one; 0 at the end
+            # the paper's l (eq. 6): stage steps still needed to complete the task; 0 only on success
             "distance_to_goal": self._distance(outcome),
             "sim_time_s": runner.sim.time - runner.signals.episode_start,
         }
@@ -165,12 +174,18 @@ class TaskEnv(gym.Env):
         return info
 
     def _distance(self, outcome: Optional[StageOutcome]) -> int:
+        """The paper's l (eq. 6) of the step that led here: the stage steps still needed to complete
+        the task from this point, counting the terminal stage itself. 0 only for the step that
+        completes the task; 1 for the step into the terminal stage; a failure, a fall or a limit in
+        stage s leaves s unfinished: 1 + hops(s -> terminal). Stages with no way to the end count
+        as the number of stages + 1."""
+        unreachable = len(self.stage_names) + 1
         if outcome is not None and outcome.episode_over:
             if outcome.success:
                 return 0
-            return int(self.distance.get(outcome.stage, len(self.stage_names)))
+            return 1 + int(self.distance.get(outcome.stage, unreachable - 1))
         current = self.runner.stage_name
-        return int(self.distance.get(current, len(self.stage_names))) if current else 0
+        return 1 + int(self.distance.get(current, unreachable - 1)) if current else unreachable
 
 
 def make_env(task: Union[str, Path, Any], **overrides: Any) -> TaskEnv:

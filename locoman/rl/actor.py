@@ -125,6 +125,7 @@ class SharedCounters:
     weights_version: Any
     stop: Any  # Event
     permits: Any  # per actor: permits taken by its current process (returned if it dies)
+    weights_step: Any = None  # learner step of the weights last pushed
 
     def take_permit(self, limit: RateLimit, total_steps: int, actor_id: int) -> bool | None:
         """True: step now; None: wait; False: the step budget is used up."""
@@ -187,13 +188,18 @@ def actor_process(
         raise SystemExit(1) from None
 
 
-def evaluate(policy, env, episodes: int, seed: int) -> dict[str, Any]:
-    """Deterministic returns of `policy` (no noise) on `episodes` episodes seeded seed, seed+1, ..."""
+def evaluate(policy, env, episodes: int, seed: int, stop: Any = None) -> dict[str, Any] | None:
+    """Deterministic returns of `policy` (no noise) on `episodes` episodes seeded seed, seed+1, ...
+
+    `stop`: an Event; when it is set between two episodes, the evaluation ends and returns None.
+    """
     import torch
 
     scaler = ActionScaler(env.action_space.low, env.action_space.high)
-    returns, successes = [], []
+    returns, successes, falls = [], [], []
     for episode in range(episodes):
+        if stop is not None and stop.is_set():
+            return None
         obs, _ = env.reset(seed=seed + episode)
         done, total, info = False, 0.0, {}
         while not done:
@@ -205,9 +211,56 @@ def evaluate(policy, env, episodes: int, seed: int) -> dict[str, Any]:
             done = terminated or truncated
         returns.append(total)
         successes.append(episode_success(info))
+        falls.append("fall" in str(info.get("failure_reason") or "") or "fell" in str(info.get("failure_reason") or ""))
     known = [s for s in successes if s is not None]
     return {
         "mean_return": float(np.mean(returns)),
         "success_rate": float(np.mean(known)) if known else None,
+        "fall_rate": float(np.mean(falls)),
         "returns": returns,
     }
+
+
+def evaluator_process(target: str, spec_json: str, seed: int, last_step: int, counters: SharedCounters,
+                      weights, weights_lock, connection) -> None:
+    """Entry point of the evaluator: once `eval_period` learner steps have passed since the weights
+    it last evaluated, it takes the newest pushed weights, runs `eval_episodes` deterministic
+    episodes and sends ("eval", learner step of the weights, result, weight vector)."""
+    import signal
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch.set_num_threads(1)
+    spec = TrainingSpec.model_validate_json(spec_json)
+    try:
+        from locoman.rl.envs import observation_layout
+        from locoman.rl.networks import Policy
+
+        env = make_env(target)
+        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network)
+        policy.eval()
+        flat = torch.frombuffer(weights, dtype=torch.float32)
+        parent = os.getppid()
+        while not counters.stop.is_set():
+            if os.getppid() != parent:
+                return
+            if counters.weights_step.value < last_step + spec.eval_period:
+                time.sleep(0.05)
+                continue
+            with weights_lock:
+                step = int(counters.weights_step.value)
+                vector = flat.clone()
+            torch.nn.utils.vector_to_parameters(vector, policy.parameters())
+            result = evaluate(policy, env, spec.eval_episodes, seed, stop=counters.stop)
+            if result is None:  # stopped in the middle
+                return
+            connection.send(("eval", step, result, vector.numpy()))
+            last_step = step
+    except BaseException as error:
+        try:
+            line = f"{type(error).__name__}: {error}".splitlines()[0]
+            connection.send(("error", line, traceback.format_exc()))
+        except Exception:
+            pass
+        raise SystemExit(1) from None

@@ -56,6 +56,24 @@ def tune_malloc() -> bool:
     return bool(ok)
 
 
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """DrQ's random shift (Kostrikov et al. 2020): pad each (H, W) image by `pad` pixels with its
+    edge values and crop an (H, W) window at a random integer offset, independently per image."""
+    if pad <= 0:
+        return images
+    squeeze = images.dim() == 3
+    x = images.unsqueeze(1) if squeeze else images  # (B, C, H, W)
+    batch, channels, height, width = x.shape
+    padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
+    dy = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
+    dx = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
+    rows = (dy[:, None] + torch.arange(height)[None, :])[:, None, :, None].expand(batch, channels, height, width + 2 * pad)
+    cropped = padded.gather(2, rows)
+    cols = (dx[:, None] + torch.arange(width)[None, :])[:, None, None, :].expand(batch, channels, height, width)
+    out = cropped.gather(3, cols)
+    return out.squeeze(1) if squeeze else out
+
+
 def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
     """Replay fields ("obs/depth", "action", ...) as tensors; obs and next_obs as dicts."""
     out: dict[str, Any] = {"obs": {}, "next_obs": {}}
@@ -90,9 +108,21 @@ class D4PGLearner:
         )
         self.steps = 0
 
+    def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:
+        """Standardise the vector inputs with these observations' statistics (online and target nets)."""
+        self.net.policy.encoder.fit_normalization(obs)
+        self.target.policy.encoder.standardize.load_state_dict(self.net.policy.encoder.standardize.state_dict())
+
+    def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        pad = self.spec.depth_shift
+        if pad <= 0:
+            return obs
+        images = set(self.net.policy.encoder.images)
+        return {key: random_shift(value, pad) if key in images else value for key, value in obs.items()}
+
     def losses(self, batch: dict[str, Any], weights: torch.Tensor) -> dict[str, torch.Tensor]:
         """Critic and actor losses of Algorithm 1 lines 7-8 on a sampled batch (line 6)."""
-        obs, next_obs, action = batch["obs"], batch["next_obs"], batch["action"]
+        obs, next_obs, action = self._augment(batch["obs"]), self._augment(batch["next_obs"]), batch["action"]
         reward, discount = batch["reward"], batch["discount"]  # sum_n gamma^n r_{i+n}; gamma^N or 0
 
         # Line 7: Y_i = sum_n gamma^n r_{i+n} + gamma^N Z_w'(s_{i+N}, pi_theta'(s_{i+N})), projected on the atoms.
@@ -113,12 +143,21 @@ class D4PGLearner:
         self.net.critic.requires_grad_(False)
         q_policy = (F.softmax(self.net.critic(features.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
         self.net.critic.requires_grad_(True)
-        actor_loss = -q_policy.mean()
+        if self.spec.residual_alpha is None:
+            actor_loss = -q_policy.mean()
+        else:  # TD3+BC with the zero residual (the default FSM) as the demonstration
+            scale = self.spec.residual_alpha / q_policy.abs().mean().detach().clamp(min=1e-3)
+            actor_loss = -scale * q_policy.mean() + policy_action.pow(2).mean()
 
         with torch.no_grad():
             q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
             td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_taken": q_taken, "td_error": td_error}
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_taken": q_taken, "td_error": td_error,
+                "q_policy": q_policy.detach(), "policy_action": policy_action.detach(), "features": features.detach()}
+
+    def actor_moves(self) -> bool:
+        """False during the critic's burn-in (`actor_delay` learner steps)."""
+        return self.steps >= self.spec.actor_delay
 
     def update(self, batch: dict[str, Any], weights: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
         """One learner step (lines 7-10). Returns metrics and the TD errors of the batch."""
@@ -126,7 +165,8 @@ class D4PGLearner:
 
         # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam); one backward pass.
         self.optimizer.zero_grad(set_to_none=True)
-        (losses["critic_loss"] + losses["actor_loss"]).backward()
+        loss = losses["critic_loss"] + losses["actor_loss"] if self.actor_moves() else losses["critic_loss"]
+        loss.backward()
         if self.spec.grad_clip is not None:
             for params in self.groups.values():
                 torch.nn.utils.clip_grad_norm_(params, self.spec.grad_clip)
@@ -143,7 +183,32 @@ class D4PGLearner:
 
         metrics = {"critic_loss": losses["critic_loss"].item(), "actor_loss": losses["actor_loss"].item(),
                    "q_mean": losses["q_taken"].mean().item()}
+        self._last = losses
         return metrics, losses["td_error"].numpy()
+
+    @torch.no_grad()
+    def diagnostics(self, stage: torch.Tensor | None = None) -> dict[str, Any]:
+        """What the last update saw: the residual's size (mean |a|, the fraction of components with
+        |a| > 0.95), per stage when `stage` (the batch's one-hot) is given; the critic's view of the
+        policy against the zero action (the default FSM): Q(s, pi(s)) - Q(s, 0); the mean |TD error|."""
+        losses = self._last
+        action = losses["policy_action"]
+        zero = torch.zeros_like(action)
+        q_zero = (F.softmax(self.net.critic(losses["features"], zero), dim=1) * self.atoms).sum(dim=1)
+        out: dict[str, Any] = {
+            "residual_abs": action.abs().mean().item(),
+            "residual_saturated": (action.abs() > 0.95).float().mean().item(),
+            "q_gain_over_zero": (losses["q_policy"] - q_zero).mean().item(),
+            "td_abs": losses["td_error"].abs().mean().item(),
+        }
+        if stage is not None and stage.numel():
+            per_stage = {}
+            index = stage.argmax(dim=1)
+            for s in torch.unique(index[stage.sum(dim=1) > 0]).tolist():
+                rows = action[index == s]
+                per_stage[int(s)] = [round(rows.abs().mean().item(), 4), round((rows.abs() > 0.95).float().mean().item(), 4)]
+            out["residual_by_stage"] = per_stage
+        return out
 
     # -- checkpoints ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

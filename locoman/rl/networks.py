@@ -81,6 +81,37 @@ class DepthEncoder(nn.Module):
         return torch.relu(self.fc(features.flatten(1)))
 
 
+#: Vector keys that are never standardised: the task environment's stage one-hot.
+UNNORMALIZED_KEYS = ("stage",)
+#: Standardised inputs are clipped to this many standard deviations.
+NORMALIZED_CLIP = 5.0
+
+
+class Standardizer(nn.Module):
+    """(x - mean) / std, clipped to +-5, with the statistics of the replay when learning starts.
+
+    The statistics are parameters that no optimiser moves (requires_grad False), so they travel
+    with the policy's weights to the actors and inside every checkpoint; `fit` sets them. Until
+    then they are 0 and 1 (the identity).
+    """
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.mean = nn.Parameter(torch.zeros(size), requires_grad=False)
+        self.std = nn.Parameter(torch.ones(size), requires_grad=False)
+
+    @torch.no_grad()
+    def fit(self, values: torch.Tensor) -> None:
+        values = values.reshape(values.shape[0], -1).double()
+        self.mean.copy_(values.mean(dim=0).float())
+        # a constant input (a foot always in contact) keeps unit scale rather than dividing by ~0
+        std = values.std(dim=0, unbiased=False).float()
+        self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / self.std).clamp(-NORMALIZED_CLIP, NORMALIZED_CLIP)
+
+
 class ObservationEncoder(nn.Module):
     """Dict observation -> feature vector: depth latent(s) concatenated with the flat vector terms."""
 
@@ -89,13 +120,24 @@ class ObservationEncoder(nn.Module):
         self.images = image_keys(layout)
         self.vectors = vector_keys(layout)
         self.depth = nn.ModuleDict({key: DepthEncoder(layout[key], spec) for key in self.images})
+        self.standardize = nn.ModuleDict({
+            key: Standardizer(math.prod(layout[key]))
+            for key in self.vectors if spec.normalize and key not in UNNORMALIZED_KEYS
+        })
         self.out_features = sum(self.depth[key].out_features for key in self.images) + sum(
             math.prod(layout[key]) for key in self.vectors
         )
 
+    def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:
+        """Set the standardisation of the vector inputs from a batch of observations (the replay)."""
+        for key, standardizer in self.standardize.items():
+            standardizer.fit(obs[key].flatten(1))
+
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.depth[key](obs[key]) for key in self.images]
-        parts += [obs[key].flatten(1) for key in self.vectors]
+        for key in self.vectors:
+            value = obs[key].flatten(1)
+            parts.append(self.standardize[key](value) if key in self.standardize else value)
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
 
 

@@ -32,7 +32,7 @@ import torch
 
 from locoman import __version__
 from locoman.rl import checkpoint
-from locoman.rl.actor import ActorLoop, Episode, RateLimit, SharedCounters, actor_process, evaluate
+from locoman.rl.actor import ActorLoop, Episode, RateLimit, SharedCounters, actor_process, evaluate, evaluator_process
 from locoman.rl.envs import make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
 from locoman.rl.metrics import MetricsLog
@@ -63,6 +63,9 @@ class Progress:
     episode_gain: float | None  # mean return of the last 20 exploring episodes
     success_rate: float | None
     eval_return: float | None
+    elapsed_s: float = 0.0  # training time so far, summed over resumed sessions
+    eta_s: float | None = None  # at the environment-step rate of the whole session so far
+    eval_success: float | None = None
 
 
 @dataclass
@@ -83,6 +86,8 @@ class _State:
     episodes: int = 0
     best_return: float | None = None
     last_eval: float | None = None
+    last_eval_success: float | None = None
+    last_eval_step: int = -1  # learner step of the weights last evaluated
     elapsed: float = 0.0
     generations: list[int] = field(default_factory=list)
 
@@ -119,6 +124,8 @@ class Trainer:
         resume_step = self._restore() if resume else None
         self.metrics = MetricsLog(self.run_dir, resume_step=resume_step)
         self._session_start = time.monotonic()
+        self._session_env_start = self.state.env_steps
+        self._normalization_fitted = resume_step is not None and resume_step > 0
         self._last_report = (0.0, self.state.env_steps, self.state.learner_steps)
         self._rates = (0.0, 0.0)
 
@@ -177,8 +184,9 @@ class Trainer:
     def _elapsed(self) -> float:
         return self.state.elapsed + time.monotonic() - self._session_start
 
-    def _record(self, kind: str, **values: Any) -> None:
-        self.metrics.write(kind, self.state.learner_steps, self.state.env_steps, self._elapsed(), **values)
+    def _record(self, kind: str, at_step: int | None = None, **values: Any) -> None:
+        step = self.state.learner_steps if at_step is None else at_step
+        self.metrics.write(kind, step, self.state.env_steps, self._elapsed(), **values)
 
     def _on_episode(self, episode: Episode) -> None:
         self.state.episodes += 1
@@ -198,46 +206,77 @@ class Trainer:
             self._rates = ((self.state.env_steps - env_then) / span, (self.state.learner_steps - learner_then) / span)
         self._last_report = (now, self.state.env_steps, self.state.learner_steps)
         if self.report is not None:
+            session = now - self._session_start
+            done = self.state.env_steps - self._session_env_start
+            eta = (self.total_steps - self.state.env_steps) * session / done if done > 0 else None
             self.report(Progress(
                 self.state.env_steps, self.total_steps, self.state.learner_steps, *self._rates,
                 float(np.mean(self.episode_returns)) if self.episode_returns else None,
                 float(np.mean(self.episode_successes)) if self.episode_successes else None,
-                self.state.last_eval,
+                self.state.last_eval, self._elapsed(), eta, self.state.last_eval_success,
             ))
 
     # -- learning ---------------------------------------------------------------------------------
     def _may_learn(self) -> bool:
         return len(self.replay) > 0 and self.limit.learner_may_step(self.state.learner_steps, self.state.env_steps)
 
+    def _fit_normalization(self) -> None:
+        """Standardise the vector inputs with the statistics of the replay when learning starts."""
+        self._normalization_fitted = True
+        if not self.spec.network.normalize or not self.learner.net.policy.encoder.standardize:
+            return
+        obs = {key[len("obs/"):]: torch.from_numpy(np.ascontiguousarray(array[: len(self.replay)])).float()
+               for key, array in self.replay.data.items() if key.startswith("obs/")}
+        self.learner.fit_normalization(obs)
+        encoder = self.learner.net.policy.encoder
+        self._record("normalization", **{key: {"mean": [round(v, 4) for v in module.mean.tolist()],
+                                               "std": [round(v, 4) for v in module.std.tolist()]}
+                                         for key, module in encoder.standardize.items()})
+
     def _learn_step(self, push: Callable[[], None]) -> None:
         spec = self.spec
+        if not self._normalization_fitted:
+            self._fit_normalization()
+            push()  # the actors act with the standardised inputs from now on
         index, fields, weights = self.replay.sample(spec.batch_size, self.state.learner_steps)  # line 6
-        metrics, td_error = self.learner.update(to_tensors(fields), torch.from_numpy(weights))  # lines 7-10
+        batch = to_tensors(fields)
+        metrics, td_error = self.learner.update(batch, torch.from_numpy(weights))  # lines 7-10
         self.replay.update_td(index, td_error)
         self.state.learner_steps = step = self.learner.steps
         if step % spec.actor_update_period == 0:
             push()  # line 11
         if step % spec.log_period == 0:
+            metrics.update(self.learner.diagnostics(batch["obs"].get("stage")))
             self._record("train", **metrics, env_steps_per_s=self._rates[0], learner_steps_per_s=self._rates[1])
-        if step % spec.eval_period == 0:
+        if step % spec.eval_period == 0 and not self._evaluator_running():
             self.evaluate()
         if step % spec.checkpoint_period == 0:
             self.save_checkpoint()
 
+    def _evaluator_running(self) -> bool:
+        return getattr(self, "evaluator", None) is not None
+
     def evaluate(self) -> dict[str, Any]:
+        """Evaluate the current policy here (in the learner process) and record it."""
         policy = self.learner.net.policy
         policy.eval()
         result = evaluate(policy, self.eval_env, self.spec.eval_episodes, self.spec.seed + EVAL_SEED_OFFSET)
         policy.train()
+        self._evaluated(self.state.learner_steps, result, self._payload())
+        return result
+
+    def _evaluated(self, step: int, result: dict[str, Any], payload: dict[str, Any]) -> None:
+        """Record an evaluation of the policy of learner step `step`; keep it if it is the best."""
         self.state.last_eval = result["mean_return"]
-        self._record("eval", **result)
+        self.state.last_eval_success = result["success_rate"]
+        self.state.last_eval_step = step
+        self._record("eval", at_step=step, **result)
         if self.state.best_return is None or result["mean_return"] > self.state.best_return:
             self.state.best_return = result["mean_return"]
-            checkpoint.save_best(self.run_dir, self._payload(),
-                                 {"learner_step": self.state.learner_steps, "env_steps": self.state.env_steps,
+            checkpoint.save_best(self.run_dir, payload,
+                                 {"learner_step": step, "env_steps": self.state.env_steps,
                                   "eval_return": result["mean_return"], "success_rate": result["success_rate"],
                                   "target": self.target})
-        return result
 
     def _learner_finished(self) -> bool:
         return self.state.env_steps >= self.total_steps and not self._may_learn()
@@ -252,8 +291,8 @@ class Trainer:
                 if self.state.learner_steps > 0:
                     self.save_checkpoint()
                 raise
-            if self.state.learner_steps % self.spec.eval_period != 0 or self.state.last_eval is None:
-                self.evaluate()
+            if self.state.last_eval_step != self.state.learner_steps:
+                self.evaluate()  # the final policy, always
             self.save_checkpoint()
             self._progress(force=True)
             summary = {"learner_steps": self.state.learner_steps, "env_steps": self.state.env_steps,
@@ -298,7 +337,7 @@ class Trainer:
         self.counters = SharedCounters(
             env_steps=context.Value("q", self.state.env_steps), learner_steps=context.RawValue("q", self.state.learner_steps),
             weights_version=context.RawValue("q", 0), stop=context.Event(),
-            permits=context.RawArray("q", self.actors),
+            permits=context.RawArray("q", self.actors), weights_step=context.RawValue("q", self.state.learner_steps),
         )
         self._context = context
         self._spec_json = self.spec.model_dump_json()
@@ -307,9 +346,12 @@ class Trainer:
         try:
             for index in range(self.actors):
                 self._start_actor(index)
+            if self.spec.eval_process:
+                self._start_evaluator()
             while not self._learner_finished():
                 self._receive(timeout=0.0 if self._may_learn() else 0.01)
                 self._supervise()
+                self._receive_evaluations()
                 if self._may_learn():
                     self._learn_step(self._push_weights)
                     self.counters.learner_steps.value = self.state.learner_steps
@@ -324,6 +366,51 @@ class Trainer:
         with self._weights_lock:
             self._flat.copy_(vector)
             self.counters.weights_version.value += 1
+            self.counters.weights_step.value = self.state.learner_steps
+
+    # -- the evaluator process (Acme's evaluator: evaluation never pauses the actors) ---------------
+    def _start_evaluator(self) -> None:
+        receiver, sender = self._context.Pipe(duplex=False)
+        process = self._context.Process(
+            target=evaluator_process, name="locoman-evaluator", daemon=True,
+            args=(self.target, self._spec_json, self.spec.seed + EVAL_SEED_OFFSET, max(0, self.state.last_eval_step),
+                  self.counters, self._weights, self._weights_lock, sender),
+        )
+        process.start()
+        sender.close()
+        self.evaluator = _ActorSlot(process=process, connection=receiver)
+
+    def _receive_evaluations(self) -> None:
+        slot = getattr(self, "evaluator", None)
+        if slot is None:
+            return
+        while slot.connection is not None and slot.connection.poll():
+            try:
+                message = slot.connection.recv()
+            except (EOFError, OSError):
+                slot.connection.close()
+                slot.connection = None
+                break
+            if message[0] == "eval":
+                _, step, result, vector = message
+                policy = Policy(self.layout, self.action_space.shape[0], self.spec.network)
+                torch.nn.utils.vector_to_parameters(torch.from_numpy(vector), policy.parameters())
+                payload = {"policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target),
+                           "policy": policy.state_dict()}
+                self._evaluated(step, result, payload)
+            elif message[0] == "error":
+                slot.last_error = message[1]
+        if not slot.process.is_alive() and slot.connection is None:
+            slot.process.join()
+            slot.restarts += 1
+            error = slot.last_error or f"exit code {slot.process.exitcode}"
+            self._record("evaluator_restart", exitcode=slot.process.exitcode, error=error, restarts=slot.restarts)
+            self.warn(f"warning: the evaluator died ({error}); restarting it")
+            if slot.restarts > MAX_RESTARTS:
+                raise TrainingError(f"the evaluator died {slot.restarts} times; last error: {error}")
+            restarts = slot.restarts
+            self._start_evaluator()
+            self.evaluator.restarts = restarts
 
     def _start_actor(self, index: int) -> None:
         slot = self.slots[index]
@@ -397,7 +484,9 @@ class Trainer:
     def _stop_actors(self) -> None:
         self.counters.stop.set()
         deadline = time.monotonic() + 5.0
-        for slot in self.slots:
+        evaluator = getattr(self, "evaluator", None)
+        self.evaluator = None  # the final evaluation runs here
+        for slot in self.slots + ([evaluator] if evaluator is not None else []):
             if slot.process is None:
                 continue
             while slot.process.is_alive() and time.monotonic() < deadline:
@@ -423,11 +512,32 @@ def write_run_config(run_dir: Path, target: str, steps: int, actors: int, spec: 
     os.replace(temporary, path)
 
 
+def with_task_support(spec: TrainingSpec, target: str) -> TrainingSpec:
+    """`spec` with v_min/v_max from the task's reward terms when neither they nor reward_bounds are set.
+
+    The support covers the task's return range (`locoman.spec.rewards.return_bounds`, scaled by
+    reward_scale) with a 10 % margin on each side, so its 51 atoms span what the critic can meet.
+    """
+    from locoman.rl.envs import is_task_file
+
+    if spec.v_min is not None or spec.reward_bounds is not None or not is_task_file(target):
+        return spec
+    from locoman.spec.check import load_task
+    from locoman.spec.rewards import return_bounds
+
+    task = load_task(target)
+    low, high = return_bounds([stage.reward for stage in task.stages.values()])
+    margin = 0.1 * (high - low) if high > low else 1.0
+    low, high = (low - margin) * spec.reward_scale, (high + margin) * spec.reward_scale
+    return spec.model_copy(update={"v_min": round(low, 3), "v_max": round(high, 3)})
+
+
 def train(target: str, run_dir: Path, steps: int, spec: TrainingSpec, actors: int | None = None,
           resume: bool = False, report: Callable[[Progress], None] | None = None,
           warn: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`."""
     run_dir = Path(run_dir)
+    spec = with_task_support(spec, target)
     actors = spec.actors if actors is None else actors
     actors = default_actors() if actors is None else actors
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -71,6 +71,11 @@ class Observation(SpecModel):
     depth: Depth | None = Field(Depth(), description="depth image; null for none")
     proprio: list[str] = Field(list(PAPER_PROPRIO), min_length=1, description="proprioceptive terms, in order")
     stage_onehot: bool = Field(True, description="append the one-hot of the current stage")
+    clock: bool = Field(
+        True,
+        description="observe the episode clock: simulated time / episode.max_time and stages run / "
+                    "episode.max_stages (the limits end the episode, so the policy should see them)",
+    )
 
     @field_validator("proprio")
     @classmethod

@@ -28,40 +28,49 @@ class RewardTermType:
     params: type[RewardTerm]
     description: str
     unit: str
+    #: the range of the term's value (before its weight) that episodes reach in practice
+    bounds: tuple[float, float] = (-1.0, 1.0)
+    #: an event that can happen at most once per episode (a fall, the success check)
+    once: bool = False
 
 
 reward_terms: Registry[RewardTermType] = Registry("reward term")
 
 
-def register_reward_term(name: str, *, unit: str):
-    """Register a reward term's parameter model (a subclass of RewardTerm) under `name`."""
+def register_reward_term(name: str, *, unit: str, bounds: tuple[float, float] = (-1.0, 1.0), once: bool = False):
+    """Register a reward term's parameter model (a subclass of RewardTerm) under `name`.
+
+    `bounds`: the range of the term's value per stage (before the weight) that episodes reach in
+    practice; `once`: the term can be non-zero in one stage of an episode only. Together they give
+    the range of a task's returns (`return_bounds`), from which training derives its critic support.
+    """
 
     def decorate(params: type[RewardTerm]) -> type[RewardTerm]:
         if not issubclass(params, RewardTerm):
             raise TypeError(f"reward term {name!r}: parameters must subclass RewardTerm")
         description = (params.__doc__ or name).strip().splitlines()[0]
-        reward_terms.add(name, RewardTermType(name, params, description, unit))
+        reward_terms.add(name, RewardTermType(name, params, description, unit, (float(bounds[0]), float(bounds[1])), once))
         return params
 
     return decorate
 
 
-@register_reward_term("stage_done", unit="1")
+@register_reward_term("stage_done", unit="1", bounds=(0.0, 1.0))
 class StageDone(RewardTerm):
     """1 when the stage ends by its completion condition before its timeout, else 0."""
 
 
-@register_reward_term("success", unit="1")
+@register_reward_term("success", unit="1", bounds=(0.0, 1.0), once=True)
 class Success(RewardTerm):
     """1 when the task's success condition holds at the end of this stage, else 0."""
 
 
-@register_reward_term("fall", unit="1")
+@register_reward_term("fall", unit="1", bounds=(0.0, 1.0), once=True)
 class Fall(RewardTerm):
     """1 when the robot has fallen by the end of this stage (use a negative weight)."""
 
 
-@register_reward_term("hand_to", unit="m")
+@register_reward_term("hand_to", unit="m", bounds=(0.0, 1.5))
 class HandTo(RewardTerm):
     """Distance from a robot frame to a prop (plus an offset) at the end of the stage."""
 
@@ -70,21 +79,21 @@ class HandTo(RewardTerm):
     offset: Vec3 = Field([0.0, 0.0, 0.0], description="m, in the prop's frame")
 
 
-@register_reward_term("prop_height", unit="m")
+@register_reward_term("prop_height", unit="m", bounds=(-0.5, 0.5))
 class PropHeight(RewardTerm):
     """Height gained by a prop during the stage."""
 
     prop: PropRef
 
 
-@register_reward_term("door_opening", unit="rad")
+@register_reward_term("door_opening", unit="rad", bounds=(-0.5, 1.6))
 class DoorOpening(RewardTerm):
     """Door-leaf angle gained during the stage."""
 
     prop: PropRef = "door"
 
 
-@register_reward_term("progress", unit="m")
+@register_reward_term("progress", unit="m", bounds=(-1.0, 1.0))
 class Progress(RewardTerm):
     """Trunk displacement during the stage along an axis of the episode's start frame."""
 
@@ -92,17 +101,17 @@ class Progress(RewardTerm):
     target: Optional[PropRef] = Field(None, description="measure away from this prop instead")
 
 
-@register_reward_term("upright", unit="1")
+@register_reward_term("upright", unit="1", bounds=(-1.0, 1.0))
 class Upright(RewardTerm):
     """Cosine of the trunk's tilt at the end of the stage (1 = upright)."""
 
 
-@register_reward_term("time", unit="s")
+@register_reward_term("time", unit="s", bounds=(0.0, 10.0))
 class Time(RewardTerm):
     """Simulated seconds the stage took (use a negative weight)."""
 
 
-@register_reward_term("com_margin", unit="m")
+@register_reward_term("com_margin", unit="m", bounds=(0.0, 0.3))
 class ComMargin(RewardTerm):
     """Horizontal distance of the CoM from the support-polygon centre at the end of the stage."""
 
@@ -127,3 +136,28 @@ def iter_terms(reward: Any):
         value = getattr(reward, name)
         if value is not None:
             yield name, value
+
+
+def return_bounds(stage_rewards: list[Any]) -> tuple[float, float]:
+    """[low, high] of an episode's (undiscounted) return, from the stages' validated rewards.
+
+    Each stage runs once on the way to the goal and adds its terms' weighted bounds; a term that is
+    an event (`once`: a fall, the success check) counts once per episode, at its most extreme stage.
+    Loops that repeat stages can exceed this range; the critic clips to its support.
+    """
+    low = high = 0.0
+    event_low: dict[str, float] = {}
+    event_high: dict[str, float] = {}
+    for reward in stage_rewards:
+        if reward is None:
+            continue
+        for name, params in iter_terms(reward):
+            term = reward_terms.get(name)
+            a, b = (params.weight * term.bounds[0], params.weight * term.bounds[1])
+            lo, hi = min(a, b), max(a, b)
+            if term.once:
+                event_low[name] = min(event_low.get(name, 0.0), lo)
+                event_high[name] = max(event_high.get(name, 0.0), hi)
+            else:
+                low, high = low + min(0.0, lo), high + max(0.0, hi)
+    return low + sum(event_low.values()), high + sum(event_high.values())

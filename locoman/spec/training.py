@@ -131,6 +131,14 @@ class NetworkSpec(BaseModel):
     )
     pool: int = Field(2, ge=1, le=16, description="Fig. 4: max-pool size after the convolution.")
     latent: int = Field(64, ge=1, le=4096, description="Fig. 4: units of the depth latent vector.")
+    normalize: bool = Field(
+        True,
+        description=(
+            "Standardise every vector observation except the stage one-hot with the mean and std of the replay when "
+            "learning starts (kept in the policy, so a loaded policy applies them). Foot forces are hundreds of "
+            "newtons while every other proprioceptive value stays below ~3."
+        ),
+    )
     layer_norm: bool = Field(
         True,
         description=(
@@ -153,6 +161,14 @@ class TrainingSpec(BaseModel):
     model_config = _FINITE
 
     algorithm: Literal["d4pg"] = Field("d4pg", description="The learning algorithm (built-in D4PG).")
+    steps: int | None = Field(
+        None,
+        ge=1,
+        description=(
+            "Environment steps (stages, for a task file) of a `locoman train` run; --steps overrides it. "
+            "null: 100 000. Size it for the task: a task transition is a whole stage of physics."
+        ),
+    )
     seed: int = Field(0, ge=0, description="Seed of networks, exploration and environments.")
     discount: float = Field(0.99, gt=0, le=1, description="Discount gamma per environment (stage) step.")
     n_step: int = Field(5, ge=1, le=100, description="N of the N-step return (Algorithm 1 line 7).")
@@ -169,7 +185,11 @@ class TrainingSpec(BaseModel):
     grad_clip: float | None = Field(40.0, gt=0, description="Clip each loss's gradient norm (Acme clips at 40); null: no clipping.")
     atoms: int = Field(51, ge=2, le=1001, description="Atoms of the categorical critic's support.")
     v_min: float | None = Field(
-        None, description="Lowest atom. null: derived from reward_bounds, else Acme's -150."
+        None,
+        description=(
+            "Lowest atom. null: derived from reward_bounds; else, for a task file, from the bounds of its reward "
+            "terms (locoman.spec.rewards.return_bounds); else Acme's -150."
+        ),
     )
     v_max: float | None = Field(None, description="Highest atom. null: derived from reward_bounds, else Acme's 150.")
     reward_bounds: tuple[float, float] | None = Field(
@@ -183,6 +203,32 @@ class TrainingSpec(BaseModel):
         1.0, gt=0, description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6)."
     )
     sigma: float = Field(0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme).")
+    actor_delay: int = Field(
+        0,
+        ge=0,
+        description=(
+            "Learner steps during which only the critic (and the encoder) learn and the policy stays as initialised "
+            "(a near-zero residual: the default FSM). Residual policy learning's critic burn-in (Silver et al. 2018)."
+        ),
+    )
+    residual_alpha: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "Behaviour-regularised actor (TD3+BC, Fujimoto & Gu 2021, with the zero residual - the default FSM - as "
+            "the demonstration): actor loss = -alpha * Q / mean|Q| + mean(a^2). Keeps the adjustment near zero "
+            "unless the critic is sure it pays. null: the plain DPG loss -Q."
+        ),
+    )
+    depth_shift: int = Field(
+        0,
+        ge=0,
+        le=16,
+        description=(
+            "Random-shift augmentation of depth images in learner batches (DrQ, Kostrikov et al. 2020): pad by this "
+            "many pixels (edge values) and crop back at a random offset, independently for obs and next_obs. 0: off."
+        ),
+    )
     target_update: Literal["soft", "hard"] = Field(
         "soft",
         description=(
@@ -216,6 +262,14 @@ class TrainingSpec(BaseModel):
         30, ge=1, description="Learner steps between evaluations of the deterministic policy (paper: 30)."
     )
     eval_episodes: int = Field(5, ge=1, le=10000, description="Episodes per evaluation.")
+    eval_process: bool = Field(
+        True,
+        description=(
+            "With actor processes: evaluate in a process of its own (Acme's evaluator) that takes the newest pushed "
+            "weights once eval_period learner steps have passed, so evaluation never pauses the actors or the learner; "
+            "an evaluation still running when the next is due is not queued. false: evaluate inside the learner."
+        ),
+    )
     checkpoint_period: int = Field(1000, ge=1, description="Learner steps between checkpoints (also written at the end).")
     checkpoint_replay: bool = Field(
         True,

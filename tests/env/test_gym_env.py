@@ -29,10 +29,10 @@ def test_spaces_follow_the_task_file():
     assert env.observation_space.contains(obs)
     assert info["stage"] == "approach" and info["start_stage"] == "approach"
     main_path = [n for n in task.stages if n != "retry_handle"]  # the retry branch is off the main path
-    assert info["distance_to_goal"] == len(main_path) - 1
+    assert info["distance_to_goal"] == len(main_path)  # stage steps left, the terminal one included
     assert obs["stage"][0] == 1.0 and obs["stage"].sum() == 1.0
     depth = obs["depth"]
-    assert depth.max() <= 2.0 and (depth == 0.0).any() and (depth > 0.3).any()  # door seen, far masked
+    assert depth.max() <= 2.0 and (depth == 2.0).any() and (depth < 1.5).any()  # door seen, far masked as far
 
 
 def test_gymnasium_make_and_check_env():
