@@ -1,10 +1,13 @@
-"""`locoman run`: episodes of a task's FSM in physics."""
+"""`locoman run`: episodes of a task's FSM in physics, in parallel processes with `--jobs`."""
 
 from __future__ import annotations
 
+import functools
 import json
+import multiprocessing
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -26,8 +29,11 @@ import click
               help="Render the first episode to an .mp4 or .gif (a camera following the robot).")
 @click.option("--depth-video", type=click.Path(dir_okay=False, path_type=Path),
               help="The first episode as the policy's depth camera sees it (.mp4 or .gif).")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Episodes run at once, each job in its own process; 1: all in this process. "
+                   "The results do not depend on it.  [default: the number of cores]")
 def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
-        as_json: bool, video: Path | None, depth_video: Path | None) -> None:
+        as_json: bool, video: Path | None, depth_video: Path | None, jobs: int | None) -> None:
     """Run episodes of TASK in physics (through its Gymnasium environment) and report them."""
     from locoman.cli.task_commands import checked_task
 
@@ -35,36 +41,27 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
         if path is not None and path.suffix.lower() not in (".mp4", ".gif"):
             raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
     spec = checked_task(task, "nothing run")
-    if video is not None or depth_video is not None:
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    act = _policy(policy)
+    _policy(policy)  # a bad --policy is a usage error before anything runs
     from locoman.env.episode import TaskNotExecutable
-    from locoman.env.gym_env import make_env
 
-    try:
-        env = make_env(spec, randomize=not no_randomize, solver=solver)
-    except TaskNotExecutable as error:
-        click.echo(f"{task}: {error}", err=True)
-        sys.exit(1)
     details: list[dict] = []
     progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
                                                        show_pos=True)
     try:
-        for index in range(episodes):
-            recorders = _recorders(env, video, depth_video) if index == 0 else []
-            try:
-                details.append(_episode(env, seed + index, act))
-            finally:
-                env.runner.on_tick = None
-                for recorder in recorders:
-                    recorder.close()
+        for detail in run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
+                                   randomize=not no_randomize, solver=solver, video=video, depth_video=depth_video):
+            details.append(detail)
             if progress is not None:
                 progress.update(1)
+    except TaskNotExecutable as error:
+        click.echo(f"{task}: {error}", err=True)
+        sys.exit(1)
     except KeyboardInterrupt:
         click.echo("interrupted: reporting the finished episodes", err=True)
     finally:
         if progress is not None:
             progress.render_finish()
+    details.sort(key=lambda e: e["seed"])
     if not details:
         sys.exit(1)
     n = len(details)
@@ -96,6 +93,82 @@ def _fell(reason: str) -> bool:
     return reason.startswith(("fall", "fell"))
 
 
+def default_jobs() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0))
+
+
+def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, randomize: bool = True,
+                 solver: str = "kinematics", video: Path | None = None,
+                 depth_video: Path | None = None) -> Iterator[dict]:
+    """The report of each episode of TASK (one per seed) as it finishes: sort on "seed" for seed order.
+
+    jobs 1 runs them in this process on one environment. With more, each of `jobs` spawned processes
+    builds its own environment and policy once and runs episodes by seed; an episode's result
+    depends only on its seed, so it does not matter which process ran it. The first episode, when
+    it is recorded (`video`, `depth_video`), runs in this process while jobs - 1 processes run the
+    rest. On Ctrl-C the episodes finished so far are yielded, then KeyboardInterrupt is raised.
+    """
+    seeds = list(seeds)
+    recorded = video is not None or depth_video is not None
+    if recorded:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported; the pool inherits it
+    if jobs == 1 or len(seeds) == 1:
+        env = _episode_env(task, randomize, solver)
+        act = _policy(policy)
+        for index, seed in enumerate(seeds):
+            yield _recorded_episode(env, seed, act, video, depth_video) if index == 0 and recorded else \
+                _episode(env, seed, act)
+        return
+    in_pool = seeds[1:] if recorded else seeds
+    workers = min(len(in_pool), max(1, jobs - recorded))
+    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo state and threads)
+    with multiprocessing.get_context("spawn").Pool(workers, _start_worker,
+                                                   (str(task), policy, randomize, solver)) as pool:
+        finished = pool.imap_unordered(_worker_episode, in_pool)
+        try:
+            if recorded:
+                env = _episode_env(task, randomize, solver)
+                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video)
+            yield from finished
+        except KeyboardInterrupt:
+            yield from _ready(finished)
+            raise
+
+
+def _ready(finished) -> Iterator[dict]:
+    """The results a pool has already delivered, without waiting for the others."""
+    while True:
+        try:
+            yield finished.next(timeout=0)
+        except (StopIteration, multiprocessing.TimeoutError):
+            return
+
+
+_worker: dict = {}  # a pool process's task, policy and (once built) its environment
+
+
+def _start_worker(task: str, policy: str, randomize: bool, solver: str) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
+    _worker.update(task=Path(task), policy=policy, randomize=randomize, solver=solver)
+
+
+def _worker_episode(seed: int) -> dict:
+    # built at the first episode, not in the initializer: a pool restarts failing initializers forever
+    if "env" not in _worker:
+        _worker["env"] = _episode_env(_worker["task"], _worker["randomize"], _worker["solver"])
+    return _episode(_worker["env"], seed, _policy(_worker["policy"]))
+
+
+def _episode_env(task: Path, randomize: bool, solver: str):
+    from locoman.env.gym_env import make_env
+
+    return make_env(task, randomize=randomize, solver=solver)
+
+
+@functools.lru_cache(maxsize=4)  # loaded once per process, whoever asks first
 def _policy(policy: str):
     """The action function: None for the default FSM, else a trained policy."""
     if policy == "zero":
@@ -109,6 +182,16 @@ def _policy(policy: str):
         return load_policy(path)
     except (ValueError, OSError, KeyError) as error:
         raise click.UsageError(f"--policy {policy!r}: {error}") from None
+
+
+def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None) -> dict:
+    recorders = _recorders(env, video, depth_video)
+    try:
+        return _episode(env, seed, act)
+    finally:
+        env.runner.on_tick = None
+        for recorder in recorders:
+            recorder.close()
 
 
 def _recorders(env, video: Path | None, depth_video: Path | None) -> list:
