@@ -146,7 +146,9 @@ class D4PGLearner:
         if self.spec.residual_alpha is None:
             actor_loss = -q_policy.mean()
         else:  # TD3+BC with the zero residual (the default FSM) as the demonstration
-            scale = self.spec.residual_alpha / q_policy.abs().mean().detach().clamp(min=1e-3)
+            # lambda = alpha / mean|Q| (TD3+BC); a batch whose Q is ~0 must not make lambda explode
+            floor = 0.01 * float(self.atoms[-1] - self.atoms[0])
+            scale = self.spec.residual_alpha / q_policy.abs().mean().detach().clamp(min=floor)
             actor_loss = -scale * q_policy.mean() + policy_action.pow(2).mean()
 
         with torch.no_grad():
