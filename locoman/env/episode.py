@@ -17,7 +17,7 @@ from typing import Any, Callable, Literal, Optional
 
 import numpy as np
 
-from locoman.env.signals import Signals, holds, reward_of, unsupported
+from locoman.env.signals import Signals, compile_condition, holds, reward_of, unsupported
 from locoman.spec.actions import adjust_targets
 from locoman.spec.sampling import sample_task
 
@@ -61,15 +61,37 @@ class EpisodeResult:
 
 
 class _CachedSignals(Signals):
-    """Signals that read the measured state once per control tick."""
+    """Signals that read the measured state, and each prop, once per control tick.
 
-    _cache: tuple[float, Any] = (-1.0, None)
+    The snapshot taken after a tick's physics steps is also the next tick's controller input
+    (nothing moves the physics in between), so one `Simulation.state()` serves both.
+    """
+
+    _time: float = -1.0  # simulated time of the readouts below
+
+    def _at(self, now: float) -> None:
+        self._time, self._state, self._props = now, None, {}
+
+    def forget(self) -> None:
+        """Drop the readouts: the physics state was set without time moving on (`restore`)."""
+        self._time = -1.0
 
     def state(self) -> Any:
         now = self.sim.time
-        if self._cache[0] != now:
-            self._cache = (now, self.sim.state())
-        return self._cache[1]
+        if self._time != now:
+            self._at(now)
+        if self._state is None:
+            self._state = self.sim.state()
+        return self._state
+
+    def prop(self, name: str) -> dict[str, Any]:
+        now = self.sim.time
+        if self._time != now:
+            self._at(now)
+        readout = self._props.get(name)
+        if readout is None:
+            readout = self._props[name] = super().prop(name)
+        return readout
 
 
 class TaskRunner:
@@ -178,19 +200,22 @@ class TaskRunner:
         s.tracking_error = tracking_error
         s.targets_moving = lambda: program.phases_left or ctl.busy()
         done = stage.done
+        failed = compile_condition(task.failure)
+        completed = compile_condition(done) if done is not None else None
         timeout = program.duration + 3.0
         episode = task.episode
+        tick, update = self.loop.tick, program.update
         while True:
-            program.update(s.time - s.stage_start)
-            fault = self.loop.tick()
+            update(s.time - s.stage_start)
+            fault = tick(s.state())
             if self.on_tick is not None:
                 self.on_tick(self)
             if fault:
                 reason = fault if fault.startswith("fall") or "instability" in fault else f"controller: {fault}"
                 return self._end(stage, name, "fault", reason, outcome_info)
-            if holds(task.failure, s):
+            if failed(s):
                 return self._end(stage, name, "failure", self._failure_reason(task), outcome_info)
-            finished = holds(done, s) if done is not None else (
+            finished = completed(s) if completed is not None else (
                 _default_done(s) or s.time - s.stage_start >= timeout)
             if finished:
                 by = "condition" if done is None or not _only_timeout(done, s) else "timeout"
@@ -302,6 +327,7 @@ class TaskRunner:
             mujoco.mju_mulQuat(quat, turn, data.qpos[adr + 3:adr + 7].copy())
             data.qpos[adr + 3:adr + 7] = quat
         mujoco.mj_forward(model, data)
+        self.signals.forget()
         state = self.sim.state()
         self.controller.reset(state)
         self.controller.set_context(self.task.task)

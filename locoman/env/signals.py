@@ -70,17 +70,43 @@ predicate = implementation_binder(predicates, predicate_functions)
 reward = implementation_binder(reward_terms, reward_functions)
 
 
-def holds(condition: Any, signals: Signals) -> bool:
-    """Evaluate a validated condition (n-ary all / any / not over predicates)."""
+Check = Callable[[Signals], bool]
+
+
+def compile_condition(condition: Any) -> Check:
+    """A validated condition (n-ary all / any / not over predicates) as one function of the signals.
+
+    The tree is walked once: the stage loop evaluates its conditions every control tick, and
+    looking up keys and implementations there cost more than the predicates. The children are
+    evaluated in order and short-circuit, as `all` / `any` do (`converged` and `dropped` keep state).
+    """
     key = condition_key(condition)
     value = condition_value(condition)
-    if key == "all":
-        return all(holds(c, signals) for c in value)
-    if key == "any":
-        return any(holds(c, signals) for c in value)
+    if key in ("all", "any"):
+        children = tuple(compile_condition(c) for c in value)
+        if key == "all":
+            def check(s: Signals) -> bool:
+                for child in children:
+                    if not child(s):
+                        return False
+                return True
+        else:
+            def check(s: Signals) -> bool:
+                for child in children:
+                    if child(s):
+                        return True
+                return False
+        return check
     if key == "not":
-        return not holds(value, signals)
-    return bool(predicate_functions[key](value, signals))
+        inner = compile_condition(value)
+        return lambda s: not inner(s)
+    function = predicate_functions[key]
+    return lambda s: bool(function(value, s))
+
+
+def holds(condition: Any, signals: Signals) -> bool:
+    """Evaluate a validated condition once (the stage loop compiles its conditions instead)."""
+    return compile_condition(condition)(signals)
 
 
 def _within(value: float, low: float | None, high: float | None) -> bool:
@@ -254,10 +280,10 @@ def target_geoms(s: Signals, ref: str | None) -> set[int] | None:
     """Geoms of a prop or a prop part (`door.handle`); None means anything."""
     if ref is None:
         return None
-    from locoman.sim.props import prop_geoms
-
     cache = s.__dict__.setdefault("_prop_geoms", {})
     if ref not in cache:
+        from locoman.sim.props import prop_geoms
+
         cache[ref] = set(int(g) for g in prop_geoms(s.sim.model, ref.replace(".", "/")))
     return cache[ref]
 
@@ -267,11 +293,12 @@ def contact_force(s: Signals, geoms: set[int], others: set[int] | None) -> float
     import mujoco
 
     model, data = s.sim.model, s.sim.data
+    if not data.ncon:
+        return 0.0
     total = 0.0
     wrench = np.zeros(6)
-    for index in range(data.ncon):
-        contact = data.contact[index]
-        a, b = int(contact.geom[0]), int(contact.geom[1])
+    # the geom pairs in one read: `data.contact[i]` builds a wrapper object per contact
+    for index, (a, b) in enumerate(data.contact.geom.tolist()):
         if a in geoms:
             other = b
         elif b in geoms:
@@ -305,6 +332,14 @@ def robot_geoms(s: Signals) -> set[int]:
     return cache["_robot_geoms"]
 
 
+def world_geoms(s: Signals) -> set[int]:
+    """Geoms of the world body: the floor (and whatever else is welded to the world)."""
+    cache = s.__dict__
+    if "_world_geoms" not in cache:
+        cache["_world_geoms"] = {int(g) for g in np.flatnonzero(s.sim.model.geom_bodyid == 0)}
+    return cache["_world_geoms"]
+
+
 @predicate("held")
 def _held(p: Any, s: Signals) -> bool:
     box = target_geoms(s, p.prop)
@@ -326,8 +361,7 @@ def _dropped(p: Any, s: Signals) -> bool:
     peak = peaks[p.prop] = max(peaks.get(p.prop, state["rise"]), state["rise"])
     if peak < 0.03:
         return False  # never lifted: nothing to drop
-    floor = {g for g in range(s.sim.model.ngeom) if s.sim.model.geom_bodyid[g] == 0}
-    on_floor = contact_force(s, target_geoms(s, p.prop), floor) > 1.0
+    on_floor = contact_force(s, target_geoms(s, p.prop), world_geoms(s)) > 1.0
     return on_floor or state["rise"] < peak - p.max_drop
 
 

@@ -80,6 +80,13 @@ def add_prop(spec: mujoco.MjSpec, name: str, prop: Prop, scene: Mapping[str, Pro
 
 def prop_names(model: mujoco.MjModel) -> dict[str, str]:
     """{prop name: prop type} of every prop in a model built here, in build order."""
+    known = _resolved(model)
+    if "props" not in known:
+        known["props"] = _prop_names(model)
+    return dict(known["props"])
+
+
+def _prop_names(model: mujoco.MjModel) -> dict[str, str]:
     out = {}
     for i in range(model.ntext):
         key = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) or ""
@@ -91,7 +98,8 @@ def prop_names(model: mujoco.MjModel) -> dict[str, str]:
 
 def props_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
     """The state of prop `name` (after `mj_forward` or a step): plain floats and lists."""
-    types = prop_names(model)
+    known = _resolved(model)
+    types = known.get("props") or prop_names(model)
     if name not in types:
         raise KeyError(f"no prop {name!r} in the model (props: {', '.join(types) or 'none'})")
     return prop_builders.get(types[name]).state(model, data, name)
@@ -137,10 +145,25 @@ def _yaw_quat(yaw_rad: float) -> list[float]:
     return [math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)]
 
 
+#: Names resolved in the model last asked about ({(kind, name): id}, and "props"): the readouts
+#: run every control tick, and a compiled model's names never change.
+_last_model: list = [None, {}]
+
+
+def _resolved(model: mujoco.MjModel) -> dict:
+    if _last_model[0] is not model:
+        _last_model[:] = [model, {}]
+    return _last_model[1]
+
+
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
-    i = mujoco.mj_name2id(model, kind, name)
-    if i < 0:
-        raise KeyError(f"no {kind.name[6:].lower()} {name!r} in the model")
+    known = _resolved(model)
+    i = known.get((kind, name))
+    if i is None:
+        i = mujoco.mj_name2id(model, kind, name)
+        if i < 0:
+            raise KeyError(f"no {kind.name[6:].lower()} {name!r} in the model")
+        known[(kind, name)] = i
     return i
 
 
@@ -194,19 +217,19 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
 def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
     """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
     jid = _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/free")
-    adr, dof = model.jnt_qposadr[jid], model.jnt_dofadr[jid]
-    pos, quat = data.qpos[adr:adr + 3], data.qpos[adr + 3:adr + 7]
+    adr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+    pose = data.qpos[adr:adr + 7].tolist()
     gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-    R = data.geom_xmat[gid].reshape(3, 3)
-    bottom = float(data.geom_xpos[gid][2] - np.abs(R[2]) @ model.geom_size[gid])
-    w, x, y, z = quat
+    up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
+    bottom = float(data.geom_xpos[gid, 2] - up @ model.geom_size[gid])
+    w, x, y, z = pose[3:]
     return {
-        "position": pos.tolist(), "quat_wxyz": quat.tolist(),
+        "position": pose[:3], "quat_wxyz": pose[3:],
         "yaw_deg": math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))),
-        "tilt_deg": math.degrees(math.acos(min(1.0, float(np.abs(R[2]).max())))),  # nearest face to level
+        "tilt_deg": math.degrees(math.acos(min(1.0, float(up.max())))),  # nearest face to level
         "velocity": data.qvel[dof:dof + 3].tolist(),
-        "height": float(pos[2]), "bottom": bottom,
-        "rise": float(pos[2] - model.qpos0[adr + 2]),
+        "height": pose[2], "bottom": bottom,
+        "rise": pose[2] - float(model.qpos0[adr + 2]),
     }
 
 

@@ -153,7 +153,7 @@ class WholeBodyController:
         self._has_ft = bool(getattr(state, "foot_force", None))
         if self._has_ft:
             self.observer.reset(state.com_velocity)
-        self._lean = np.zeros(3)
+        self._lean = [0.0, 0.0, 0.0]  # floats: see tick()
         self._leaning = False  # the lean filter still holds a non-zero offset
         self._drift_tick = 0
         self._walk_sent = (None, None, None)
@@ -209,6 +209,7 @@ class WholeBodyController:
         self._trunk_traj = MinJerkPose(pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
                                        pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]), self.time, 0.0)
         self._posture_traj: MinJerkVector | None = None
+        self._posture_held: MinJerkVector | None = None  # a finished posture trajectory, already sent
 
     # ------------------------------------------------------------------ targets
     def _require_ready(self) -> None:
@@ -470,9 +471,12 @@ class WholeBodyController:
                     f["task"].T_world_frame = f["traj"].sample(t)
         if self._hands:
             self._update_hands(state)
-        if self._posture_traj is not None:
-            target = self._posture_traj.sample(t)[0]
+        posture = self._posture_traj
+        if posture is not None and posture is not self._posture_held:
+            target = posture.sample(t)[0]
             self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
+            if posture.done(t):  # its final target is set: nothing left to send
+                self._posture_held = posture
         self._drift_tick += 1
         if not self._drift_tick % 5:  # every 20 ms is plenty for a 0.1 s filter
             self._update_drift(state, support)
@@ -484,8 +488,7 @@ class WholeBodyController:
                 total = sum(state.foot_force.values()).tolist()
             f_ext = self.observer.update(com_vel, total, self.dt)
             if self._hands or self._leaning:
-                com_ref, dcm_ref = self._lean_against(np.array(f_ext), com_ref, dcm_ref)
-                ref, dcm = com_ref.tolist(), dcm_ref.tolist()
+                ref, dcm = self._lean_against(f_ext, ref, dcm)
         ox, oy = self.stabiliser.correction(ref, dcm, com_meas, com_vel, omega, self.dt)
         self._com_task.target_world = np.array([ref[0] + ox, ref[1] + oy, ref[2]])
 
@@ -515,37 +518,42 @@ class WholeBodyController:
         return TickResult(q, qd, True, None, solve_time, (ox, oy))
 
     def _update_hands(self, state) -> None:
-        measured_hands = getattr(state, "hand_pose", None)
+        measured_hands = None
         for side, h in self._hands.items():
             T = self._hand_reference(side)
             # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
             # object (trunk-frame target, or a declared hand contact) moves with the robot: its
             # squeeze must survive the arms' tracking lag while walking, so no limit there
             limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
-            if measured_hands and limited:
+            if limited and measured_hands is None:
+                measured_hands = getattr(state, "hand_pose", None) or {}
+            if limited and measured_hands:
                 lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
-                norm = float(np.linalg.norm(lead))
+                norm = math.sqrt(lead.dot(lead))  # np.linalg.norm's arithmetic, without its overhead
                 if norm > self.max_hand_lead:
                     T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
             h["task"].T_world_frame = T
 
-    def _lean_against(self, f_ext, com_ref, dcm_ref):
-        """CoM and DCM references shifted against the load on the hands (filtered)."""
+    def _lean_against(self, f_ext: list[float], com_ref: list[float], dcm_ref: list[float]):
+        """CoM and DCM references (lists) shifted against the load on the hands (filtered)."""
         # hands in a declared contact; else any controlled hand, since an undeclared contact
         # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
         loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
         leaning = self.compensate_hand_loads and loaded
-        lean = np.zeros(3)
-        if leaning:  # lean against what the hands hold or push
-            point = np.mean([self._model_pose(self._hands[s]["frame"])[:3, 3] for s in loaded], axis=0)
+        lean = [0.0, 0.0, 0.0]
+        if leaning:  # lean against what the hands hold or push: their mean point, as np.mean sums
+            points = [self.robot.get_T_world_frame(self._hands[s]["frame"])[:3, 3].tolist() for s in loaded]
+            point = points[0] if len(points) == 1 else [(a + b) / 2 for a, b in zip(*points)]
             lean = load_compensation(f_ext, point, com_ref, self.mass)
         # first-order filter: a sudden load must not jerk the CoM reference, and a box
         # wobbling between compliant palms must not rock the robot through the observer
-        self._lean += (self.dt / self.lean_time_constant) * (lean - self._lean)
-        if not leaning and np.abs(self._lean).max() < 1e-5:
-            self._lean[:] = 0.0
-        self._leaning = bool(self._lean.any())
-        return com_ref + self._lean, dcm_ref + self._lean
+        gain, filtered = self.dt / self.lean_time_constant, self._lean
+        filtered = [f + gain * (x - f) for f, x in zip(filtered, lean)]
+        if not leaning and max(map(abs, filtered)) < 1e-5:
+            filtered = [0.0, 0.0, 0.0]
+        self._lean = filtered
+        self._leaning = any(filtered)
+        return ([r + f for r, f in zip(com_ref, filtered)], [r + f for r, f in zip(dcm_ref, filtered)])
 
     def _update_drift(self, state, support) -> None:
         """Update the world drift from the loaded support soles (the tick calls it every 5th period)."""

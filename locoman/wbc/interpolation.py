@@ -31,16 +31,24 @@ class MinJerkVector:
     def __init__(self, start, goal, t0: float, duration: float):
         self.start, self.goal = np.asarray(start, float).copy(), np.asarray(goal, float).copy()
         self.t0, self.duration = t0, max(duration, 0.0)
+        self._end: tuple[np.ndarray, np.ndarray] | None = None  # the sample from the end on: it no longer moves
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(value, velocity) at time t."""
+        end = self._end
+        if end is not None and t - self.t0 >= self.duration:
+            return end[0].copy(), end[1].copy()
         if self.duration <= 0:
-            return self.goal.copy(), np.zeros_like(self.goal)
-        s, ds = min_jerk((t - self.t0) / self.duration)
+            value, velocity = self.goal.copy(), np.zeros_like(self.goal)
+        else:
+            s, ds = min_jerk((t - self.t0) / self.duration)
+            if t - self.t0 >= self.duration:
+                ds = 0.0
+            delta = self.goal - self.start
+            value, velocity = self.start + s * delta, ds * delta / self.duration
         if t - self.t0 >= self.duration:
-            ds = 0.0
-        delta = self.goal - self.start
-        return self.start + s * delta, ds * delta / self.duration
+            self._end = (value.copy(), velocity.copy())
+        return value, velocity
 
     def done(self, t: float) -> bool:
         return t - self.t0 >= self.duration
@@ -53,12 +61,18 @@ class MinJerkPose:
         self.start, self.goal = np.array(start, float), np.array(goal, float)
         self.position = MinJerkVector(self.start[:3, 3], self.goal[:3, 3], t0, duration)
         self.t0, self.duration = t0, max(duration, 0.0)
+        self._end: np.ndarray | None = None  # the pose from the end on (most targets hold still)
 
     def sample(self, t: float) -> np.ndarray:
+        done = t - self.t0 >= self.duration
+        if done and self._end is not None:
+            return self._end.copy()
         T = np.eye(4)
         T[:3, 3] = self.position.sample(t)[0]
         s = 1.0 if self.duration <= 0 else min_jerk((t - self.t0) / self.duration)[0]
         T[:3, :3] = _slerp_matrix(self.start[:3, :3], self.goal[:3, :3], s)
+        if done:
+            self._end = T.copy()
         return T
 
     def done(self, t: float) -> bool:

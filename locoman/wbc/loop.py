@@ -23,9 +23,9 @@ class ControlLoop:
         self.sim, self.controller = sim, controller
         self.substeps = max(1, round(controller.dt / sim.timestep))
 
-    def tick(self) -> str | None:
-        """One control period; returns a failure reason or None."""
-        result = self.controller.tick(self.sim.state())
+    def tick(self, state=None) -> str | None:
+        """One control period from the measured `state` (None: read it now); a failure reason or None."""
+        result = self.controller.tick(self.sim.state() if state is None else state)
         if not result.ok:
             return result.reason
         self.last = result

@@ -9,6 +9,8 @@ do not feel the sole plates below them: their weight is left out of m·g (`sense
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 GRAVITY_VECTOR = np.array([0.0, 0.0, -9.81])
@@ -48,16 +50,20 @@ class ExternalForceObserver:
         return self._estimate
 
 
-def load_compensation(force, point, com, mass: float, limit: float = 0.06) -> np.ndarray:
+def load_compensation(force, point, com, mass: float, limit: float = 0.06) -> list[float]:
     """CoM offset (x, y, 0) that keeps the ZMP where it was when `force` acts at `point`.
 
     The force's moment about the CoM's ground projection, τ = (point - c₀) × f, moves the ZMP by
-    (τ_y, -τ_x)/N; moving the CoM by (-τ_y, τ_x)/(m·g) cancels it.
+    (τ_y, -τ_x)/N; moving the CoM by (-τ_y, τ_x)/(m·g) cancels it. Plain floats (it runs every
+    control tick), in numpy's order of operations; the norm is numpy's dot, whose rounding differs
+    from a sum of squares.
     """
-    c0 = np.array([com[0], com[1], 0.0])
-    tau = np.cross(np.asarray(point, float) - c0, np.asarray(force, float))
-    offset = np.array([-tau[1], tau[0]]) / (mass * 9.81)
-    norm = np.linalg.norm(offset)
+    fx, fy, fz = force
+    dx, dy, dz = point[0] - com[0], point[1] - com[1], point[2] - 0.0
+    weight = mass * 9.81
+    offset = np.array((-(dz * fx - dx * fz) / weight, (dy * fz - dz * fy) / weight))
+    norm = math.sqrt(offset.dot(offset))
     if norm > limit:
         offset *= limit / norm
-    return np.array([offset[0], offset[1], 0.0])
+    ox, oy = offset.tolist()
+    return [ox, oy, 0.0]
