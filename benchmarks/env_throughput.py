@@ -1,7 +1,14 @@
-"""Task-environment throughput on one core: stage-steps/s, episodes/min, simulated s per wall s,
-and the cost of `reset` with and without mid-way initialisation.
+"""Task-environment throughput on one core.
 
-    python benchmarks/env_throughput.py [--episodes 3] [--tasks tasks/load_carrying.yaml ...]
+For each task: the default episode (file parameters, zero action, seed 0) run by `TaskRunner` —
+simulated s per wall s, stage-steps/s, and its wall time split into physics (`mj_step`), solve
+(PlaCo: kinematics update and QP), conditions/signals (the stage's done and failure checks, with
+the readouts they make) and the rest (controller, stage programs and loop in Python), each as a
+ratio to physics + solve; then the Gymnasium environment (observations included) over randomised
+episodes: stage-steps/s, episodes/min, simulated s per wall s, and the cost of `reset` with and
+without mid-way initialisation. `--jobs J` adds the speed-up of `locoman run --jobs J`.
+
+    taskset -c 1 python benchmarks/env_throughput.py [--episodes 2] [--tasks tasks/load_carrying.yaml ...]
 """
 
 from __future__ import annotations
@@ -11,15 +18,63 @@ import os
 import statistics
 import tempfile
 import time
+from pathlib import Path
 
+import mujoco
 import numpy as np
 import torch
 
+import locoman.env.episode as episode
 from locoman.env import make_env
 from locoman.paths import PROJECT_ROOT
+from locoman.spec.check import load_task
 
 
-def measure(task: str, episodes: int) -> None:
+def default_episode(task: str) -> None:
+    """The default episode twice: plain (the speed), then with timers (the split)."""
+    spec = load_task(Path(task))
+    runner = episode.TaskRunner(spec, randomize=False)
+    plain = runner.run_episode(0)
+    wall = {"physics": 0.0, "solve": 0.0, "conditions": 0.0}
+    clock = time.perf_counter
+    compile_condition, mj_step = episode.compile_condition, mujoco.mj_step
+
+    def timed_condition(condition):
+        check = compile_condition(condition)
+
+        def timed(signals):
+            t0 = clock()
+            held = check(signals)
+            wall["conditions"] += clock() - t0
+            return held
+        return timed
+
+    def timed_step(*args):
+        t0 = clock()
+        mj_step(*args)
+        wall["physics"] += clock() - t0
+
+    def on_tick(run: episode.TaskRunner) -> None:
+        wall["solve"] += run.loop.last.solve_time_s
+
+    episode.compile_condition, mujoco.mj_step, runner.on_tick = timed_condition, timed_step, on_tick
+    try:
+        timed = runner.run_episode(0)
+    finally:
+        episode.compile_condition, mujoco.mj_step, runner.on_tick = compile_condition, mj_step, None
+    base = wall["physics"] + wall["solve"]
+    rest = timed.wall_time_s - base - wall["conditions"]
+    name = spec.task
+    print(f"{name}: default episode {plain.sim_time_s:.1f} s simulated in {plain.wall_time_s:.2f} s: "
+          f"{plain.sim_time_s / plain.wall_time_s:.1f} simulated s per wall s, "
+          f"{len(plain.stages) / plain.wall_time_s:.2f} stage-steps/s ({len(plain.stages)} stages, {plain.terminated_reason})")
+    print(f"{name}: split (timed run, {timed.wall_time_s:.2f} s) as a ratio to physics + solve ({base:.2f} s): "
+          f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
+          f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "
+          f"framework {(timed.wall_time_s - base) / base:.2f}")
+
+
+def environment(task: str, episodes: int) -> None:
     env = make_env(task)
     steps, sim, wall_steps = 0, 0.0, 0.0
     started = time.perf_counter()
@@ -46,22 +101,42 @@ def measure(task: str, episodes: int) -> None:
         env.reset(seed=200 + seed, options={"midway_init": True})
         midway.append(time.perf_counter() - t0)
     name = env.spec_task.task
-    print(f"{name}: {steps / wall_steps:.2f} stage-steps/s, {episodes / total * 60:.1f} episodes/min, "
-          f"{sim / total:.1f} simulated s per wall s over {episodes} episodes")
+    print(f"{name}: environment {steps / wall_steps:.2f} stage-steps/s, {episodes / total * 60:.1f} episodes/min, "
+          f"{sim / total:.1f} simulated s per wall s over {episodes} randomised episodes")
     print(f"{name}: reset {statistics.median(resets) * 1e3:.1f} ms (median of 5), mid-way reset "
           f"{statistics.median(midway) * 1e3:.1f} ms ({len(names)} recorded stages: {', '.join(names)})")
 
 
+def parallel(task: str, episodes: int, jobs: int) -> None:
+    from locoman.cli.run_commands import run_episodes
+
+    times = {}
+    for j in (1, jobs):
+        t0 = time.perf_counter()
+        list(run_episodes(Path(task), range(episodes), jobs=j))
+        times[j] = time.perf_counter() - t0
+    print(f"{Path(task).stem}: {episodes} episodes with --jobs 1 {times[1]:.1f} s, --jobs {jobs} {times[jobs]:.1f} s: "
+          f"{times[1] / times[jobs]:.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=2, help="randomised environment episodes per task")
     parser.add_argument("--tasks", nargs="*", default=[str(PROJECT_ROOT / "tasks" / "load_carrying.yaml"),
                                                        str(PROJECT_ROOT / "tasks" / "door_opening.yaml")])
+    parser.add_argument("--jobs", type=int, default=0, help="also time `locoman run --jobs JOBS` (0: skip)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.environ.setdefault("LOCOMAN_CACHE", tempfile.mkdtemp(prefix="locoman-bench-"))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores, "
+          f"{time.strftime('%Y-%m-%d %H:%M')}")
     for task in args.tasks:
-        measure(task, args.episodes)
+        default_episode(task)
+    for task in args.tasks:
+        if args.episodes:
+            environment(task, args.episodes)
+        if args.jobs > 1:
+            parallel(task, 2 * args.jobs, args.jobs)
 
 
 if __name__ == "__main__":

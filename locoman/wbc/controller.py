@@ -267,11 +267,13 @@ class WholeBodyController:
         self._hands[side]["in"] = frame
         self._hands[side]["given"] = given
 
-    def _hand_reference(self, side: Side) -> np.ndarray:
-        """The hand's current reference pose in the model's world."""
+    def _hand_reference(self, side: Side, trunk: np.ndarray | None = None) -> np.ndarray:
+        """The hand's current reference pose in the model's world (`trunk`: the model's trunk pose now)."""
         h = self._hands[side]
         T = h["traj"].sample(self.time)
-        return self._model_pose("trunk") @ T if h["in"] == "trunk" else T
+        if h["in"] != "trunk":
+            return T
+        return (self._model_pose("trunk") if trunk is None else trunk) @ T
 
     def release_hand(self, side: Side) -> None:
         """Stop controlling the hand pose; the arm returns to following the posture task."""
@@ -518,9 +520,11 @@ class WholeBodyController:
         return TickResult(q, qd, True, None, solve_time, (ox, oy))
 
     def _update_hands(self, state) -> None:
-        measured_hands = None
+        measured_hands = trunk = None
         for side, h in self._hands.items():
-            T = self._hand_reference(side)
+            if h["in"] == "trunk" and trunk is None:
+                trunk = self._model_pose("trunk")  # one read for both hands: the model moves in the solve
+            T = self._hand_reference(side, trunk)
             # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
             # object (trunk-frame target, or a declared hand contact) moves with the robot: its
             # squeeze must survive the arms' tracking lag while walking, so no limit there
