@@ -216,12 +216,18 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
 
 def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
     """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
-    jid = _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/free")
-    adr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+    known = _resolved(model)
+    where = known.get(("box", name))
+    if where is None:
+        jid = _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/free")
+        adr = int(model.jnt_qposadr[jid])
+        gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        where = known[("box", name)] = (adr, int(model.jnt_dofadr[jid]), gid, model.geom_size[gid],
+                                        float(model.qpos0[adr + 2]))
+    adr, dof, gid, size, z0 = where
     pose = data.qpos[adr:adr + 7].tolist()
-    gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
-    bottom = float(data.geom_xpos[gid, 2] - up @ model.geom_size[gid])
+    bottom = float(data.geom_xpos[gid, 2] - up @ size)
     w, x, y, z = pose[3:]
     return {
         "position": pose[:3], "quat_wxyz": pose[3:],
@@ -229,7 +235,7 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str
         "tilt_deg": math.degrees(math.acos(min(1.0, float(up.max())))),  # nearest face to level
         "velocity": data.qvel[dof:dof + 3].tolist(),
         "height": pose[2], "bottom": bottom,
-        "rise": pose[2] - float(model.qpos0[adr + 2]),
+        "rise": pose[2] - z0,
     }
 
 

@@ -63,7 +63,7 @@ class RobotState:
     angles, rad, and velocities, rad/s); com, com_velocity (the robot's, world); foot_force (floor
     reaction on each sole, world, N); foot_pose, hand_pose (4x4 world poses of the sole and hand
     frames); imu_quat_wxyz, imu_gyro, imu_acc (None without an IMU). Fast readouts for the control
-    loop, in plain floats: foot_force_total, foot_normal_force, sole_xy.
+    loop, in plain floats: foot_force_total, foot_normal_force, sole_xy; hand_position.
     """
 
     __slots__ = ("time", "com", "com_velocity", "_qpos", "_qvel", "_sensors", "_xpos", "_xmat", "_layout",
@@ -131,6 +131,12 @@ class RobotState:
     def sole_xy(self) -> dict[str, list[float]]:
         """(x, y) of each sole frame (world, m), plain floats."""
         left, right = self._xpos[self._layout.limb_sites[:2], :2].tolist()
+        return {"left": left, "right": right}
+
+    @property
+    def hand_position(self) -> dict[str, np.ndarray]:
+        """World position of each hand frame (m): the controller's lead limit reads only these."""
+        left, right = self._xpos[self._layout.limb_sites[2:]]
         return {"left": left, "right": right}
 
     def _limb_poses(self) -> np.ndarray:

@@ -530,9 +530,11 @@ class WholeBodyController:
             # squeeze must survive the arms' tracking lag while walking, so no limit there
             limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
             if limited and measured_hands is None:
-                measured_hands = getattr(state, "hand_pose", None) or {}
+                measured_hands = getattr(state, "hand_position", None)
+                if measured_hands is None:  # a state without the fast readout
+                    measured_hands = {s: P[:3, 3] for s, P in (getattr(state, "hand_pose", None) or {}).items()}
             if limited and measured_hands:
-                lead = T[:3, 3] - (measured_hands[side][:3, 3] - self._drift)
+                lead = T[:3, 3] - (measured_hands[side] - self._drift)
                 norm = math.sqrt(lead.dot(lead))  # np.linalg.norm's arithmetic, without its overhead
                 if norm > self.max_hand_lead:
                     T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
