@@ -65,9 +65,10 @@ def default_episode(task: str) -> None:
     base = wall["physics"] + wall["solve"]
     rest = timed.wall_time_s - base - wall["conditions"]
     name = spec.task
+    stages = len(plain.stages)
     print(f"{name}: default episode {plain.sim_time_s:.1f} s simulated in {plain.wall_time_s:.2f} s: "
           f"{plain.sim_time_s / plain.wall_time_s:.1f} simulated s per wall s, "
-          f"{len(plain.stages) / plain.wall_time_s:.2f} stage-steps/s ({len(plain.stages)} stages, {plain.terminated_reason})")
+          f"{stages / plain.wall_time_s:.2f} stage-steps/s ({stages} stages, {plain.terminated_reason})")
     print(f"{name}: split (timed run, {timed.wall_time_s:.2f} s) as a ratio to physics + solve ({base:.2f} s): "
           f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
           f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "

@@ -11,18 +11,27 @@ def min_jerk(s: float) -> tuple[float, float]:
     return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
 
 
-def _slerp_matrix(R0: np.ndarray, R1: np.ndarray, alpha: float) -> np.ndarray:
-    """R0 · exp(alpha · log(R0ᵀ R1))."""
-    dR = R0.T @ R1
-    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))
-    if angle < 1e-9:
-        return R1.copy() if alpha >= 1 else R0.copy()
-    axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * np.sin(angle))
-    if np.pi - angle < 1e-6:  # axis from the symmetric part at 180 degrees
-        axis = np.sqrt(np.clip((np.diag(dR) + 1) / 2, 0, None))
-    a = alpha * angle
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)
+class _Slerp:
+    """R0 · exp(alpha · log(R0ᵀ R1)) between two fixed rotations: the logarithm is taken once."""
+
+    def __init__(self, R0: np.ndarray, R1: np.ndarray):
+        self.R0, self.R1 = R0, R1
+        dR = R0.T @ R1
+        self.angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1.0, 1.0))
+        self.K = None
+        if self.angle < 1e-9:
+            return
+        axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * np.sin(self.angle))
+        if np.pi - self.angle < 1e-6:  # axis from the symmetric part at 180 degrees
+            axis = np.sqrt(np.clip((np.diag(dR) + 1) / 2, 0, None))
+        self.K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+
+    def __call__(self, alpha: float) -> np.ndarray:
+        K = self.K
+        if K is None:
+            return self.R1.copy() if alpha >= 1 else self.R0.copy()
+        a = alpha * self.angle
+        return self.R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)  # ((1 - cos a) K) K: keep the order
 
 
 class MinJerkVector:
@@ -60,6 +69,7 @@ class MinJerkPose:
     def __init__(self, start: np.ndarray, goal: np.ndarray, t0: float, duration: float):
         self.start, self.goal = np.array(start, float), np.array(goal, float)
         self.position = MinJerkVector(self.start[:3, 3], self.goal[:3, 3], t0, duration)
+        self.orientation = _Slerp(self.start[:3, :3], self.goal[:3, :3])
         self.t0, self.duration = t0, max(duration, 0.0)
         self._end: np.ndarray | None = None  # the pose from the end on (most targets hold still)
 
@@ -70,7 +80,7 @@ class MinJerkPose:
         T = np.eye(4)
         T[:3, 3] = self.position.sample(t)[0]
         s = 1.0 if self.duration <= 0 else min_jerk((t - self.t0) / self.duration)[0]
-        T[:3, :3] = _slerp_matrix(self.start[:3, :3], self.goal[:3, :3], s)
+        T[:3, :3] = self.orientation(s)
         if done:
             self._end = T.copy()
         return T
