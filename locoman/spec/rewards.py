@@ -131,8 +131,11 @@ def reward_model() -> type[SpecModel]:
 
 
 def iter_terms(reward: Any):
-    """Yield (term name, params) for the terms a validated Reward sets."""
-    for name in reward.model_fields_set:
+    """Yield (term name, params) for the terms a validated Reward sets, in registry order (a stage's
+    reward is then summed in the same order in every process, whatever PYTHONHASHSEED is)."""
+    for name in type(reward).model_fields:
+        if name not in reward.model_fields_set:
+            continue
         value = getattr(reward, name)
         if value is not None:
             yield name, value

@@ -106,13 +106,13 @@ def test_rewards_and_distance_follow_the_task_file(tmp_path):
     task.write_text(text)
     env = locoman.env.make_env(task, randomize=False)
     _, info = env.reset(seed=0)
-    assert info["distance_to_goal"] == 1
+    assert info["distance_to_goal"] == 2  # walk, then the terminal settle
     _, reward, _, _, info = env.step(np.zeros(1))
     terms = info["reward_terms"]
     assert set(terms) == {"progress", "time"}
     assert terms["progress"] == pytest.approx(2.0 * 2.2, abs=0.3)  # walked about 2.2 m
     assert terms["time"] < 0 and reward == pytest.approx(sum(terms.values()))
-    assert info["distance_to_goal"] == 0 and info["stage"] == "settle"
+    assert info["distance_to_goal"] == 1 and info["stage"] == "settle"  # 0 only once the task is done
 
 
 def test_an_action_moves_the_mapped_target_by_its_scale(tmp_path):
