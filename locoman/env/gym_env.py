@@ -15,10 +15,17 @@ Observation (`Dict`):
 - `stage` (n_stages,) float32 one-hot of the stage the next action applies to (all zero at the end);
 - `clock` (2,) float32: simulated time over `episode.max_time` and stages run over
   `episode.max_stages` (`observation.clock`, on by default).
+
+`info["privileged"]` (not observed): the props' state in the robot's current stance frame (a box's
+centre, size and yaw; a door's handle position, leaf and handle angles; a table's top centre), the
+ground truth the paper's depth network estimates (its Table 1: box 6-D pose from depth). Training
+uses it as the target of an auxiliary loss on the depth features (`training.aux_weight`); the
+policy never sees it.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -28,6 +35,10 @@ from gymnasium import spaces
 
 from locoman.env.episode import StageOutcome, TaskNotExecutable, TaskRunner
 from locoman.env.proprio import missing_terms, proprioception
+
+
+#: Values per prop in `info["privileged"]`, by prop type.
+PRIVILEGED_SIZES = {"box": 8, "door": 5, "table": 3}
 
 
 def _load(task: Any) -> Any:
@@ -157,6 +168,40 @@ class TaskEnv(gym.Env):
             obs["clock"] = np.array([elapsed / episode.max_time, runner.stages_run / episode.max_stages], np.float32)
         return obs
 
+    @property
+    def privileged_size(self) -> int:
+        """Length of `info["privileged"]` (0: the scene has no prop with a privileged readout)."""
+        return sum(PRIVILEGED_SIZES.get(prop.type, 0) for prop in self.spec_task.scene.values())
+
+    def _privileged(self) -> np.ndarray:
+        from locoman.wbc.stages import stance_frame
+
+        runner = self.runner
+        signals, feet = runner.signals, runner.controller.description.feet
+        frame = stance_frame(signals.frame_pose(feet.left), signals.frame_pose(feet.right))
+        rotation, origin = frame[:3, :3], frame[:3, 3]
+        yaw = math.atan2(frame[1, 0], frame[0, 0])
+
+        def local(point: Any) -> list[float]:
+            return (rotation.T @ (np.asarray(point, dtype=np.float64) - origin)).tolist()
+
+        values: list[float] = []
+        scene = runner.episode_task.scene
+        for name in sorted(scene):
+            prop = scene[name]
+            if prop.type not in PRIVILEGED_SIZES:
+                continue
+            state = signals.prop(name)
+            if prop.type == "box":
+                relative = math.radians(state["yaw_deg"]) - yaw
+                # a box looks the same turned by 90 deg: its yaw is read modulo a quarter turn
+                values += local(state["position"]) + list(prop.size) + [math.sin(4 * relative), math.cos(4 * relative)]
+            elif prop.type == "door":
+                values += local(state["handle_position"]) + [state["angle_deg"] / 90.0, state["handle_deg"] / 45.0]
+            elif prop.type == "table":
+                values += local(state["top_center"])
+        return np.asarray(values, dtype=np.float32)
+
     def _info(self, outcome: Optional[StageOutcome]) -> dict[str, Any]:
         runner = self.runner
         current = runner.stage_name
@@ -169,6 +214,8 @@ class TaskEnv(gym.Env):
             "distance_to_goal": self._distance(outcome),
             "sim_time_s": runner.sim.time - runner.signals.episode_start,
         }
+        if self.spec_task.scene:
+            info["privileged"] = self._privileged()
         if outcome is not None:
             info.update(completed_stage=outcome.stage, done_by=outcome.done_by, reward_terms=dict(outcome.terms))
         return info

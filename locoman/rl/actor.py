@@ -73,11 +73,17 @@ class ActorLoop:
         if self.midway_stages and self.rng.random() < self.spec.midway_init.probability(learner_steps):
             options = {"midway_init": True}
         seed = self.seed if self.reset_count == 0 else None  # seed once; the env's RNG goes on from there
-        obs, _ = self.env.reset(seed=seed, options=options)
+        obs, info = self.env.reset(seed=seed, options=options)
         self.reset_count += 1
-        self.obs = as_dict(obs)
+        self.obs = self._with_privileged(as_dict(obs), info)
         self.builder.reset(self.obs)
         self.episode_return, self.length = 0.0, 0
+
+    def _with_privileged(self, obs: dict[str, np.ndarray], info: dict) -> dict[str, np.ndarray]:
+        """The observation as stored in the replay: with info['privileged'] when the auxiliary loss is on."""
+        if self.spec.aux_weight > 0 and "privileged" in info:
+            obs["privileged"] = np.asarray(info["privileged"], dtype=np.float32)
+        return obs
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         torch = self._torch
@@ -92,7 +98,7 @@ class ActorLoop:
             self.reset(learner_steps)
         action = self.act(self.obs)
         next_obs, reward, terminated, truncated, info = self.env.step(self.scaler(action))  # actor line 4
-        next_obs = as_dict(next_obs)
+        next_obs = self._with_privileged(as_dict(next_obs), info)
         if self.spec.replay.priority == "fsm" and "distance_to_goal" not in info:
             raise RuntimeError("replay.priority 'fsm' needs info['distance_to_goal'] from the environment (eq. 6)")
         distance = float(info.get("distance_to_goal", 0.0))  # actor line 5: eq. 6 is applied by the replay
@@ -108,6 +114,11 @@ class ActorLoop:
 
     def close(self) -> None:
         self.env.close()
+
+
+def aux_size(env, spec: TrainingSpec) -> int:
+    """Length of the privileged state the policy estimates (0 without the auxiliary loss)."""
+    return int(getattr(env.unwrapped, "privileged_size", 0)) if spec.aux_weight > 0 else 0
 
 
 def _has_midway_stages(env) -> bool:
@@ -157,7 +168,8 @@ def actor_process(
         env = make_env(target)
         from locoman.rl.envs import observation_layout
 
-        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network)
+        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
+                        aux_size(env, spec))
         flat = torch.frombuffer(weights, dtype=torch.float32)
         version = -1
         loop = ActorLoop(target, spec, actor_id, seed, policy, env=env)
@@ -238,7 +250,8 @@ def evaluator_process(target: str, spec_json: str, seed: int, last_step: int, co
         from locoman.rl.networks import Policy
 
         env = make_env(target)
-        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network)
+        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
+                        aux_size(env, spec))
         policy.eval()
         flat = torch.frombuffer(weights, dtype=torch.float32)
         parent = os.getppid()

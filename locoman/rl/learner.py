@@ -74,6 +74,10 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator | No
     return out.squeeze(1) if squeeze else out
 
 
+#: The observation key under which actors store info["privileged"] (never an input of the networks).
+PRIVILEGED = "privileged"
+
+
 def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
     """Replay fields ("obs/depth", "action", ...) as tensors; obs and next_obs as dicts."""
     out: dict[str, Any] = {"obs": {}, "next_obs": {}}
@@ -90,15 +94,18 @@ def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
 class D4PGLearner:
     """Networks, target networks, optimiser and the update of Algorithm 1."""
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, spec: TrainingSpec):
+    def __init__(self, layout: ObservationLayout, action_dim: int, spec: TrainingSpec, aux_size: int = 0):
         self.spec = spec
         torch.manual_seed(spec.seed)
-        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network)  # line 1-2
+        aux_size = aux_size if spec.aux_weight > 0 else 0
+        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size)  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
         self.atoms = torch.linspace(*spec.support(), spec.atoms)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
         self.groups = {"encoder": list(encoder.parameters()), "policy": list(policy_head.parameters()),
                        "critic": list(critic.parameters())}
+        if self.net.policy.estimator is not None:  # the state estimator learns with the encoder's rate
+            self.groups["encoder"] += list(self.net.policy.estimator.parameters())
         self.optimizer = torch.optim.Adam(
             [
                 {"params": self.groups["policy"], "lr": spec.policy_lr},  # alpha_t
@@ -109,9 +116,11 @@ class D4PGLearner:
         self.steps = 0
 
     def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:
-        """Standardise the vector inputs with these observations' statistics (online and target nets)."""
+        """Standardise the vector inputs (and the auxiliary targets) with these observations' statistics."""
         self.net.policy.encoder.fit_normalization(obs)
         self.target.policy.encoder.standardize.load_state_dict(self.net.policy.encoder.standardize.state_dict())
+        if self.net.aux_target is not None and PRIVILEGED in obs:
+            self.net.aux_target.fit(obs[PRIVILEGED])
 
     def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         pad = self.spec.depth_shift
@@ -127,14 +136,14 @@ class D4PGLearner:
 
         # Line 7: Y_i = sum_n gamma^n r_{i+n} + gamma^N Z_w'(s_{i+N}, pi_theta'(s_{i+N})), projected on the atoms.
         with torch.no_grad():
-            next_features = self.target.policy.encoder(next_obs)
+            next_features = self.target.policy.features(next_obs)[0]
             next_action = self.target.policy.head(next_features)
             next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
             target_probs = categorical_projection(next_probs, reward, discount, self.atoms)
 
         # Line 8, delta_w: critic loss d(Y_i, Z_w(s_i, a_i)) = cross-entropy, weighted by (R p_i)^-1
         # (the importance weights; all 1 for uniform replay).
-        features = self.net.policy.encoder(obs)
+        features, estimate = self.net.policy.features(obs)
         log_probs = F.log_softmax(self.net.critic(features, action), dim=1)
         critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
 
@@ -151,10 +160,18 @@ class D4PGLearner:
             scale = self.spec.residual_alpha / q_policy.abs().mean().detach().clamp(min=floor)
             actor_loss = -scale * q_policy.mean() + policy_action.pow(2).mean()
 
+        # Auxiliary: the encoder's features must tell where the props are (paper Table 1).
+        aux_loss, aux_error = torch.zeros(()), None
+        if estimate is not None and PRIVILEGED in obs:
+            target = self.net.aux_target(obs[PRIVILEGED])
+            aux_loss = F.mse_loss(estimate, target)
+            aux_error = ((estimate - target) * self.net.aux_target.std).detach()  # in the targets' units
+
         with torch.no_grad():
             q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
             td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "q_taken": q_taken, "td_error": td_error,
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "aux_loss": aux_loss, "aux_error": aux_error,
+                "q_taken": q_taken, "td_error": td_error,
                 "q_policy": q_policy.detach(), "policy_action": policy_action.detach(), "features": features.detach()}
 
     def actor_moves(self) -> bool:
@@ -167,7 +184,9 @@ class D4PGLearner:
 
         # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam); one backward pass.
         self.optimizer.zero_grad(set_to_none=True)
-        loss = losses["critic_loss"] + losses["actor_loss"] if self.actor_moves() else losses["critic_loss"]
+        loss = losses["critic_loss"] + self.spec.aux_weight * losses["aux_loss"]
+        if self.actor_moves():
+            loss = loss + losses["actor_loss"]
         loss.backward()
         if self.spec.grad_clip is not None:
             for params in self.groups.values():
@@ -185,6 +204,8 @@ class D4PGLearner:
 
         metrics = {"critic_loss": losses["critic_loss"].item(), "actor_loss": losses["actor_loss"].item(),
                    "q_mean": losses["q_taken"].mean().item()}
+        if self.net.aux_target is not None:
+            metrics["aux_loss"] = losses["aux_loss"].item()  # MSE in standard deviations of the targets
         self._last = losses
         return metrics, losses["td_error"].numpy()
 
@@ -203,6 +224,8 @@ class D4PGLearner:
             "q_gain_over_zero": (losses["q_policy"] - q_zero).mean().item(),
             "td_abs": losses["td_error"].abs().mean().item(),
         }
+        if losses.get("aux_error") is not None:  # RMS error of each privileged value (m, rad, ...)
+            out["aux_rmse"] = [round(v, 4) for v in losses["aux_error"].pow(2).mean(dim=0).sqrt().tolist()]
         if stage is not None and stage.numel():
             per_stage = {}
             index = stage.argmax(dim=1)

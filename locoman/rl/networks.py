@@ -142,16 +142,37 @@ class ObservationEncoder(nn.Module):
 
 
 class Policy(nn.Module):
-    """The deterministic actor pi_theta(s) in [-1, 1]^action_dim (with the shared encoder)."""
+    """The deterministic actor pi_theta(s) in [-1, 1]^action_dim (with the shared encoder).
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, spec: NetworkSpec):
+    `aux_size` > 0: the policy also estimates a privileged state (the props' poses, in standard
+    deviations of their training statistics) from the encoder's features, and the actor and the
+    critic read that estimate next to the features (`features()`). Only the auxiliary loss trains
+    the estimator: its output enters the heads detached, so it stays an estimate of the state.
+    """
+
+    def __init__(self, layout: ObservationLayout, action_dim: int, spec: NetworkSpec, aux_size: int = 0):
         super().__init__()
         self.encoder = ObservationEncoder(layout, spec)
+        self.aux_size = aux_size
+        self.estimator = mlp([self.encoder.out_features, 256, aux_size], layer_norm=False) if aux_size else None
+        self.out_features = self.encoder.out_features + aux_size
         hidden = spec.visual_layers if self.encoder.images else spec.policy_layers
-        self.head = mlp([self.encoder.out_features, *hidden, action_dim], nn.Tanh(), spec.layer_norm, near_zero_output=True)
+        self.head = mlp([self.out_features, *hidden, action_dim], nn.Tanh(), spec.layer_norm, near_zero_output=True)
+
+    def estimate(self, encoded: torch.Tensor) -> torch.Tensor:
+        """The privileged-state estimate from encoder features (for the auxiliary loss)."""
+        return self.estimator(encoded)
+
+    def features(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(what the heads read, the state estimate with its gradient) for an observation batch."""
+        encoded = self.encoder(obs)
+        if self.estimator is None:
+            return encoded, None
+        estimate = self.estimator(encoded)
+        return torch.cat([encoded, estimate.detach()], dim=1), estimate
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.head(self.encoder(obs))
+        return self.head(self.features(obs)[0])
 
 
 class Critic(nn.Module):
@@ -166,13 +187,18 @@ class Critic(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """Policy (with the encoder) and critic; the critic reads the policy's encoder features."""
+    """Policy (with the encoder) and critic; the critic reads the policy's encoder features.
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec):
+    `aux_size` > 0: the policy's state estimator (see `Policy`) and the standardisation of its
+    training targets, which only the learner needs.
+    """
+
+    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec, aux_size: int = 0):
         super().__init__()
-        self.policy = Policy(layout, action_dim, spec)
+        self.policy = Policy(layout, action_dim, spec, aux_size)
         hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers
-        self.critic = Critic(self.policy.encoder.out_features, action_dim, atoms, hidden, spec.layer_norm)
+        self.critic = Critic(self.policy.out_features, action_dim, atoms, hidden, spec.layer_norm)
+        self.aux_target = Standardizer(aux_size) if aux_size else None
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -19,13 +19,14 @@ from locoman.rl.networks import Policy
 from locoman.spec.training import NetworkSpec
 
 
-def policy_meta(layout: dict, action_space, network: NetworkSpec, target: str) -> dict[str, Any]:
+def policy_meta(layout: dict, action_space, network: NetworkSpec, target: str, aux_size: int = 0) -> dict[str, Any]:
     return {
         "layout": {key: list(shape) for key, shape in layout.items()},
         "action_low": [float(x) for x in action_space.low],
         "action_high": [float(x) for x in action_space.high],
         "network": network.model_dump_json(),
         "target": target,
+        "aux_size": int(aux_size),
     }
 
 
@@ -37,7 +38,8 @@ class LoadedPolicy:
         self.layout = {key: tuple(shape) for key, shape in meta["layout"].items()}
         self.target = meta["target"]
         self.info = info or {}
-        self.network = Policy(self.layout, len(meta["action_low"]), NetworkSpec.model_validate_json(meta["network"]))
+        self.network = Policy(self.layout, len(meta["action_low"]), NetworkSpec.model_validate_json(meta["network"]),
+                              int(meta.get("aux_size", 0)))
         self.network.load_state_dict(payload["policy"])
         self.network.eval()
         self.scaler = ActionScaler(np.array(meta["action_low"]), np.array(meta["action_high"]))

@@ -32,7 +32,8 @@ import torch
 
 from locoman import __version__
 from locoman.rl import checkpoint
-from locoman.rl.actor import ActorLoop, Episode, RateLimit, SharedCounters, actor_process, evaluate, evaluator_process
+from locoman.rl.actor import (ActorLoop, Episode, RateLimit, SharedCounters, actor_process, aux_size, evaluate,
+                              evaluator_process)
 from locoman.rl.envs import make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
 from locoman.rl.metrics import MetricsLog
@@ -115,7 +116,8 @@ class Trainer:
         self.eval_env = make_env(target)
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
-        self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec)
+        self.aux_size = aux_size(self.eval_env, spec)
+        self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size)
         self.replay = Replay(spec.replay, seed=spec.seed)
         self.limit = RateLimit(spec, actors)
         self.state = _State(generations=[0] * max(1, actors))
@@ -157,7 +159,7 @@ class Trainer:
 
     def _payload(self) -> dict[str, Any]:
         return {
-            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target),
+            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
             "policy": self.learner.net.policy.state_dict(),
         }
 
@@ -223,7 +225,7 @@ class Trainer:
     def _fit_normalization(self) -> None:
         """Standardise the vector inputs with the statistics of the replay when learning starts."""
         self._normalization_fitted = True
-        if not self.spec.network.normalize or not self.learner.net.policy.encoder.standardize:
+        if not self.learner.net.policy.encoder.standardize and self.learner.net.aux_target is None:
             return
         obs = {key[len("obs/"):]: torch.from_numpy(np.ascontiguousarray(array[: len(self.replay)])).float()
                for key, array in self.replay.data.items() if key.startswith("obs/")}
@@ -306,7 +308,7 @@ class Trainer:
 
     def _run_in_process(self) -> None:
         """`actors: 0`: one actor interleaved with the learner by the same rate limit (reproducible)."""
-        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network)
+        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
         policy.load_state_dict(self.learner.net.policy.state_dict())
         seed = self.spec.seed + 1 + 1000 * self.state.generations[0]
         loop = ActorLoop(self.target, self.spec, 0, seed, policy)
@@ -393,9 +395,9 @@ class Trainer:
                 break
             if message[0] == "eval":
                 _, step, result, vector = message
-                policy = Policy(self.layout, self.action_space.shape[0], self.spec.network)
+                policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
                 torch.nn.utils.vector_to_parameters(torch.from_numpy(vector), policy.parameters())
-                payload = {"policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target),
+                payload = {"policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
                            "policy": policy.state_dict()}
                 self._evaluated(step, result, payload)
             elif message[0] == "error":

@@ -220,6 +220,16 @@ class TrainingSpec(BaseModel):
             "unless the critic is sure it pays. null: the plain DPG loss -Q."
         ),
     )
+    aux_weight: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "Weight of an auxiliary loss on the shared encoder: regress the environment's info['privileged'] (a task "
+            "environment's props in the robot frame: the box pose and size, the door handle) from the observation "
+            "features, as the paper's depth network estimates the box pose (its Table 1). Training only: the policy "
+            "still acts from its observation alone. 0: off (and for environments without info['privileged'])."
+        ),
+    )
     depth_shift: int = Field(
         0,
         ge=0,

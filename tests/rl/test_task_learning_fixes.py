@@ -176,3 +176,51 @@ def test_a_zero_residual_is_the_default_fsm_exactly():
     assert rewards == [o.reward for o in result.stages]
     assert [(s, by) for s, by, _ in stages] == [(o.stage, o.done_by) for o in result.stages]
     assert stages[-1][2] == pytest.approx(result.sim_time_s, abs=1e-12)
+
+
+def test_the_state_estimator_learns_from_depth_and_travels_with_the_policy(tmp_path):
+    """aux_weight > 0: the policy estimates the privileged state (here: where a bright square lies
+    in the image) from its encoder features; only the auxiliary loss trains the estimator, and a
+    loaded policy rebuilds it from the checkpoint's aux_size."""
+    rng = np.random.default_rng(0)
+    rows = 128
+    fields = _batch(rows)
+    column = rng.integers(0, 12, rows)
+    depth = np.full((rows, 16, 16), 2.0, np.float32)
+    for row, c in enumerate(column):
+        depth[row, 6:10, c:c + 4] = 0.5
+    fields["obs/depth"] = fields["next_obs/depth"] = depth
+    fields["obs/privileged"] = fields["next_obs/privileged"] = column[:, None].astype(np.float32) * 0.02
+    learner = D4PGLearner(LAYOUT, 2, _spec(aux_weight=1.0, critic_lr=1e-3), aux_size=1)
+    batch = to_tensors(fields)
+    learner.fit_normalization(batch["obs"])
+    first = learner.update(batch, torch.ones(rows))[0]["aux_loss"]
+    for _ in range(150):
+        metrics, _ = learner.update(batch, torch.ones(rows))
+    assert first > 0.5 and metrics["aux_loss"] < 0.2 * first
+    assert learner.diagnostics()["aux_rmse"][0] < 0.5 * 0.02 * column.std()
+
+    space = type("Box", (), {"low": np.full(2, -1.0), "high": np.full(2, 1.0)})
+    payload = {"policy_meta": policy_meta(LAYOUT, space, learner.spec.network, "test", aux_size=1),
+               "policy": learner.net.policy.state_dict()}
+    checkpoint.save_best(tmp_path, payload, {"learner_step": 1})
+    loaded = load_policy(tmp_path)
+    obs = {key: value[0].numpy() for key, value in batch["obs"].items() if key != "privileged"}
+    with torch.no_grad():
+        expected = learner.net.policy({key: value[:1] for key, value in batch["obs"].items()})[0].numpy()
+    assert loaded.network.aux_size == 1 and np.allclose(loaded.normalized(obs), expected, atol=1e-6)
+
+
+def test_the_privileged_state_is_the_props_in_the_robot_frame():
+    env = locoman.env.make_env(TASKS / "load_carrying.yaml", randomize=False)
+    obs, info = env.reset(seed=0)
+    assert "privileged" not in obs and env.privileged_size == info["privileged"].shape[0] == 8 + 3
+    box, table = info["privileged"][:8], info["privileged"][8:]
+    # the paper's default box (0.5, 0, 0.7) and the table top, seen from between the feet (4 cm ahead
+    # of the start position)
+    assert box[:3] == pytest.approx([0.46, 0.0, 0.7], abs=0.01)
+    assert box[3:6] == pytest.approx([0.2, 0.2, 0.2]) and box[6:] == pytest.approx([0.0, 1.0], abs=1e-3)
+    assert table == pytest.approx([0.61, 0.0, 0.6], abs=0.01) and table[0] - box[0] == pytest.approx(0.15, abs=1e-3)
+    door = locoman.env.make_env(TASKS / "door_opening.yaml", randomize=False)
+    _, info = door.reset(seed=0)
+    assert door.privileged_size == 5 and info["privileged"][3:] == pytest.approx([0.0, 0.0], abs=1e-3)
