@@ -98,12 +98,14 @@ class D4PGLearner:
         self.spec = spec
         torch.manual_seed(spec.seed)
         aux_size = aux_size if spec.aux_weight > 0 else 0
-        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size)  # line 1-2
+        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic)  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
         self.atoms = torch.linspace(*spec.support(), spec.atoms)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
         self.groups = {"encoder": list(encoder.parameters()), "policy": list(policy_head.parameters()),
                        "critic": list(critic.parameters())}
+        if self.net.critic2 is not None:
+            self.groups["critic"] += list(self.net.critic2.parameters())
         if self.net.policy.estimator is not None:  # the state estimator learns with the encoder's rate
             self.groups["encoder"] += list(self.net.policy.estimator.parameters())
         self.optimizer = torch.optim.Adam(
@@ -135,10 +137,15 @@ class D4PGLearner:
         reward, discount = batch["reward"], batch["discount"]  # sum_n gamma^n r_{i+n}; gamma^N or 0
 
         # Line 7: Y_i = sum_n gamma^n r_{i+n} + gamma^N Z_w'(s_{i+N}, pi_theta'(s_{i+N})), projected on the atoms.
+        twin = self.net.critic2 is not None
         with torch.no_grad():
             next_features = self.target.policy.features(next_obs)[0]
             next_action = self.target.policy.head(next_features)
             next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
+            if twin:  # clipped double Q (TD3): per transition, the distribution with the lower mean
+                other = F.softmax(self.target.critic2(next_features, next_action), dim=1)
+                lower = (other * self.atoms).sum(dim=1) < (next_probs * self.atoms).sum(dim=1)
+                next_probs = torch.where(lower[:, None], other, next_probs)
             target_probs = categorical_projection(next_probs, reward, discount, self.atoms)
 
         # Line 8, delta_w: critic loss d(Y_i, Z_w(s_i, a_i)) = cross-entropy, weighted by (R p_i)^-1
@@ -146,12 +153,19 @@ class D4PGLearner:
         features, estimate = self.net.policy.features(obs)
         log_probs = F.log_softmax(self.net.critic(features, action), dim=1)
         critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
+        if twin:
+            log_probs2 = F.log_softmax(self.net.critic2(features, action), dim=1)
+            critic_loss = critic_loss + (weights * -(target_probs * log_probs2).sum(dim=1)).mean()
 
         # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
         policy_action = self.net.policy.head(features)
-        self.net.critic.requires_grad_(False)
-        q_policy = (F.softmax(self.net.critic(features.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
-        self.net.critic.requires_grad_(True)
+        critics = [self.net.critic] + ([self.net.critic2] if twin else [])
+        for critic in critics:
+            critic.requires_grad_(False)
+        q_policy = torch.stack([(F.softmax(critic(features.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
+                                for critic in critics]).min(dim=0).values  # twin: the pessimistic one
+        for critic in critics:
+            critic.requires_grad_(True)
         if self.spec.residual_alpha is None:
             actor_loss = -q_policy.mean()
         else:  # TD3+BC with the zero residual (the default FSM) as the demonstration

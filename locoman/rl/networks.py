@@ -193,11 +193,14 @@ class ActorCritic(nn.Module):
     training targets, which only the learner needs.
     """
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec, aux_size: int = 0):
+    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec, aux_size: int = 0,
+                 twin: bool = False):
         super().__init__()
         self.policy = Policy(layout, action_dim, spec, aux_size)
         hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers
         self.critic = Critic(self.policy.out_features, action_dim, atoms, hidden, spec.layer_norm)
+        # twin: a second critic for clipped double Q (TD3); both read the same encoder features
+        self.critic2 = Critic(self.policy.out_features, action_dim, atoms, hidden, spec.layer_norm) if twin else None
         self.aux_target = Standardizer(aux_size) if aux_size else None
 
 

@@ -203,6 +203,15 @@ class TrainingSpec(BaseModel):
         1.0, gt=0, description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6)."
     )
     sigma: float = Field(0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme).")
+    twin_critic: bool = Field(
+        False,
+        description=(
+            "Clipped double Q (TD3, Fujimoto et al. 2018) for the categorical critic: two critics on the shared "
+            "features; the target takes, per transition, the next-state distribution with the lower mean, and the "
+            "actor maximises the lower of the two Q values. Against a critic's errors, which an actor exploits when "
+            "data is scarce."
+        ),
+    )
     actor_delay: int = Field(
         0,
         ge=0,
