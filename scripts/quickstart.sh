@@ -1,17 +1,58 @@
 #!/usr/bin/env bash
-# Set up locoman and run its main job with the embedded defaults: check both paper tasks, draw
-# their state machines, describe the robot, run the box task in physics, and train the built-in
-# D4PG on Pendulum (see README.md).
+# Set up locoman and run its main job with the embedded defaults (about 15 minutes on 2 cores):
+# check and draw both paper tasks, describe the robot, run each paper task on its default FSM and
+# with the policy shipped in policies/ over the same randomised seeds and print the comparison,
+# record one trained episode of each as an MP4, and train D4PG briefly on a task file that only a
+# policy reading the depth image can solve. Results in out/ (see README.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 . .venv/bin/activate
+export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p out
+EPISODES=${QUICKSTART_EPISODES:-8}   # randomised episodes per task and policy (seeds 9000, 9001, ...)
+SEED=9000                            # never used by the training runs or their evaluations
+
 locoman validate tasks/door_opening.yaml tasks/load_carrying.yaml
 locoman graph tasks/door_opening.yaml -o out/door_opening.html
 locoman graph tasks/load_carrying.yaml -o out/load_carrying.html
 locoman robot info bhr10
-locoman run tasks/load_carrying.yaml --policy zero --no-randomize
-# D4PG on Pendulum-v1 with the measured settings of docs/training.md (about 5 minutes)
-python benchmarks/d4pg_pendulum.py --seeds 0 --out out/pendulum
-echo "Done: diagrams in out/*.html, the trained policy in out/pendulum/seed-0/."
+
+for task in load_carrying door_opening; do
+  policies=(zero)
+  [ -d "policies/$task" ] && policies+=("policies/$task")
+  for policy in "${policies[@]}"; do
+    name=$(basename "$policy")
+    echo "== $task, policy $policy: $EPISODES randomised episodes =="
+    locoman run "tasks/$task.yaml" --policy "$policy" --episodes "$EPISODES" --seed "$SEED" --json \
+      > "out/$task-$name.json"
+  done
+  if [ -d "policies/$task" ]; then
+    locoman run "tasks/$task.yaml" --policy "policies/$task" --seed "$SEED" --video "out/$task-trained.mp4" \
+      > /dev/null
+  fi
+done
+
+python - "$EPISODES" <<'EOF'
+import json, sys
+from pathlib import Path
+
+print(f"\nDefault FSM (every action 0) against the shipped policy, the same {sys.argv[1]} randomised seeds:")
+print(f"{'task':<15} {'policy':<24} {'success':>8} {'falls':>6} {'mean return':>12}")
+for task in ("load_carrying", "door_opening"):
+    for path in sorted(Path("out").glob(f"{task}-*.json")):
+        report = json.loads(path.read_text())
+        policy = path.stem[len(task) + 1:]
+        policy = "default FSM" if policy == "zero" else f"policies/{policy}"
+        print(f"{task:<15} {policy:<24} {100 * report['success_rate']:>7.0f}% {100 * report['fall_rate']:>5.0f}%"
+              f" {report['mean_return']:>12.2f}")
+EOF
+
+# D4PG on a task file: walk up to a table whose distance only the depth image shows (its default
+# FSM succeeds ~30 % of the time); ~500 stages, a few minutes, with the progress line.
+rm -rf out/approach_table
+locoman train tasks/examples/approach_table.yaml --out out/approach_table
+locoman eval tasks/examples/approach_table.yaml out/approach_table --episodes 20 --seed "$SEED"
+locoman run tasks/examples/approach_table.yaml --policy zero --episodes 20 --seed "$SEED"
+locoman plot "D4PG=out/approach_table" -o out/approach_table.png
+echo "Done: diagrams out/*.html, videos out/*-trained.mp4, reports out/*.json, learning curve out/approach_table.png."

@@ -176,6 +176,25 @@ success:
 failure: {any: [fallen, {elapsed: 90.0}]}
 episode: {max_time: 120.0, max_stages: 40}
 
+# D4PG, the paper's method 1 (eq. 6 priorities, mid-way init), sized for one actor on a 2-core
+# machine (docs/training.md, "Training the paper's tasks"; docs/results.md has the run).
 training:
-  replay: {priority: fsm}
-  midway_init: {p0: 0.5, decay_steps: 2000}
+  steps: 3000                  # stages (~14 per episode)
+  actors: 1                    # the second core runs the evaluator and the learner
+  samples_per_insert: 512      # two learner steps per stage: data, not the learner, is scarce
+  min_replay: 300
+  sigma: 0.2
+  policy_lr: 1.0e-4
+  actor_delay: 300             # critic burn-in: the policy stays at the default FSM meanwhile
+  residual_alpha: 1.0          # TD3+BC towards the zero residual (the default FSM)
+  twin_critic: true            # clipped double Q against the critic's errors
+  aux_weight: 1.0              # estimate the handle position and the door's angles from depth
+  depth_shift: 4               # DrQ random shift
+  actor_update_period: 25
+  eval_period: 250
+  eval_episodes: 10
+  log_period: 50
+  checkpoint_period: 500
+  network: {conv_stride: 4}    # 0.1 M encoder parameters; stride 1 (1.6 M) costs ~10x per update
+  replay: {priority: fsm, beta_steps: 6000}
+  midway_init: {p0: 0.5, decay_steps: 3000}
