@@ -27,19 +27,28 @@ import click
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--video", type=click.Path(dir_okay=False, path_type=Path),
               help="Render the first episode to an .mp4 or .gif (a camera following the robot).")
+@click.option("--video-size", default="640x480", show_default=True, callback=lambda ctx, param, value: _size(value),
+              help="--video's width x height in pixels (WxH).")
+@click.option("--video-fps", default=30, show_default=True, type=click.IntRange(min=1),
+              help="--video's frames per second of simulated time.")
 @click.option("--depth-video", type=click.Path(dir_okay=False, path_type=Path),
               help="The first episode as the policy's depth camera sees it (.mp4 or .gif).")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Episodes run at once, each job in its own process; 1: all in this process. "
                    "The results do not depend on it.  [default: the number of cores]")
 def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
-        as_json: bool, video: Path | None, depth_video: Path | None, jobs: int | None) -> None:
+        as_json: bool, video: Path | None, video_size: tuple[int, int], video_fps: int, depth_video: Path | None,
+        jobs: int | None) -> None:
     """Run episodes of TASK in physics (through its Gymnasium environment) and report them."""
     from locoman.cli.task_commands import checked_task
 
+    if video is not None or depth_video is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before the check below imports MuJoCo (locoman.sim)
     for option, path in (("--video", video), ("--depth-video", depth_video)):
         if path is not None and path.suffix.lower() not in (".mp4", ".gif"):
             raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
+        if path is not None:
+            _check_writable(option, path)
     spec = checked_task(task, "nothing run")
     _policy(policy)  # a bad --policy is a usage error before anything runs
     from locoman.env.episode import TaskNotExecutable
@@ -49,7 +58,9 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
                                                        show_pos=True)
     try:
         for detail in run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
-                                   randomize=not no_randomize, solver=solver, video=video, depth_video=depth_video):
+                                   randomize=not no_randomize, solver=solver, video=video, depth_video=depth_video,
+                                   video_options={"width": video_size[0], "height": video_size[1],
+                                                  "fps": video_fps}):
             details.append(detail)
             if progress is not None:
                 progress.update(1)
@@ -84,8 +95,25 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
     click.echo(f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
                f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}")
     for label, path in (("video", video), ("depth video", depth_video)):
-        if path is not None:
+        if path is not None and path.is_file():  # not when recording failed (said on stderr)
             click.echo(f"{label}: {path}")
+
+
+def _size(value: str) -> tuple[int, int]:
+    width, _, height = value.lower().partition("x")
+    if not (width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
+        raise click.BadParameter(f"{value!r}: use WxH, e.g. 320x240")
+    return int(width), int(height)
+
+
+def _check_writable(option: str, path: Path) -> None:
+    """Before anything runs: a path the video cannot be written to is a one-line error."""
+    from locoman.sim.video import check_writable
+
+    try:
+        check_writable(path)
+    except OSError as error:
+        raise click.ClickException(f"{option} {path}: cannot write it ({error.strerror or error})") from None
 
 
 def _fell(reason: str) -> bool:
@@ -100,14 +128,16 @@ def default_jobs() -> int:
 
 def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, randomize: bool = True,
                  solver: str = "kinematics", video: Path | None = None,
-                 depth_video: Path | None = None) -> Iterator[dict]:
+                 depth_video: Path | None = None, video_options: dict | None = None) -> Iterator[dict]:
     """The report of each episode of TASK (one per seed) as it finishes: sort on "seed" for seed order.
 
     jobs 1 runs them in this process on one environment. With more, each of `jobs` spawned processes
     builds its own environment and policy once and runs episodes by seed; an episode's result
     depends only on its seed, so it does not matter which process ran it. The first episode, when
     it is recorded (`video`, `depth_video`), runs in this process while jobs - 1 processes run the
-    rest. On Ctrl-C the episodes finished so far are yielded, then KeyboardInterrupt is raised.
+    rest; `video_options` go to its `VideoRecorder` (width, height, fps). A recording that fails is
+    reported on stderr and the episode goes on. On Ctrl-C the episodes finished so far are yielded,
+    then KeyboardInterrupt is raised (a video being recorded is closed: a valid, shorter file).
     """
     seeds = list(seeds)
     recorded = video is not None or depth_video is not None
@@ -117,8 +147,10 @@ def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, rand
         env = _episode_env(task, randomize, solver)
         act = _policy(policy)
         for index, seed in enumerate(seeds):
-            yield _recorded_episode(env, seed, act, video, depth_video) if index == 0 and recorded else \
-                _episode(env, seed, act)
+            if index == 0 and recorded:
+                yield _recorded_episode(env, seed, act, video, depth_video, video_options)
+            else:
+                yield _episode(env, seed, act)
         return
     in_pool = seeds[1:] if recorded else seeds
     workers = min(len(in_pool), max(1, jobs - recorded))
@@ -129,7 +161,7 @@ def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, rand
         try:
             if recorded:
                 env = _episode_env(task, randomize, solver)
-                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video)
+                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video, video_options)
             yield from finished
         except KeyboardInterrupt:
             yield from _ready(finished)
@@ -184,27 +216,39 @@ def _policy(policy: str):
         raise click.UsageError(f"--policy {policy!r}: {error}") from None
 
 
-def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None) -> dict:
-    recorders = _recorders(env, video, depth_video)
+def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None,
+                      video_options: dict | None = None) -> dict:
+    from locoman.sim.video import DepthVideoRecorder, VideoRecorder
+
+    recorders = {}
+    if video is not None:
+        recorders["--video"] = VideoRecorder(video, **(video_options or {}))
+    if depth_video is not None:
+        recorders["--depth-video"] = DepthVideoRecorder(depth_video, env)
+    failed: dict[str, Exception] = {}
+
+    def capture(runner) -> None:
+        for option, recorder in recorders.items():
+            if option not in failed:
+                try:
+                    recorder.capture(runner)
+                except Exception as error:  # a video must not cost the episode (e.g. no OpenGL context)
+                    failed[option] = error
+
+    env.runner.on_tick = capture
     try:
         return _episode(env, seed, act)
     finally:
         env.runner.on_tick = None
-        for recorder in recorders:
-            recorder.close()
-
-
-def _recorders(env, video: Path | None, depth_video: Path | None) -> list:
-    from locoman.sim.video import DepthVideoRecorder, VideoRecorder
-
-    recorders = []
-    if video is not None:
-        recorders.append(VideoRecorder(video))
-    if depth_video is not None:
-        recorders.append(DepthVideoRecorder(depth_video, env))
-    if recorders:
-        env.runner.on_tick = lambda runner: [r.capture(runner) for r in recorders]
-    return recorders
+        for option, recorder in recorders.items():  # also on Ctrl-C: the frames so far make a valid file
+            try:
+                recorder.close()
+            except Exception as error:
+                failed.setdefault(option, error)
+        for option, error in failed.items():
+            reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+            click.echo(f"{option} {recorders[option].path}: recording stopped after "
+                       f"{recorders[option].frames_written} frame(s): {reason}", err=True)
 
 
 def _episode(env, seed: int, act) -> dict:

@@ -1,37 +1,74 @@
-"""Headless videos of a simulation: a camera that follows the robot, written as MP4 or GIF."""
+"""Headless videos of a simulation: a camera that follows the robot, streamed to an MP4 or GIF.
+
+Each frame goes to an ffmpeg process (imageio-ffmpeg) as soon as it is rendered, so memory does not
+grow with the episode; `close()` finishes the file, and a recorder closed early (an error, Ctrl-C)
+leaves a valid, shorter video. MuJoCo is imported only when the first frame is rendered: set
+`MUJOCO_GL` (egl, osmesa) before that (docs/scenes.md).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 
+def check_writable(path: Path) -> None:
+    """Create `path` (and its folder) now, so an unwritable path fails before the episode, not after.
+
+    Raises OSError. The file is left empty until the first frame.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("ab"):
+        pass
+
+
 class VideoRecorder:
-    """Collects frames at `fps` of simulated time; `close()` writes the file."""
+    """Streams frames at `fps` of simulated time to `path` (.mp4 or .gif); `close()` finishes the file.
+
+    `pretty=False` (the default) renders without shadows, reflections, skybox and multisampling:
+    with software OpenGL that is ~10x cheaper per frame (docs/scenes.md).
+    """
 
     def __init__(self, path: Path, *, fps: int = 30, width: int = 640, height: int = 480,
-                 distance: float = 3.2, azimuth: float = 150.0, elevation: float = -15.0) -> None:
+                 distance: float = 3.2, azimuth: float = 150.0, elevation: float = -15.0,
+                 pretty: bool = False) -> None:
         self.path = Path(path)
+        check_writable(self.path)
         self.fps = fps
         self.size = (width, height)
         self.camera_pose = (distance, azimuth, elevation)
-        self.frames: list[np.ndarray] = []
-        self._renderer: mujoco.Renderer | None = None
-        self._next = 0.0
+        self.pretty = pretty
+        self.frames_written = 0
+        self._writer = None  # the imageio-ffmpeg generator, started at the first frame
+        self._renderer = None
+        self._renderer_model = None
+        self._next = None  # simulated time of the next frame
 
     def capture(self, runner: Any) -> None:
         """Called after every control tick (TaskRunner.on_tick)."""
-        sim = runner.sim
-        if sim.time + 1e-9 < self._next:
-            return
-        self._next = sim.time + 1.0 / self.fps
+        if self._due(runner.sim.time):
+            self.write(self._render(runner.sim))
+
+    def _due(self, time: float) -> bool:
+        # frame k at start + k/fps: a frame every 1/fps s of simulated time, not every 1/fps + a tick
+        if self._next is None:
+            self._next = time
+        if time + 1e-9 < self._next:
+            return False
+        self._next += 1.0 / self.fps
+        if self._next <= time:  # the clock jumped (a restored mid-way state): start again from here
+            self._next = time + 1.0 / self.fps
+        return True
+
+    def _render(self, sim: Any) -> np.ndarray:
+        import mujoco
+
         if self._renderer is None or self._renderer_model is not sim.model:
-            width = min(self.size[0], sim.model.vis.global_.offwidth)
-            height = min(self.size[1], sim.model.vis.global_.offheight)
-            self._renderer = mujoco.Renderer(sim.model, height, width)
+            if self._renderer is not None:
+                self._renderer.close()
+            self._renderer = _video_renderer(sim.model, *self.size, pretty=self.pretty)
             self._renderer_model = sim.model
             self._camera = mujoco.MjvCamera()
             follow = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, "follow")
@@ -43,21 +80,33 @@ class VideoRecorder:
                 self._camera.trackbodyid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
                 self._camera.distance, self._camera.azimuth, self._camera.elevation = self.camera_pose
         self._renderer.update_scene(sim.data, self._camera)
-        self.frames.append(self._renderer.render().copy())
+        return self._renderer.render()
+
+    def write(self, frame: np.ndarray) -> None:
+        """Send one frame (H x W x 3 RGB or H x W gray, uint8) to the encoder."""
+        if self._writer is None:
+            self._writer = _ffmpeg_writer(self.path, frame, self.fps)
+        self._writer.send(np.ascontiguousarray(frame))
+        self.frames_written += 1
 
     def close(self) -> None:
-        import imageio.v2 as imageio
+        """Finish the file (ffmpeg writes the MP4 index); without a frame, remove the empty file."""
+        writer, self._writer = self._writer, None
+        try:
+            if writer is not None:
+                writer.close()
+            elif self.frames_written == 0 and self.path.is_file() and self.path.stat().st_size == 0:
+                self.path.unlink()
+        finally:
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
 
-        if self.frames:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            if self.path.suffix.lower() == ".gif":
-                imageio.mimsave(self.path, self.frames, duration=1.0 / self.fps, loop=0)
-            else:
-                imageio.mimsave(self.path, self.frames, fps=self.fps, macro_block_size=8)
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.frames = []
+    def __enter__(self) -> VideoRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class DepthVideoRecorder(VideoRecorder):
@@ -72,10 +121,47 @@ class DepthVideoRecorder(VideoRecorder):
         from locoman.sim.depth import depth_to_gray
 
         camera = self.env._camera
-        if camera is None or runner.sim.time + 1e-9 < self._next:
+        if camera is None or not self._due(runner.sim.time):
             return
-        self._next = runner.sim.time + 1.0 / self.fps
         image = camera.render(runner.sim.data)
         gray = depth_to_gray(image, camera.max_range, camera.fill)
-        gray = np.kron(gray, np.ones((self.scale, self.scale), dtype=gray.dtype))
-        self.frames.append(np.repeat(gray[..., None], 3, axis=2))
+        self.write(np.kron(gray, np.ones((self.scale, self.scale), dtype=gray.dtype)))
+
+
+def _video_renderer(model: Any, width: int, height: int, *, pretty: bool):
+    """A `mujoco.Renderer` of width x height; cheap unless `pretty`. The model is left as it was."""
+    import mujoco
+
+    vis = model.vis
+    saved = vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples
+    # the offscreen buffer is sized from the model when the context is made: make room for the size asked
+    vis.global_.offwidth, vis.global_.offheight = max(width, saved[0]), max(height, saved[1])
+    if not pretty:
+        vis.quality.offsamples = 0  # 4x multisampling doubles a software-rendered frame
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    finally:
+        vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
+    if not pretty:  # the shadow map (4096² by default) is most of a software-rendered frame
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX):
+            renderer.scene.flags[flag] = 0
+    return renderer
+
+
+def _ffmpeg_writer(path: Path, frame: np.ndarray, fps: int):
+    """An imageio-ffmpeg frame sink for `path`, sized from the first frame; `.send(frame)`, `.close()`."""
+    import imageio_ffmpeg
+
+    height, width = frame.shape[:2]
+    pix_fmt_in = "gray" if frame.ndim == 2 else "rgb24"
+    if path.suffix.lower() == ".gif":
+        # one palette per frame: streams (a palette of the whole video would hold every frame first)
+        options = dict(codec="gif", pix_fmt_out="pal8", quality=None, macro_block_size=1,
+                       output_params=["-vf", "split[a][b];[a]palettegen=stats_mode=single[p];"
+                                             "[b][p]paletteuse=new=1", "-loop", "0"])
+    else:  # H.264; veryfast: ~2x cheaper than the default preset, for flat-shaded frames about as small
+        options = dict(codec="libx264", macro_block_size=2, output_params=["-preset", "veryfast"])
+    writer = imageio_ffmpeg.write_frames(str(path), (width, height), pix_fmt_in=pix_fmt_in, fps=fps, **options)
+    writer.send(None)  # starts ffmpeg
+    return writer
