@@ -29,6 +29,7 @@ for task in load_carrying door_opening; do
   done
   if [ -d "policies/$task" ]; then
     locoman run "tasks/$task.yaml" --policy "policies/$task" --seed "$SEED" --video "out/$task-trained.mp4" \
+      --video-size 480x360 --video-fps 15 \
       > /dev/null
   fi
 done
