@@ -128,5 +128,5 @@ def test_python_dash_m_locoman():
 def test_validate_a_folder_checks_every_task_file_below_it(tmp_path):
     result = run("validate", str(PROJECT_ROOT / "tasks"))
     assert result.exit_code == 0, result.output
-    assert result.output.count(": ok:") == 6  # the two paper tasks and the four examples
+    assert result.output.count(": ok:") == 7  # the two paper tasks and the five examples
     assert run("validate", str(tmp_path)).exit_code == 2  # nothing to check
