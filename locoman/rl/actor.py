@@ -155,21 +155,11 @@ def actor_process(
     counters: SharedCounters, weights, weights_lock, connection,
 ) -> None:
     """Entry point of one actor process: steps its environment and sends transitions to the learner."""
-    import signal
-
     import torch
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the learner stops us
-    torch.set_num_threads(1)
-    spec = TrainingSpec.model_validate_json(spec_json)
+    spec = _child_spec(spec_json)
     try:
-        from locoman.rl.networks import Policy
-
-        env = make_env(target)
-        from locoman.rl.envs import observation_layout
-
-        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
-                        aux_size(env, spec))
+        env, policy = _env_and_policy(target, spec)
         flat = torch.frombuffer(weights, dtype=torch.float32)
         version = -1
         loop = ActorLoop(target, spec, actor_id, seed, policy, env=env)
@@ -192,12 +182,39 @@ def actor_process(
             connection.send(("data", transitions, episode))
         connection.send(("done", actor_id))
     except BaseException as error:  # report, then die: the learner restarts the actor
-        try:
-            line = f"{type(error).__name__}: {error}".splitlines()[0]
-            connection.send(("error", line, traceback.format_exc()))
-        except Exception:
-            pass
-        raise SystemExit(1) from None
+        _report_and_exit(connection, error)
+
+
+def _child_spec(spec_json: str) -> TrainingSpec:
+    """A child process's start: Ctrl-C reaches the whole group (the learner stops us), one torch thread."""
+    import signal
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch.set_num_threads(1)
+    return TrainingSpec.model_validate_json(spec_json)
+
+
+def _env_and_policy(target: str, spec: TrainingSpec):
+    """A child process's environment and its policy copy (weights arrive through shared memory)."""
+    from locoman.rl.envs import observation_layout
+    from locoman.rl.networks import Policy
+
+    env = make_env(target)
+    policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
+                    aux_size(env, spec))
+    return env, policy
+
+
+def _report_and_exit(connection, error: BaseException) -> None:
+    """Send the error's first line and traceback to the learner, then die (it restarts us)."""
+    try:
+        line = f"{type(error).__name__}: {error}".splitlines()[0]
+        connection.send(("error", line, traceback.format_exc()))
+    except Exception:
+        pass
+    raise SystemExit(1) from None
 
 
 def evaluate(policy, env, episodes: int, seed: int, stop: Any = None) -> dict[str, Any] | None:
@@ -238,20 +255,11 @@ def evaluator_process(target: str, spec_json: str, seed: int, last_step: int, co
     """Entry point of the evaluator: once `eval_period` learner steps have passed since the weights
     it last evaluated, it takes the newest pushed weights, runs `eval_episodes` deterministic
     episodes and sends ("eval", learner step of the weights, result, weight vector)."""
-    import signal
-
     import torch
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    torch.set_num_threads(1)
-    spec = TrainingSpec.model_validate_json(spec_json)
+    spec = _child_spec(spec_json)
     try:
-        from locoman.rl.envs import observation_layout
-        from locoman.rl.networks import Policy
-
-        env = make_env(target)
-        policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
-                        aux_size(env, spec))
+        env, policy = _env_and_policy(target, spec)
         policy.eval()
         flat = torch.frombuffer(weights, dtype=torch.float32)
         parent = os.getppid()
@@ -271,9 +279,4 @@ def evaluator_process(target: str, spec_json: str, seed: int, last_step: int, co
             connection.send(("eval", step, result, vector.numpy()))
             last_step = step
     except BaseException as error:
-        try:
-            line = f"{type(error).__name__}: {error}".splitlines()[0]
-            connection.send(("error", line, traceback.format_exc()))
-        except Exception:
-            pass
-        raise SystemExit(1) from None
+        _report_and_exit(connection, error)

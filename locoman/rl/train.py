@@ -93,6 +93,16 @@ class _State:
     generations: list[int] = field(default_factory=list)
 
 
+def _read(slot: _ActorSlot) -> tuple | None:
+    """The next message on a child's pipe; None (and the pipe closed) once the child is gone."""
+    try:
+        return slot.connection.recv()
+    except (EOFError, OSError):
+        slot.connection.close()
+        slot.connection = None
+        return None
+
+
 def read_run_config(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / "config.json"
     if not path.is_file():
@@ -387,11 +397,8 @@ class Trainer:
         if slot is None:
             return
         while slot.connection is not None and slot.connection.poll():
-            try:
-                message = slot.connection.recv()
-            except (EOFError, OSError):
-                slot.connection.close()
-                slot.connection = None
+            message = _read(slot)
+            if message is None:
                 break
             if message[0] == "eval":
                 _, step, result, vector = message
@@ -436,11 +443,8 @@ class Trainer:
         ready = set(wait_connections(connections, timeout=timeout))
         for slot in self.slots:
             while slot.connection is not None and slot.connection in ready and slot.connection.poll():
-                try:
-                    message = slot.connection.recv()
-                except (EOFError, OSError):
-                    slot.connection.close()
-                    slot.connection = None
+                message = _read(slot)
+                if message is None:
                     break
                 self._handle(slot, message)
 
