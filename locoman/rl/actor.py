@@ -80,7 +80,8 @@ class ActorLoop:
         self.episode_return, self.length = 0.0, 0
 
     def _with_privileged(self, obs: dict[str, np.ndarray], info: dict) -> dict[str, np.ndarray]:
-        """The observation as stored in the replay: with info['privileged'] when the auxiliary loss is on."""
+        """The observation as stored in the replay: with info['privileged'] when the auxiliary loss (and
+        the asymmetric critic, which needs it) is on."""
         if self.spec.aux_weight > 0 and "privileged" in info:
             obs["privileged"] = np.asarray(info["privileged"], dtype=np.float32)
         return obs

@@ -141,6 +141,7 @@ class D4PGLearner:
         with torch.no_grad():
             next_features = self.target.policy.features(next_obs)[0]
             next_action = self.target.policy.head(next_features)
+            next_features = self.critic_features(next_features, next_obs)
             next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
             if twin:  # clipped double Q (TD3): per transition, the distribution with the lower mean
                 other = F.softmax(self.target.critic2(next_features, next_action), dim=1)
@@ -151,10 +152,11 @@ class D4PGLearner:
         # Line 8, delta_w: critic loss d(Y_i, Z_w(s_i, a_i)) = cross-entropy, weighted by (R p_i)^-1
         # (the importance weights; all 1 for uniform replay).
         features, estimate = self.net.policy.features(obs)
-        log_probs = F.log_softmax(self.net.critic(features, action), dim=1)
+        seen = self.critic_features(features, obs)
+        log_probs = F.log_softmax(self.net.critic(seen, action), dim=1)
         critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
         if twin:
-            log_probs2 = F.log_softmax(self.net.critic2(features, action), dim=1)
+            log_probs2 = F.log_softmax(self.net.critic2(seen, action), dim=1)
             critic_loss = critic_loss + (weights * -(target_probs * log_probs2).sum(dim=1)).mean()
 
         # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
@@ -162,7 +164,7 @@ class D4PGLearner:
         critics = [self.net.critic] + ([self.net.critic2] if twin else [])
         for critic in critics:
             critic.requires_grad_(False)
-        q_policy = torch.stack([(F.softmax(critic(features.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
+        q_policy = torch.stack([(F.softmax(critic(seen.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
                                 for critic in critics]).min(dim=0).values  # twin: the pessimistic one
         for critic in critics:
             critic.requires_grad_(True)
@@ -186,7 +188,15 @@ class D4PGLearner:
             td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
         return {"critic_loss": critic_loss, "actor_loss": actor_loss, "aux_loss": aux_loss, "aux_error": aux_error,
                 "q_taken": q_taken, "td_error": td_error,
-                "q_policy": q_policy.detach(), "policy_action": policy_action.detach(), "features": features.detach()}
+                "q_policy": q_policy.detach(), "policy_action": policy_action.detach(), "features": seen.detach()}
+
+    def critic_features(self, features: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """What the critic reads: the policy's features, or with `asymmetric_critic` the encoder's
+        features next to the true privileged state in place of the policy's estimate of it."""
+        if not self.spec.asymmetric_critic or PRIVILEGED not in obs or self.net.aux_target is None:
+            return features
+        encoded = features[:, : features.shape[1] - self.net.policy.aux_size]
+        return torch.cat([encoded, self.net.aux_target(obs[PRIVILEGED])], dim=1)
 
     def actor_moves(self) -> bool:
         """False during the critic's burn-in (`actor_delay` learner steps)."""

@@ -239,6 +239,14 @@ class TrainingSpec(BaseModel):
             "still acts from its observation alone. 0: off (and for environments without info['privileged'])."
         ),
     )
+    asymmetric_critic: bool = Field(
+        False,
+        description=(
+            "Asymmetric actor-critic (Pinto et al. 2018): the critic reads the true privileged state (info['privileged'], "
+            "standardised) where the policy reads its estimate from depth, so the value is learned from the state "
+            "itself while the policy still acts from its observation alone. Training only; needs aux_weight > 0."
+        ),
+    )
     depth_shift: int = Field(
         0,
         ge=0,
@@ -308,6 +316,8 @@ class TrainingSpec(BaseModel):
         low, high = self.support()
         if not low < high:
             raise ValueError(f"the critic support needs v_min < v_max, got [{low}, {high}]")
+        if self.asymmetric_critic and self.aux_weight <= 0:
+            raise ValueError("asymmetric_critic needs aux_weight > 0 (the policy's estimate of the state the critic reads)")
         if self.reward_bounds is not None and self.v_min is None and self.discount >= 1:
             raise ValueError("deriving the support from reward_bounds needs discount < 1; set v_min and v_max")
         return self

@@ -211,6 +211,30 @@ def test_the_state_estimator_learns_from_depth_and_travels_with_the_policy(tmp_p
     assert loaded.network.aux_size == 1 and np.allclose(loaded.normalized(obs), expected, atol=1e-6)
 
 
+def test_the_asymmetric_critic_reads_the_true_state_and_the_policy_does_not():
+    """asymmetric_critic: the critic's input carries the standardised privileged state where the
+    policy reads its estimate; changing only the privileged state changes Q, never the action."""
+    rows = 16
+    fields = _batch(rows)
+    privileged = np.random.default_rng(1).standard_normal((rows, 1)).astype(np.float32)
+    fields["obs/privileged"] = fields["next_obs/privileged"] = privileged
+    learner = D4PGLearner(LAYOUT, 2, _spec(aux_weight=1.0, asymmetric_critic=True), aux_size=1)
+    batch = to_tensors(fields)
+    learner.fit_normalization(batch["obs"])
+    features, _ = learner.net.policy.features(batch["obs"])
+    seen = learner.critic_features(features, batch["obs"])
+    assert torch.allclose(seen[:, -1], learner.net.aux_target(batch["obs"]["privileged"])[:, 0])
+    assert torch.equal(seen[:, :-1], features[:, :-1])
+    moved = dict(batch["obs"], privileged=batch["obs"]["privileged"] + 3.0)
+    action = learner.net.policy(batch["obs"])
+    assert torch.equal(learner.net.policy(moved), action)
+    q = learner.net.critic(seen, action)
+    assert not torch.allclose(learner.net.critic(learner.critic_features(features, moved), action), q)
+    learner.update(batch, torch.ones(rows))  # a whole step runs with it
+    with pytest.raises(ValueError, match="asymmetric_critic needs aux_weight"):
+        TrainingSpec(asymmetric_critic=True)
+
+
 def test_the_privileged_state_is_the_props_in_the_robot_frame():
     env = locoman.env.make_env(TASKS / "load_carrying.yaml", randomize=False)
     obs, info = env.reset(seed=0)
