@@ -23,7 +23,15 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 from locoman.spec.base import VECTOR_COMPONENTS
 from locoman.spec.conditions import predicates
 from locoman.spec.observation import proprio_terms
-from locoman.spec.source import Position, Problem, SourceMap, SourceSeq, load_yaml
+from locoman.spec.source import (
+    MAX_FILE_BYTES,
+    Position,
+    Problem,
+    SourceMap,
+    SourceSeq,
+    load_yaml,
+    printable,
+)
 from locoman.spec.stages import stage_types
 from locoman.spec.scene import prop_types, prop_union
 from locoman.spec.task import stage_union, task_model
@@ -63,7 +71,7 @@ class TaskFileError(ValueError):
     def __init__(self, result: CheckResult) -> None:
         self.problems = result.problems
         lines = "\n".join(str(p) for p in result.problems)
-        super().__init__(f"{result.file}: invalid task file\n{lines}")
+        super().__init__(f"{printable(result.file)}: invalid task file\n{lines}")
 
 
 def load_task(path: Union[str, Path], *, robot_check: bool = True) -> Any:
@@ -78,7 +86,9 @@ def check_file(path: Union[str, Path], *, robot_check: bool = True) -> CheckResu
     path = Path(path)
     name = str(path)
     try:
-        data = path.read_bytes()
+        with path.open("rb") as stream:
+            # One byte over the limit is enough to refuse it (`/dev/zero` never ends).
+            data = stream.read(MAX_FILE_BYTES + 1)
     except IsADirectoryError:
         return _fail(name, "is a directory, not a task file")
     except FileNotFoundError:
@@ -245,12 +255,29 @@ def _data_path(raw: Any, loc: Path_) -> Path_:
     return tuple(kept)
 
 
+def _tried_as_scalar(item: dict[str, Any], errors: list[dict[str, Any]], raw: Any, prefix: Path_) -> bool:
+    """Whether `item` is a union's scalar member rejecting a mapping that another member (a model)
+    reports on in detail: `timeout: x` is read as `{seconds: x}`, which also fails as a number."""
+    loc = tuple(item["loc"])
+    if not loc or not item["type"].endswith("_type") or not isinstance(item.get("input"), dict):
+        return False
+    node = raw
+    for element in _data_path(raw, prefix + loc[:-1]):
+        node = node[element]
+    if isinstance(node, dict) and loc[-1] in node:
+        return False  # a key the user wrote, not a union member's name
+    return any(len(other["loc"]) > len(loc) and tuple(other["loc"][: len(loc) - 1]) == loc[:-1]
+               and other["loc"][len(loc) - 1] != loc[-1] for other in errors)
+
+
 def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_,
                       annotation: Any, skip: Iterable[Path_] = ()) -> list[Problem]:
     """Turn a ValidationError for the data at `prefix` into positioned, hinted problems
     (none for data under a `skip` prefix: already reported another way)."""
     problems: list[Problem] = []
     seen: set[tuple[Position, str]] = set()
+    # Union members that each reject the same value, by (position, path, ", got ..."): one line.
+    alternatives: dict[tuple[Position, str, str], tuple[int, list[str]]] = {}
     skip = list(skip)
     errors = error.errors(include_url=False)
     # A misspelt required key gives "unknown key" and "missing key": report only the first.
@@ -266,6 +293,8 @@ def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_
         if any((prefix + loc)[: len(s)] == s for s in skip):
             continue
         if item["type"] == "missing" and loc in misspelt:
+            continue
+        if _tried_as_scalar(item, errors, raw, prefix):
             continue
         kind = item["type"]
         full = prefix + loc
@@ -303,11 +332,23 @@ def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_
                 detail = message.removeprefix("Value error, ")
             if kind == "finite_number":
                 detail = "must be a finite number (NaN and infinity are not allowed)"
-            text = f"{shown_path}: {detail}"
+            got_text = ""
             if kind not in ("value_error",) and "input" in item and not isinstance(
                     item.get("input"), (SourceMap, dict)):
-                text += f", got {got}"
+                got_text = f", got {got}"
+            text = f"{shown_path}: {detail}{got_text}"
             position = locate(raw, full)
+            if kind.endswith("_type") and detail.startswith("Input should be "):
+                expected = detail.removeprefix("Input should be ")
+                earlier = alternatives.get((position, shown_path, got_text))
+                if earlier is not None:
+                    index, expectations = earlier
+                    if expected not in expectations:
+                        expectations.append(expected)
+                        problems[index] = Problem(file, position, f"{shown_path}: Input should be "
+                                                  f"{' or '.join(expectations)}{got_text}")
+                    continue
+                alternatives[(position, shown_path, got_text)] = (len(problems), [expected])
         dedup = (position, text)
         if dedup in seen:
             continue

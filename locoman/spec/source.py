@@ -6,15 +6,28 @@ nodes and built by hand, so that:
 - every mapping (`SourceMap`) and sequence (`SourceSeq`) knows the line/column of its keys and values;
 - duplicate keys, non-standard tags (`!!python/...`, never constructed), merge keys, recursive
   aliases and alias bombs are reported as `Problem`s, never exceptions;
-- bytes that are not UTF-8, an empty document or several documents are reported too.
+- bytes that are not UTF-8, an empty document or several documents are reported too;
+- numbers are read as YAML 1.2 reads them (`2e-2` is a number), and the YAML 1.1 readings that
+  silently change a value (`1:30` is 90, `010` is 8) are errors with a hint;
+- size, node and depth limits hold while the file is read and composed, not after, so a hostile
+  file is refused before it costs time or memory.
+Every problem's text is one printable line: characters that could drive a terminal (`\x1b[2J`)
+are shown as escapes.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any
 
 import yaml
+from yaml.composer import Composer
+from yaml.events import AliasEvent
+from yaml.parser import Parser
+from yaml.reader import Reader
+from yaml.resolver import BaseResolver, Resolver
+from yaml.scanner import Scanner
 
 #: Upper bounds that keep a hostile file from using unbounded time or memory.
 MAX_FILE_BYTES = 4 * 1024 * 1024
@@ -29,9 +42,21 @@ _STANDARD_SCALAR_TAGS = {
     "tag:yaml.org,2002:null",
     "tag:yaml.org,2002:timestamp",
 }
+_INT_TAG = "tag:yaml.org,2002:int"
+_FLOAT_TAG = "tag:yaml.org,2002:float"
+#: Not a YAML tag: the resolver's mark for a plain scalar that YAML 1.1 and 1.2 read differently.
+_AMBIGUOUS_TAG = "tag:locoman,2024:ambiguous-number"
 _MAP_TAG = "tag:yaml.org,2002:map"
 _SEQ_TAG = "tag:yaml.org,2002:seq"
 _MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+def printable(text: str) -> str:
+    """`text` with every non-printable character (control characters, ESC, NUL, newlines, bidi
+    overrides) written as its Python escape (`\\x1b`), so echoing it cannot drive a terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @dataclass(frozen=True, order=True)
@@ -51,6 +76,11 @@ class Problem:
     position: Position
     message: str
     severity: str = "error"
+
+    def __post_init__(self) -> None:
+        # The file name and the message echo the user's text: escape it once, here.
+        object.__setattr__(self, "file", printable(self.file))
+        object.__setattr__(self, "message", printable(self.message))
 
     def __str__(self) -> str:
         return f"{self.file}:{self.position}: {self.severity}: {self.message}"
@@ -92,7 +122,7 @@ class SourceSeq(list):
 
 
 class YamlProblem(Exception):
-    """Raised inside the builder; turned into a Problem by `load_yaml`."""
+    """Raised while composing or building; turned into a Problem by `load_yaml`."""
 
     def __init__(self, position: Position, message: str) -> None:
         super().__init__(message)
@@ -102,6 +132,109 @@ class YamlProblem(Exception):
 
 def _position(mark: Any) -> Position:
     return Position(mark.line + 1, mark.column + 1)
+
+
+# --- numbers: YAML 1.2 --------------------------------------------------------------------------
+# PyYAML implements YAML 1.1, where `1:30` is 90 (base 60), `010` is 8 (octal) and `2e-2` is text
+# (an exponent needs a dot and a sign). Task files use YAML 1.2's core schema for numbers; `_`
+# digit separators (`1_000_000`) stay accepted as YAML 1.1 read them. The YAML 1.1 readings that
+# would silently change a value are errors with a hint.
+
+_INT = r"[-+]?(?:0|[1-9][0-9_]*)|0o[0-7]+|0x[0-9a-fA-F]+"
+_FLOAT = r"""[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN)"""
+_AMBIGUOUS = r"""[-+]?0[0-9_]+
+    |[-+]?[1-9][0-9_]*(?::[0-5]?[0-9])+
+    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*"""
+_INT_RE, _FLOAT_RE, _AMBIGUOUS_RE = (re.compile(f"^(?:{pattern})$", re.X)
+                                     for pattern in (_INT, _FLOAT, _AMBIGUOUS))
+
+
+class _Resolver(BaseResolver):
+    """YAML 1.2 numbers; YAML 1.1's booleans, nulls, timestamps and merge keys as PyYAML reads them."""
+
+
+for _first, _entries in Resolver.yaml_implicit_resolvers.items():
+    for _tag, _regexp in _entries:
+        if _tag not in (_INT_TAG, _FLOAT_TAG, "tag:yaml.org,2002:value", "tag:yaml.org,2002:yaml"):
+            _Resolver.add_implicit_resolver(_tag, _regexp, [_first])
+_Resolver.add_implicit_resolver(_AMBIGUOUS_TAG, _AMBIGUOUS_RE, list("-+0123456789"))
+_Resolver.add_implicit_resolver(_INT_TAG, _INT_RE, list("-+0123456789"))
+_Resolver.add_implicit_resolver(_FLOAT_TAG, _FLOAT_RE, list("-+0123456789."))
+
+
+def _ambiguity(text: str) -> str:
+    """Why a YAML 1.1 number is refused, with what to write instead."""
+    digits = text.replace("_", "")
+    sign = "-" if digits.startswith("-") else ""
+    body = digits.lstrip("+-")
+    if ":" in body:
+        value: float = 0
+        for part in body.split(":"):
+            value = value * 60 + (float(part) if "." in part else int(part))
+        return (f"{text!r} is a YAML 1.1 base-60 number (read as {sign}{value}); write "
+                f"{sign}{value} for the number, or '{text}' (quoted) for text")
+    decimal = f"{sign}{int(body)}"
+    if set(body) <= set("01234567"):
+        octal = f"{sign}{int(body, 8)}"
+        return (f"{text!r} has a leading zero: YAML 1.1 reads it as octal {octal}, YAML 1.2 as "
+                f"{decimal}; write {decimal} (or {sign}0o{body.lstrip('0') or '0'} for octal), "
+                f"or '{text}' (quoted) for text")
+    return f"{text!r} has a leading zero; write {decimal}, or '{text}' (quoted) for text"
+
+
+def _number(text: str, tag: str) -> int | float:
+    """The value of a YAML 1.2 number (`tag` is int or float); ValueError when it is not one."""
+    if _AMBIGUOUS_RE.match(text):
+        raise ValueError(_ambiguity(text))
+    digits = text.replace("_", "")
+    if _INT_RE.match(text):
+        base = {"0o": 8, "0x": 16}.get(digits[:2], 10)
+        try:
+            value = int(digits[2:] if base != 10 else digits, base)
+        except ValueError:  # Python's limit on the digits of an int
+            raise ValueError(f"an integer of {len(digits)} digits is too long to read") from None
+        return value if tag == _INT_TAG else float(value)
+    if tag == _FLOAT_TAG and _FLOAT_RE.match(text):
+        return float(digits.lower().replace(".inf", "inf").replace(".nan", "nan"))
+    if tag == _INT_TAG:
+        raise ValueError(f"{text!r} is not an integer (YAML 1.2: 12, -3, 0x1f, 0o17)")
+    raise ValueError(f"{text!r} is not a number (YAML 1.2: 12, 0.5, 2e-2, .inf)")
+
+
+# --- composing with limits -----------------------------------------------------------------------
+
+
+class _Loader(Reader, Scanner, Parser, Composer, _Resolver):
+    """PyYAML's reading, parsing and composing with the task-file resolver. It counts nodes and
+    depth as they are composed, so a huge or deep file stops at the limit, not after it is read."""
+
+    def __init__(self, text: str) -> None:
+        Reader.__init__(self, text)
+        Scanner.__init__(self)
+        Parser.__init__(self)
+        Composer.__init__(self)
+        _Resolver.__init__(self)
+        self.nodes = 0
+        self.depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(AliasEvent):
+            return super().compose_node(parent, index)  # no new node; the builder counts expansions
+        position = _position(self.peek_event().start_mark)
+        self.nodes += 1
+        if self.nodes > MAX_NODES:
+            raise YamlProblem(position, f"the file has more than {MAX_NODES} YAML nodes (values, "
+                              "lists and mappings); task files are far smaller")
+        if self.depth > MAX_DEPTH:
+            raise YamlProblem(position, f"nesting deeper than {MAX_DEPTH} levels")
+        self.depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
 
 
 class _Builder:
@@ -114,8 +247,9 @@ class _Builder:
         position = _position(node.start_mark)
         self.nodes += 1
         if self.nodes > MAX_NODES:
-            raise YamlProblem(position, f"the document expands to more than {MAX_NODES} nodes "
-                              "(an alias bomb?); task files are far smaller")
+            # The composer allows MAX_NODES nodes, so only aliases (`*name`) get here.
+            raise YamlProblem(position, f"aliases (*name) expand the document to more than {MAX_NODES} "
+                              "nodes (an alias bomb?); task files are far smaller")
         if depth > MAX_DEPTH:
             raise YamlProblem(position, f"nesting deeper than {MAX_DEPTH} levels")
         if id(node) in self._in_progress:
@@ -142,8 +276,9 @@ class _Builder:
                                       "use 'base:' to inherit a stage definition")
                 if not isinstance(key_node, yaml.ScalarNode):
                     raise YamlProblem(key_position, "mapping keys must be plain scalars")
-                self._scalar(key_node, key_position)  # checks the tag
-                # Keys are names: `on:` or `yes:` stay text (YAML 1.1 would read booleans).
+                self._check_tag(key_node, key_position)
+                # Keys are names: `on:`, `yes:` or `010:` stay text (YAML 1.1 would read a
+                # boolean or a number).
                 key = key_node.value
                 if key in mapping:
                     first = mapping.key_positions[key]
@@ -156,24 +291,37 @@ class _Builder:
         finally:
             self._in_progress.discard(id(node))
 
-    def _scalar(self, node: yaml.ScalarNode, position: Position) -> Any:
-        if node.tag not in _STANDARD_SCALAR_TAGS:
+    def _check_tag(self, node: yaml.ScalarNode, position: Position) -> None:
+        if node.tag not in _STANDARD_SCALAR_TAGS and node.tag != _AMBIGUOUS_TAG:
             raise YamlProblem(position, f"tag {node.tag!r} is not allowed in a task file "
                               "(task files hold data only; they never construct objects)")
+
+    def _scalar(self, node: yaml.ScalarNode, position: Position) -> Any:
+        self._check_tag(node, position)
         if node.tag == "tag:yaml.org,2002:timestamp":
             return node.value  # dates stay text: no task field is a date
+        if node.tag in (_INT_TAG, _FLOAT_TAG, _AMBIGUOUS_TAG):
+            try:
+                return _number(node.value, _FLOAT_TAG if node.tag == _FLOAT_TAG else _INT_TAG)
+            except ValueError as error:
+                raise YamlProblem(position, str(error)) from None
         try:
             return self._constructor.yaml_constructors[node.tag](self._constructor, node)
         except (ValueError, yaml.YAMLError) as error:
             raise YamlProblem(position, f"cannot read scalar {node.value!r}: {error}") from None
 
 
+def _text_position(text: str, index: int) -> Position:
+    line_start = text.rfind("\n", 0, index) + 1
+    return Position(text.count("\n", 0, index) + 1, index - line_start + 1)
+
+
 def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
     """Parse one YAML document into SourceMap/SourceSeq/scalars, or report why not."""
     start = Position(1, 1)
     if len(data) > MAX_FILE_BYTES:
-        return None, [Problem(file, start, f"file is {len(data)} bytes; task files are limited "
-                              f"to {MAX_FILE_BYTES} bytes")]
+        return None, [Problem(file, start, f"the file is larger than {MAX_FILE_BYTES} bytes, the "
+                              "limit for a task file")]
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
@@ -183,8 +331,23 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
                               f"not UTF-8 text: byte 0x{data[error.start]:02x} cannot be decoded")]
     if text.startswith("\ufeff"):
         text = text[1:]
+    documents = []
     try:
-        documents = list(yaml.compose_all(text, Loader=yaml.SafeLoader))
+        loader = _Loader(text)
+        try:
+            while loader.check_node() and not documents:
+                documents.append(loader.get_node())
+            if documents and loader.check_node():
+                return None, [Problem(file, _position(loader.peek_event().start_mark),
+                                      "more than one YAML document ('---'); a task file holds one")]
+        finally:
+            loader.dispose()
+    except YamlProblem as problem:
+        return None, [Problem(file, problem.position, problem.message)]
+    except yaml.reader.ReaderError as error:  # raised before parsing: no mark, a character index
+        code = error.character if isinstance(error.character, int) else ord(error.character)
+        return None, [Problem(file, _text_position(text, error.position),
+                              f"character {chr(code)!r} (U+{code:04X}) is not allowed in a YAML file")]
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         position = _position(mark) if mark is not None else start
@@ -194,16 +357,26 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
         return None, [Problem(file, start, f"YAML error: {error}")]
     except RecursionError:
         return None, [Problem(file, start, "YAML nested too deeply to read")]
-    documents = [d for d in documents if d is not None]
     if not documents:
         return None, [Problem(file, start, "the file is empty; a task file is a mapping with at "
                               "least 'task', 'robot' and 'stages'")]
-    if len(documents) > 1:
-        return None, [Problem(file, _position(documents[1].start_mark),
-                              "more than one YAML document ('---'); a task file holds one")]
     try:
         return _Builder().build(documents[0]), []
     except YamlProblem as problem:
         return None, [Problem(file, problem.position, problem.message)]
     except RecursionError:
         return None, [Problem(file, start, "YAML nested too deeply to read")]
+
+
+def read_value(text: str) -> Any:
+    """One YAML value written outside a file (a `--config key=value` value), read as task files
+    read values: `3e-4` is a number, `1:30` a YamlProblem. Text that is not YAML stays text."""
+    try:
+        loader = _Loader(text)
+        try:
+            node = loader.get_single_node()
+        finally:
+            loader.dispose()
+    except yaml.YAMLError:
+        return text
+    return None if node is None else _Builder().build(node)

@@ -16,6 +16,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from locoman.spec.source import YamlProblem, printable, read_value
+
 _FINITE = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
@@ -351,13 +353,12 @@ def dotted_keys(model: type[BaseModel] = TrainingSpec, prefix: str = "") -> list
     return keys
 
 
-def _parse_value(text: str) -> Any:
-    import yaml  # a project dependency; safe_load never builds objects
-
+def _parse_value(key: str, text: str) -> Any:
+    """A `--config` value, read as a task file reads values (YAML 1.2 numbers: `3e-4`, not `1:30`)."""
     try:
-        return yaml.safe_load(text) if text.strip() else None
-    except yaml.YAMLError:
-        return text
+        return read_value(text)
+    except YamlProblem as problem:
+        raise TrainingConfigError(f"--config {printable(key)}={printable(text)}: {problem.message}") from None
 
 
 def apply_overrides(spec: TrainingSpec, overrides: list[str]) -> TrainingSpec:
@@ -368,16 +369,16 @@ def apply_overrides(spec: TrainingSpec, overrides: list[str]) -> TrainingSpec:
         key, sep, raw = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise TrainingConfigError(f"--config {item!r}: expected key=value (e.g. replay.priority=td)")
+            raise TrainingConfigError(f"--config {printable(item)!r}: expected key=value (e.g. replay.priority=td)")
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1)
             hint = f"; did you mean '{close[0]}'?" if close else f"; known keys: {', '.join(known)}"
-            raise TrainingConfigError(f"--config: unknown key '{key}'{hint}")
+            raise TrainingConfigError(f"--config: unknown key '{printable(key)}'{hint}")
         node = data
         *parents, leaf = key.split(".")
         for part in parents:
             node = node[part]
-        node[leaf] = _parse_value(raw)
+        node[leaf] = _parse_value(key, raw)
     return validate_training(data)
 
 
