@@ -7,6 +7,9 @@ it, or whose checksums do not match, is incomplete or corrupt and is skipped in 
 before. Loading uses `torch.load(weights_only=True)`: a checkpoint cannot execute code.
 
 `best.pt`/`best.json` hold the policy that scored the highest evaluation return.
+
+Every failure to read a checkpoint is a `CheckpointError` whose message is one line naming the file
+(never torch's multi-line text, never its advice to load with `weights_only=False`).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import hashlib
 import json
 import os
 import pickle
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -30,6 +34,50 @@ class CheckpointError(ValueError):
 
 # What a damaged file or a refused (code-carrying) pickle raises while being read.
 _UNREADABLE = (OSError, ValueError, KeyError, RuntimeError, EOFError, pickle.UnpicklingError, CheckpointError)
+DAMAGED = ".damaged"  # the suffix of a checkpoint's files that a resume found damaged and set aside
+
+
+def _reason(error: BaseException) -> str:
+    """What is wrong with a file that could not be read, in a few words."""
+    if isinstance(error, CheckpointError):
+        return str(error)
+    if isinstance(error, OSError):
+        return error.strerror or type(error).__name__
+    if isinstance(error, pickle.UnpicklingError):
+        code = re.search(r"GLOBAL (\S+)", str(error))
+        if code:  # weights_only refused a pickle that would call code
+            return f"it holds Python objects other than tensors ({code.group(1)}), which locoman never loads"
+        return "not a PyTorch checkpoint (or a damaged one)"
+    if isinstance(error, (RuntimeError, EOFError, KeyError)):
+        return "truncated or damaged (not a complete PyTorch file)"
+    if isinstance(error, UnicodeDecodeError):
+        return "not text"
+    if isinstance(error, json.JSONDecodeError):
+        return f"not valid JSON ({error.msg}, line {error.lineno})"
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def _torch_load(path: Path) -> Any:
+    try:
+        return torch.load(path, weights_only=True, map_location="cpu")
+    except _UNREADABLE as error:
+        raise CheckpointError(f"{path}: {_reason(error)}") from None
+
+
+def _read_sidecar(path: Path, step: bool) -> dict:
+    """A `.json` sidecar, checked for the shape `save`/`save_best` write."""
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CheckpointError(f"{path}: {_reason(error)}") from None
+    sums = info.get("sha256") if isinstance(info, dict) else None
+    if (not isinstance(sums, dict) or not isinstance(sums.get("pt"), str)
+            or not isinstance(sums.get("replay", ""), str)
+            or (step and (not isinstance(info.get("learner_step"), int) or isinstance(info["learner_step"], bool)))):
+        raise CheckpointError(f"{path}: not a checkpoint sidecar (a JSON object with sha256.pt"
+                              f"{' and learner_step' if step else ''})")
+    return info
 
 
 def _sha256(path: Path) -> str:
@@ -79,10 +127,23 @@ def save(run_dir: Path, learner_step: int, payload: dict, replay: dict | None, i
     if replay is not None:
         sums["replay"] = _save_torch(folder / f"{stem}.replay.pt", replay)
     _write_json(folder / f"{stem}.json", {"format": FORMAT, "learner_step": learner_step, "sha256": sums, **info})
-    for old in complete_checkpoints(run_dir)[keep:]:
+    # Only checkpoints older than this one go (a resume sets newer, damaged ones aside first), so the
+    # newest `keep` complete ones are this one and its predecessors.
+    older = [path for path in complete_checkpoints(run_dir) if path.stem < stem]
+    for old in older[keep - 1:]:
         for suffix in (".json", ".pt", ".replay.pt"):  # the sidecar first: a half-deleted one is skipped
             old.with_name(old.stem + suffix).unlink(missing_ok=True)
     return folder / f"{stem}.pt"
+
+
+def set_aside(sidecar: Path) -> None:
+    """Rename a damaged checkpoint's files to `*.damaged`: no longer loaded nor counted, never deleted."""
+    stem = sidecar.with_suffix("")
+    for suffix in (".json", ".pt", ".replay.pt"):
+        path = stem.with_name(stem.name + suffix)
+        if path.exists():
+            os.replace(path, path.with_name(path.name + DAMAGED))
+    _fsync_dir(sidecar.parent)
 
 
 def save_best(run_dir: Path, payload: dict, info: dict) -> None:
@@ -98,30 +159,42 @@ def complete_checkpoints(run_dir: Path) -> list[Path]:
     return sorted(folder.glob("step-*.json"), reverse=True) if folder.is_dir() else []
 
 
+def _checked(path: Path, digest: str) -> Path:
+    try:
+        actual = _sha256(path)
+    except OSError as error:
+        raise CheckpointError(f"{path}: {_reason(error)}") from None
+    if actual != digest:
+        raise CheckpointError(f"{path}: checksum mismatch (a torn or damaged file)")
+    return path
+
+
 def _verified(sidecar: Path, with_replay: bool) -> tuple[dict, dict | None, dict]:
-    info = json.loads(sidecar.read_text())
+    info = _read_sidecar(sidecar, step=True)
     stem = sidecar.with_suffix("")
-    main = stem.with_name(stem.name + ".pt")
-    if _sha256(main) != info["sha256"]["pt"]:
-        raise CheckpointError(f"{main.name}: checksum mismatch")
-    payload = torch.load(main, weights_only=True, map_location="cpu")
+    payload = _torch_load(_checked(stem.with_name(stem.name + ".pt"), info["sha256"]["pt"]))
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"{stem}.pt: not a locoman checkpoint (no dict of tensors)")
     replay = None
     if with_replay and "replay" in info["sha256"]:
-        replay_path = stem.with_name(stem.name + ".replay.pt")
-        if _sha256(replay_path) != info["sha256"]["replay"]:
-            raise CheckpointError(f"{replay_path.name}: checksum mismatch")
-        replay = torch.load(replay_path, weights_only=True, map_location="cpu")
+        replay = _torch_load(_checked(stem.with_name(stem.name + ".replay.pt"), info["sha256"]["replay"]))
     return payload, replay, info
 
 
-def load_latest(run_dir: Path, with_replay: bool = True, warn=None) -> tuple[dict, dict | None, dict]:
-    """The newest checkpoint whose files are complete and match their checksums."""
+def load_latest(run_dir: Path, with_replay: bool = True, warn=None,
+                skipped: list[Path] | None = None) -> tuple[dict, dict | None, dict]:
+    """The newest checkpoint whose files are complete and match their checksums.
+
+    The sidecars of the newer ones that were skipped (damaged) are appended to `skipped`.
+    """
     warn = warn or (lambda message: print(message, file=sys.stderr))
     for sidecar in complete_checkpoints(run_dir):
         try:
             return _verified(sidecar, with_replay)
         except _UNREADABLE as error:
-            warn(f"warning: skipping checkpoint {sidecar.stem}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+            warn(f"warning: skipping checkpoint {sidecar.stem}: {_reason(error)}")
+            if skipped is not None:
+                skipped.append(sidecar)
     raise CheckpointError(f"{run_dir}: no complete checkpoint in {Path(run_dir) / 'checkpoints'}")
 
 
@@ -135,7 +208,7 @@ def load_policy_payload(path: Path, which: str = "best", warn=None) -> tuple[dic
                 return _verify_best(sidecar)
             payload, _, info = _verified(sidecar, with_replay=False)
             return payload, info
-        return torch.load(path, weights_only=True, map_location="cpu"), {}
+        return _torch_load(path), {}
     if not path.is_dir():
         raise CheckpointError(f"{path}: no such run directory or checkpoint file")
     best = path / "checkpoints" / "best.json"
@@ -143,14 +216,23 @@ def load_policy_payload(path: Path, which: str = "best", warn=None) -> tuple[dic
         try:
             return _verify_best(best)
         except _UNREADABLE as error:
-            (warn or (lambda m: print(m, file=sys.stderr)))(f"warning: best checkpoint unusable ({error}); using the latest")
+            (warn or (lambda m: print(m, file=sys.stderr)))(f"warning: best checkpoint unusable ({_reason(error)}); using the latest")
     payload, _, info = load_latest(path, with_replay=False, warn=warn)
     return payload, info
 
 
 def _verify_best(sidecar: Path) -> tuple[dict, dict]:
-    info = json.loads(sidecar.read_text())
-    main = sidecar.with_suffix(".pt")
-    if _sha256(main) != info["sha256"]["pt"]:
-        raise CheckpointError(f"{main}: checksum mismatch")
-    return torch.load(main, weights_only=True, map_location="cpu"), info
+    info = _read_sidecar(sidecar, step=False)
+    return _torch_load(_checked(sidecar.with_suffix(".pt"), info["sha256"]["pt"])), info
+
+
+def best_return(run_dir: Path) -> float | None:
+    """The evaluation return of `best.pt` when its sidecar says one and its checksum matches, else None."""
+    sidecar = Path(run_dir) / "checkpoints" / "best.json"
+    try:
+        info = _read_sidecar(sidecar, step=False)
+        _checked(sidecar.with_suffix(".pt"), info["sha256"]["pt"])
+    except CheckpointError:
+        return None
+    value = info.get("eval_return")
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None

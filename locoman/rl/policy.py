@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from locoman.rl.checkpoint import load_policy_payload
+from locoman.env.episode import TaskNotExecutable
+from locoman.rl.checkpoint import CheckpointError, load_policy_payload
 from locoman.rl.envs import ActionScaler, as_dict
 from locoman.rl.networks import Policy
 from locoman.spec.training import NetworkSpec
@@ -30,11 +31,23 @@ def policy_meta(layout: dict, action_space, network: NetworkSpec, target: str, a
     }
 
 
+class ObservationMismatch(TaskNotExecutable):
+    """The policy was trained on other observations than the environment gives (one line).
+
+    A TaskNotExecutable, so `locoman run` reports it as the task it cannot run with this policy.
+    """
+
+
+def _layout_text(layout: dict) -> str:
+    return "{" + ", ".join(f"{key}: {tuple(shape)}" for key, shape in sorted(layout.items())) + "}"
+
+
 class LoadedPolicy:
     """Deterministic pi_theta(s), mapped onto the environment's action bounds."""
 
-    def __init__(self, payload: dict, info: dict | None = None):
+    def __init__(self, payload: dict, info: dict | None = None, source: str | Path = "the policy"):
         meta = payload["policy_meta"]
+        self.source = str(source)
         self.layout = {key: tuple(shape) for key, shape in meta["layout"].items()}
         self.target = meta["target"]
         self.info = info or {}
@@ -43,13 +56,34 @@ class LoadedPolicy:
         self.network.load_state_dict(payload["policy"])
         self.network.eval()
         self.scaler = ActionScaler(np.array(meta["action_low"]), np.array(meta["action_high"]))
+        self._checked: frozenset | None = None
+
+    def check_layout(self, layout: dict) -> None:
+        """ObservationMismatch unless `layout` (key -> shape) is the one the policy was trained on."""
+        layout = {key: tuple(shape) for key, shape in layout.items()}
+        if layout == self.layout:
+            return
+        ours, theirs = set(self.layout), set(layout)
+        differences = []
+        if ours - theirs:
+            differences.append(f"only the policy has {sorted(ours - theirs)}")
+        if theirs - ours:
+            differences.append(f"only the environment has {sorted(theirs - ours)}")
+        shapes = [f"{key} {self.layout[key]} vs {layout[key]}" for key in sorted(ours & theirs) if self.layout[key] != layout[key]]
+        if shapes:
+            differences.append(f"other shapes: {', '.join(shapes)}")
+        raise ObservationMismatch(
+            f"{self.source} was trained on observations {_layout_text(self.layout)} (target {self.target}), "
+            f"the environment gives {_layout_text(layout)}: {'; '.join(differences)}")
 
     def normalized(self, obs: Any) -> np.ndarray:
         """The action in [-1, 1]^d (the network's output)."""
         obs = as_dict(obs)
-        missing = set(self.layout) - set(obs)
-        if missing:
-            raise ValueError(f"observation lacks {sorted(missing)} (the policy was trained on {sorted(self.layout)})")
+        signature = frozenset((key, value.shape) for key, value in obs.items())
+        if signature != self._checked:  # once per kind of observation, not per step
+            if any(key not in obs or obs[key].shape != shape for key, shape in self.layout.items()):
+                self.check_layout({key: value.shape for key, value in obs.items()})  # says what differs
+            self._checked = signature  # entries the policy does not read are ignored
         with torch.no_grad():
             batch = {key: torch.from_numpy(obs[key].reshape(self.layout[key]))[None] for key in self.layout}
             return self.network(batch)[0].numpy()
@@ -59,9 +93,16 @@ class LoadedPolicy:
 
 
 def load_policy(path: str | Path, which: str = "best") -> LoadedPolicy:
-    """The policy of a run directory (its best checkpoint, else the latest) or of a checkpoint file."""
+    """The policy of a run directory (its best checkpoint, else the latest) or of a checkpoint file.
+
+    Anything wrong with the files is a CheckpointError (a ValueError) of one line naming `path`.
+    """
     payload, info = load_policy_payload(Path(path), which=which)
-    if "policy_meta" not in payload:
-        raise ValueError(f"{path}: not a locoman policy checkpoint")
-    return LoadedPolicy(payload, info)
+    if not isinstance(payload, dict) or "policy_meta" not in payload:
+        raise CheckpointError(f"{path}: not a locoman policy checkpoint (no policy_meta)")
+    try:
+        return LoadedPolicy(payload, info, source=path)
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as error:  # a foreign or edited payload
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        raise CheckpointError(f"{path}: not a usable locoman policy checkpoint ({type(error).__name__}: {reason})") from None
 
