@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -39,49 +42,78 @@ import click
 def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
         as_json: bool, video: Path | None, video_size: tuple[int, int], video_fps: int, depth_video: Path | None,
         jobs: int | None) -> None:
-    """Run episodes of TASK in physics (through its Gymnasium environment) and report them."""
-    from locoman.cli.task_commands import checked_task
+    """Run episodes of TASK in physics (through its Gymnasium environment) and report them.
+
+    Exit status (docs/cli.md): 0 every episode ran and every video was written; 1 the task cannot
+    run, or a video failed (the results are printed first); 2 usage error; 130 Ctrl-C (SIGINT) and
+    143 SIGTERM, after reporting the episodes that finished.
+    """
+    from locoman.cli.task_commands import Refused, checked_task
 
     if video is not None or depth_video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before the check below imports MuJoCo (locoman.sim)
+    if video is not None and depth_video is not None and video.resolve() == depth_video.resolve():
+        raise Refused(f"--video and --depth-video are the same file, {video}")
     for option, path in (("--video", video), ("--depth-video", depth_video)):
         if path is not None and path.suffix.lower() not in (".mp4", ".gif"):
             raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
         if path is not None:
-            _check_writable(option, path)
+            _check_writable(option, path, inputs=(task,) if policy == "zero" else (task, Path(policy)))
     spec = checked_task(task, "nothing run")
     _policy(policy)  # a bad --policy is a usage error before anything runs
     from locoman.env.episode import TaskNotExecutable
 
     details: list[dict] = []
+    recording_failures: dict[str, str] = {}  # option: what went wrong
+    stopped_by: str | None = None  # "SIGINT" or "SIGTERM"
     progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
                                                        show_pos=True)
-    try:
-        for detail in run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
+    episode_reports = run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
                                    randomize=not no_randomize, solver=solver, video=video, depth_video=depth_video,
                                    video_options={"width": video_size[0], "height": video_size[1],
-                                                  "fps": video_fps}):
-            details.append(detail)
-            if progress is not None:
-                progress.update(1)
+                                                  "fps": video_fps},
+                                   recording_failures=recording_failures)
+    try:
+        with _sigterm_interrupts():
+            try:
+                for detail in episode_reports:
+                    details.append(detail)
+                    if progress is not None:
+                        progress.update(1)
+            except KeyboardInterrupt as interrupt:
+                stopped_by = "SIGTERM" if isinstance(interrupt, Terminated) else "SIGINT"
+                details += _finished_after(episode_reports, interrupt)
     except TaskNotExecutable as error:
         click.echo(f"{task}: {error}", err=True)
         sys.exit(1)
-    except KeyboardInterrupt:
-        click.echo("interrupted: reporting the finished episodes", err=True)
     finally:
         if progress is not None:
             progress.render_finish()
     details.sort(key=lambda e: e["seed"])
-    if not details:
+    if details:
+        _report(spec.task, details, as_json, stopped_by)
+    for option, path in (("--video", video), ("--depth-video", depth_video)):
+        if option in recording_failures:  # after the results: a failed video never costs them
+            click.echo(recording_failures[option], err=True)
+        elif path is not None and path.is_file() and path.stat().st_size > 0 and not as_json:
+            click.echo(f"{option.removeprefix('--').replace('-', ' ')}: {path}")
+    if stopped_by is not None:
+        click.echo(f"{spec.task}: interrupted by {stopped_by} after {len(details)} of {episodes} episode(s)",
+                   err=True)
+        sys.exit(128 + signal.Signals[stopped_by])  # what a shell reports for a process the signal killed
+    if recording_failures or not details:
         sys.exit(1)
+
+
+def _report(task: str, details: list[dict], as_json: bool, stopped_by: str | None) -> None:
     n = len(details)
     report = {
-        "task": spec.task,
+        "task": task,
         "episodes": n,
         "success_rate": sum(e["success"] for e in details) / n,
         "mean_return": sum(e["return"] for e in details) / n,
         "fall_rate": sum(_fell(e["terminated_reason"]) for e in details) / n,
+        "interrupted": stopped_by,
         "episodes_detail": details,
     }
     if as_json:
@@ -94,9 +126,42 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
                    f"{e['terminated_reason']}")
     click.echo(f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
                f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}")
-    for label, path in (("video", video), ("depth video", depth_video)):
-        if path is not None and path.is_file():  # not when recording failed (said on stderr)
-            click.echo(f"{label}: {path}")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt, so both stop a run the same way."""
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """Within: SIGTERM raises Terminated (in the main thread; elsewhere signals cannot be handled)."""
+    if not _in_main_thread():
+        yield
+        return
+
+    def terminated(signum, frame):
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _finished_after(episode_reports: Iterator[dict], interrupt: KeyboardInterrupt) -> list[dict]:
+    """The episodes that finished but were not yet taken from `run_episodes` when `interrupt` came.
+
+    The interrupt may have been raised in the loop taking them rather than inside the generator:
+    thrown in, the generator yields what is ready and raises it again (nothing when it already has).
+    """
+    ready = []
+    try:
+        ready.append(episode_reports.throw(interrupt))
+        ready.extend(episode_reports)
+    except KeyboardInterrupt:
+        pass
+    return ready
 
 
 def _size(value: str) -> tuple[int, int]:
@@ -106,10 +171,12 @@ def _size(value: str) -> tuple[int, int]:
     return int(width), int(height)
 
 
-def _check_writable(option: str, path: Path) -> None:
-    """Before anything runs: a path the video cannot be written to is a one-line error."""
+def _check_writable(option: str, path: Path, inputs: tuple[Path, ...]) -> None:
+    """Before anything runs: a video over an input, or where it cannot be written, is a one-line error."""
+    from locoman.cli.task_commands import check_output
     from locoman.sim.video import check_writable
 
+    check_output(path, option=option, inputs=inputs)
     try:
         check_writable(path)
     except OSError as error:
@@ -128,16 +195,19 @@ def default_jobs() -> int:
 
 def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, randomize: bool = True,
                  solver: str = "kinematics", video: Path | None = None,
-                 depth_video: Path | None = None, video_options: dict | None = None) -> Iterator[dict]:
+                 depth_video: Path | None = None, video_options: dict | None = None,
+                 recording_failures: dict[str, str] | None = None) -> Iterator[dict]:
     """The report of each episode of TASK (one per seed) as it finishes: sort on "seed" for seed order.
 
     jobs 1 runs them in this process on one environment. With more, each of `jobs` spawned processes
     builds its own environment and policy once and runs episodes by seed; an episode's result
     depends only on its seed, so it does not matter which process ran it. The first episode, when
     it is recorded (`video`, `depth_video`), runs in this process while jobs - 1 processes run the
-    rest; `video_options` go to its `VideoRecorder` (width, height, fps). A recording that fails is
-    reported on stderr and the episode goes on. On Ctrl-C the episodes finished so far are yielded,
-    then KeyboardInterrupt is raised (a video being recorded is closed: a valid, shorter file).
+    rest; `video_options` go to its `VideoRecorder` (width, height, fps). A recording that fails does
+    not stop the episode: its one-line reason goes into `recording_failures` under the option's name
+    (--video, --depth-video; without the dict, on stderr). On Ctrl-C (KeyboardInterrupt; `Terminated`
+    for SIGTERM) the episodes finished so far are yielded, the worker processes are terminated and
+    the interrupt is raised again (a video being recorded is closed: a valid, shorter file).
     """
     seeds = list(seeds)
     recorded = video is not None or depth_video is not None
@@ -148,20 +218,29 @@ def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, rand
         act = _policy(policy)
         for index, seed in enumerate(seeds):
             if index == 0 and recorded:
-                yield _recorded_episode(env, seed, act, video, depth_video, video_options)
+                yield _recorded_episode(env, seed, act, video, depth_video, video_options, recording_failures)
             else:
                 yield _episode(env, seed, act)
         return
     in_pool = seeds[1:] if recorded else seeds
     workers = min(len(in_pool), max(1, jobs - recorded))
-    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo state and threads)
-    with multiprocessing.get_context("spawn").Pool(workers, _start_worker,
-                                                   (str(task), policy, randomize, solver)) as pool:
+    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo state and threads). The
+    # workers are born ignoring SIGINT: Ctrl-C reaches the whole process group, and is the main
+    # process's to handle (a worker interrupted while importing would print a traceback).
+    interrupt_handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if _in_main_thread() else None
+    try:
+        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker,
+                                                         (str(task), policy, randomize, solver))
+    finally:
+        if interrupt_handler is not None:
+            signal.signal(signal.SIGINT, interrupt_handler)
+    with pool:  # leaving it terminates the workers, also on an interrupt
         finished = pool.imap_unordered(_worker_episode, in_pool)
         try:
             if recorded:
                 env = _episode_env(task, randomize, solver)
-                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video, video_options)
+                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video, video_options,
+                                        recording_failures)
             yield from finished
         except KeyboardInterrupt:
             yield from _ready(finished)
@@ -180,10 +259,12 @@ def _ready(finished) -> Iterator[dict]:
 _worker: dict = {}  # a pool process's task, policy and (once built) its environment
 
 
-def _start_worker(task: str, policy: str, randomize: bool, solver: str) -> None:
-    import signal
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
+
+def _start_worker(task: str, policy: str, randomize: bool, solver: str) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # also in a worker the pool starts later, to replace one
     _worker.update(task=Path(task), policy=policy, randomize=randomize, solver=solver)
 
 
@@ -217,7 +298,7 @@ def _policy(policy: str):
 
 
 def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None,
-                      video_options: dict | None = None) -> dict:
+                      video_options: dict | None = None, recording_failures: dict[str, str] | None = None) -> dict:
     from locoman.sim.video import DepthVideoRecorder, VideoRecorder
 
     recorders = {}
@@ -247,8 +328,12 @@ def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path
                 failed.setdefault(option, error)
         for option, error in failed.items():
             reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-            click.echo(f"{option} {recorders[option].path}: recording stopped after "
-                       f"{recorders[option].frames_written} frame(s): {reason}", err=True)
+            message = (f"{option} {recorders[option].path}: recording stopped after "
+                       f"{recorders[option].frames_written} frame(s): {reason}")
+            if recording_failures is None:
+                click.echo(message, err=True)
+            else:
+                recording_failures[option] = message
 
 
 def _episode(env, seed: int, act) -> dict:

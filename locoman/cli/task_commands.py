@@ -76,6 +76,43 @@ def _count(number: int, noun: str) -> str:
     return f"{number} {noun}{'' if number == 1 else 's'}"
 
 
+class Refused(click.ClickException):
+    """An output the command will not write (exit 2, like a usage error, but one line: nothing ran)."""
+
+    exit_code = 2
+
+
+def check_output(path: Path, *, option: str = "", inputs: tuple[Path, ...] = (), force: bool = True) -> None:
+    """Refuse, before anything runs, to write `path` over an input, through a dangling symlink, or
+    (without `force`) over an existing file. The rules of every command that writes: docs/cli.md."""
+    import os
+
+    where = f"{option} {path}".lstrip()
+    for source in inputs:
+        if path.exists() and source.exists() and os.path.samefile(path, source):
+            raise Refused(f"{where}: that is {source}, an input of this command; write elsewhere")
+    if path.is_symlink() and not path.exists():
+        raise Refused(f"{where}: a symlink to {os.readlink(path)}, which does not exist; "
+                      "remove the link or write elsewhere")
+    if not force and path.exists():
+        raise Refused(f"{where}: exists; use --force to overwrite it")
+
+
+def write_output(path: Path, text: str, *, option: str = "") -> None:
+    """Write `text` to `path`, creating its folder; an OS failure is one line naming the path and the
+    reason (exit 1), and leaves no partial file where there was none."""
+    existed = path.exists()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w", encoding="utf-8") as file:
+            file.write(text)
+    except OSError as error:
+        if not existed and path.is_file():
+            path.unlink(missing_ok=True)
+        where = f"{option} {path}".lstrip()
+        raise click.ClickException(f"{where}: cannot write it ({error.strerror or error})") from None
+
+
 @click.command()
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
               help="Write the schema to this file instead of standard output.")
@@ -83,11 +120,13 @@ def schema(output: Path | None) -> None:
     """Print the JSON Schema of task files (for editors: see docs/editor.md)."""
     from locoman.spec.schema import task_json_schema
 
+    if output is not None:
+        check_output(output, option="-o")
     text = json.dumps(task_json_schema(), indent=2) + "\n"
     if output is None:
         click.echo(text, nl=False)
     else:
-        output.write_text(text)
+        write_output(output, text, option="-o")
         click.echo(f"wrote {output}")
 
 
@@ -98,19 +137,19 @@ def schema(output: Path | None) -> None:
 @click.option("--columns", type=click.IntRange(min=1, max=20), help="Stages per row (default: from the size).")
 def graph(task: Path, output: Path, columns: int | None) -> None:
     """Draw a task's state machine; the format follows the output's extension."""
-    from locoman.fsm.render import EXTENSIONS, write_diagram
+    from locoman.fsm.render import EXTENSIONS, render
 
-    if output.suffix.lower() not in EXTENSIONS:  # refused before anything is checked
+    fmt = EXTENSIONS.get(output.suffix.lower())
+    if fmt is None:  # refused before anything is checked
         raise click.UsageError(f"cannot tell the diagram format of {output.name!r}; use one of: "
                                + ", ".join(EXTENSIONS))
+    check_output(output, option="-o", inputs=(task,))
     spec = checked_task(task, "nothing drawn")
     try:
-        fmt = write_diagram(spec.stage_graph(), output, columns=columns)
+        text = render(spec.stage_graph(), fmt, columns=columns)
     except ValueError as error:
         raise click.UsageError(str(error)) from None
-    except OSError as error:
-        click.echo(f"cannot write {output}: {error.strerror or error}", err=True)
-        sys.exit(1)
+    write_output(output, text, option="-o")
     click.echo(f"wrote {output} ({fmt}, {len(spec.stages)} stages)")
 
 
@@ -121,12 +160,16 @@ def graph(task: Path, output: Path, columns: int | None) -> None:
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
 def new(name: str, directory: Path, force: bool) -> None:
     """Write NAME.yaml: a small, commented, valid task to start from."""
-    from locoman.spec.scaffold import ScaffoldError, write_new_task
+    from locoman.spec.scaffold import ScaffoldError, render_new_task
 
+    name = name.removesuffix(".yaml")
     try:
-        path = write_new_task(name, directory, force=force)
+        text = render_new_task(name)
     except ScaffoldError as error:
         raise click.UsageError(str(error)) from None
+    path = directory / f"{name}.yaml"
+    check_output(path, force=force)
+    write_output(path, text)
     click.echo(f"wrote {path}: check it with `locoman validate {path}`, draw it with "
                f"`locoman graph {path} -o {path.with_suffix('.svg')}`")
 

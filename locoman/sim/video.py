@@ -1,7 +1,7 @@
 """Headless videos of a simulation: a camera that follows the robot, streamed to an MP4 or GIF.
 
-Each frame goes to an ffmpeg process (imageio-ffmpeg) as soon as it is rendered, so memory does not
-grow with the episode; `close()` finishes the file, and a recorder closed early (an error, Ctrl-C)
+Each frame goes to an ffmpeg process (imageio-ffmpeg's binary) as soon as it is rendered, so memory
+does not grow with the episode; `close()` finishes the file, and a recorder closed early (an error, Ctrl-C)
 leaves a valid, shorter video. MuJoCo is imported only when the first frame is rendered: set
 `MUJOCO_GL` (egl, osmesa) before that (docs/scenes.md).
 """
@@ -41,7 +41,7 @@ class VideoRecorder:
         self.camera_pose = (distance, azimuth, elevation)
         self.pretty = pretty
         self.frames_written = 0
-        self._writer = None  # the imageio-ffmpeg generator, started at the first frame
+        self._writer = None  # the ffmpeg process, started at the first frame
         self._renderer = None
         self._renderer_model = None
         self._next = None  # simulated time of the next frame
@@ -85,7 +85,7 @@ class VideoRecorder:
     def write(self, frame: np.ndarray) -> None:
         """Send one frame (H x W x 3 RGB or H x W gray, uint8) to the encoder."""
         if self._writer is None:
-            self._writer = _ffmpeg_writer(self.path, frame, self.fps)
+            self._writer = _Ffmpeg(self.path, frame, self.fps)
         self._writer.send(np.ascontiguousarray(frame))
         self.frames_written += 1
 
@@ -149,19 +149,57 @@ def _video_renderer(model: Any, width: int, height: int, *, pretty: bool):
     return renderer
 
 
-def _ffmpeg_writer(path: Path, frame: np.ndarray, fps: int):
-    """An imageio-ffmpeg frame sink for `path`, sized from the first frame; `.send(frame)`, `.close()`."""
-    import imageio_ffmpeg
+class _Ffmpeg:
+    """An ffmpeg process encoding raw frames from its stdin into `path`: `.send(frame)`, `.close()`.
 
-    height, width = frame.shape[:2]
-    pix_fmt_in = "gray" if frame.ndim == 2 else "rgb24"
-    if path.suffix.lower() == ".gif":
-        # one palette per frame: streams (a palette of the whole video would hold every frame first)
-        options = dict(codec="gif", pix_fmt_out="pal8", quality=None, macro_block_size=1,
-                       output_params=["-vf", "split[a][b];[a]palettegen=stats_mode=single[p];"
-                                             "[b][p]paletteuse=new=1", "-loop", "0"])
-    else:  # H.264; veryfast: ~2x cheaper than the default preset, for flat-shaded frames about as small
-        options = dict(codec="libx264", macro_block_size=2, output_params=["-preset", "veryfast"])
-    writer = imageio_ffmpeg.write_frames(str(path), (width, height), pix_fmt_in=pix_fmt_in, fps=fps, **options)
-    writer.send(None)  # starts ffmpeg
-    return writer
+    Both raise OSError with ffmpeg's own first error line (e.g. `No space left on device`), not the
+    broken pipe that is all a writer sees when ffmpeg has stopped. ffmpeg runs in its own session,
+    so a Ctrl-C (or SIGTERM) to the terminal's process group stops the episode, not the encoder that
+    then finishes the file.
+    """
+
+    def __init__(self, path: Path, frame: np.ndarray, fps: int) -> None:
+        import subprocess
+        import tempfile
+
+        import imageio_ffmpeg
+
+        height, width = frame.shape[:2]
+        if path.suffix.lower() == ".gif":
+            # one palette per frame: streams (a palette of the whole video would hold every frame first)
+            encode = ["-vcodec", "gif", "-pix_fmt", "pal8",
+                      "-vf", "split[a][b];[a]palettegen=stats_mode=single[p];[b][p]paletteuse=new=1", "-loop", "0"]
+        else:  # H.264 (even sizes: yuv420p); veryfast: ~2x cheaper than the default preset, as small here
+            encode = ["-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-preset", "veryfast"]
+            if width % 2 or height % 2:
+                encode += ["-vf", f"scale={width + width % 2}:{height + height % 2}"]
+        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo", "-vcodec", "rawvideo",
+                   "-s", f"{width}x{height}", "-pix_fmt", "gray" if frame.ndim == 2 else "rgb24",
+                   "-r", str(fps), "-i", "-", "-an", *encode, str(path)]
+        self._log = tempfile.TemporaryFile()  # not a pipe: nobody reads it while frames are written
+        self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                         stderr=self._log, start_new_session=True)
+
+    def send(self, frame: np.ndarray) -> None:
+        try:
+            self._process.stdin.write(memoryview(frame).cast("B"))
+        except BrokenPipeError:
+            raise OSError(self._failure()) from None
+
+    def close(self) -> None:
+        try:
+            self._process.stdin.close()
+        except BrokenPipeError:
+            pass
+        if self._process.wait() != 0:
+            raise OSError(self._failure())
+        self._log.close()
+
+    def _failure(self) -> str:
+        code = self._process.wait()
+        self._log.seek(0)
+        for line in self._log.read().decode(errors="replace").splitlines():
+            line = line.split("] ", 1)[-1].strip() if line.startswith("[") else line.strip()  # "[mp4 @ 0x..] "
+            if line:
+                return f"ffmpeg: {line}"
+        return f"ffmpeg stopped (exit code {code})"

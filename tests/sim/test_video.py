@@ -120,7 +120,8 @@ def test_a_failing_recording_does_not_cost_the_results(monkeypatch, tmp_path):
     video = tmp_path / "out.mp4"
     result = CliRunner().invoke(main, ["run", str(APPROACH), "--no-randomize", "--jobs", "1", "--json",
                                        "--video", str(video)])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 1, result.output  # the results first, then the failure
     assert json.loads(result.stdout)["episodes_detail"][0]["success"]
-    assert f"--video {video}: recording stopped after 0 frame(s): no OpenGL context" in result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last == f"--video {video}: recording stopped after 0 frame(s): no OpenGL context"
     assert not video.exists()  # no empty, unplayable file left behind
