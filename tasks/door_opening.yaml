@@ -81,6 +81,12 @@ stages:
     description: step up to the door; the policy corrects the random spawn pose
     base: step_forward
     dx: 0.10
+    # wide enough to undo the spawn pose (20 cm x 5 cm, +-15 deg): the template's 8 cm / 3 cm / 5 deg
+    # were not (docs/results.md, "What stage corrections can reach")
+    action:
+      dx: {dims: 0, scale: 0.10, clip: [-0.10, 0.10]}
+      dy: {dims: 1, scale: 0.08}
+      dtheta_deg: {dims: 2, scale: 20.0}
 
   raise_hand:
     description: right palm above the lever (approach it from above, not from the side)
@@ -186,12 +192,13 @@ training:
   sigma: 0.2
   policy_lr: 1.0e-4
   actor_delay: 300             # critic burn-in: the policy stays at the default FSM meanwhile
-  residual_alpha: 1.0          # TD3+BC towards the zero residual (the default FSM)
+  residual_alpha: 2.5          # TD3+BC (its alpha) towards the zero residual (the default FSM)
   twin_critic: true            # clipped double Q against the critic's errors
   aux_weight: 1.0              # estimate the handle position and the door's angles from depth
+  asymmetric_critic: true      # the critic reads the true handle position and door angles
   depth_shift: 4               # DrQ random shift
   actor_update_period: 25
-  eval_period: 250
+  eval_period: 500            # 10 episodes per 250 stages: a third of the simulation time
   eval_episodes: 10
   log_period: 50
   checkpoint_period: 500
