@@ -1,0 +1,117 @@
+"""What stage corrections can reach: the paper tasks played by an oracle that reads the true state.
+
+A trained policy can do no better than the best residual its task's action ranges allow. This
+benchmark measures that ceiling with hand-written corrections computed from the ground truth (the
+environment's `info["privileged"]` and the robot's true stance), on randomised episodes:
+
+- load carrying, `width`: `pre_grasp` opens the palms 14 cm wider than the box's true width and
+  `squeeze` closes them `--margin` m inside it (the default FSM uses 0.34 m and 0.20 m for every box);
+- door opening, `approach`: the approach step undoes the spawn pose (turns by minus the spawn yaw
+  and walks to where the unrandomised robot stands), everything after it as the default FSM.
+
+    python benchmarks/stage_corrections.py --task load_carrying --oracle width --episodes 30
+    python benchmarks/stage_corrections.py --task door_opening --oracle approach --episodes 30
+    python benchmarks/stage_corrections.py --task door_opening --oracle zero --episodes 30
+
+Prints how the episodes ended and the success and fall rates. Seeds start at --seed (default
+9000, the seeds of docs/results.md's 100-episode comparison).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+
+import numpy as np
+
+from locoman.env.gym_env import make_env
+from locoman.paths import PROJECT_ROOT
+from locoman.wbc.stages import stance_frame
+
+ORACLES = {"load_carrying": ("zero", "width"), "door_opening": ("zero", "approach")}
+
+
+def _stance(env) -> tuple[float, float, float]:
+    """The robot's stance (x, y, yaw) in the world: the frame of the next stage."""
+    signals, feet = env.runner.signals, env.runner.controller.description.feet
+    frame = stance_frame(signals.frame_pose(feet.left), signals.frame_pose(feet.right))
+    return float(frame[0, 3]), float(frame[1, 3]), math.atan2(frame[1, 0], frame[0, 0])
+
+
+class BoxWidth:
+    """Palm separation from the box's true width (its size across the palms, privileged[4])."""
+
+    def __init__(self, env, margin: float):
+        stages = env.spec_task.stages
+        self.margin = margin
+        self.pre_grasp = (stages["pre_grasp"].width, stages["pre_grasp"].action["width"])
+        self.squeeze = (stages["squeeze"].width, stages["squeeze"].action["width"])
+        self.open = stages["pre_grasp"].width - stages["squeeze"].width  # 0.14 m wider than the squeeze
+
+    def __call__(self, env, info) -> np.ndarray:
+        action = np.zeros(env.action_space.shape)
+        width = float(info["privileged"][4])
+        targets = {"pre_grasp": (self.pre_grasp, width + self.open), "squeeze": (self.squeeze, width - self.margin)}
+        if info["stage"] in targets:
+            (nominal, term), wanted = targets[info["stage"]]
+            action[term.dims] = (wanted - nominal) / term.scale
+        return np.clip(action, -1.0, 1.0)
+
+
+class DoorApproach:
+    """The approach step turns and walks the robot to the unrandomised start stance (the door is fixed)."""
+
+    def __init__(self, env):
+        nominal = make_env(env.spec_task, randomize=False)
+        nominal.reset(seed=0)
+        self.home = _stance(nominal)
+        self.terms = env.spec_task.stages["approach"].action
+        self.dx = env.spec_task.stages["approach"].dx
+
+    def __call__(self, env, info) -> np.ndarray:
+        action = np.zeros(env.action_space.shape)
+        if info["stage"] != "approach":
+            return action
+        x, y, yaw = _stance(env)
+        world = np.array([self.home[0] + self.dx - x, self.home[1] - y])
+        c, s = math.cos(yaw), math.sin(yaw)
+        local = np.array([c * world[0] + s * world[1], -s * world[0] + c * world[1]])
+        wanted = {"dx": local[0] - self.dx, "dy": local[1], "dtheta_deg": math.degrees(self.home[2] - yaw)}
+        for name, term in self.terms.items():
+            action[term.dims] = wanted[name] / term.scale
+        return np.clip(action, -1.0, 1.0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", choices=sorted(ORACLES), default="load_carrying")
+    parser.add_argument("--oracle", default=None, help="zero, width (load carrying) or approach (door opening)")
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=9000)
+    parser.add_argument("--margin", type=float, default=0.03, help="squeeze: palms this far inside the box (m)")
+    args = parser.parse_args()
+    oracle_name = args.oracle or ORACLES[args.task][1]
+    if oracle_name not in ORACLES[args.task]:
+        parser.error(f"--oracle for {args.task}: one of {', '.join(ORACLES[args.task])}")
+    env = make_env(PROJECT_ROOT / "tasks" / f"{args.task}.yaml")
+    oracle = {"zero": lambda env, info: np.zeros(env.action_space.shape),
+              "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
+              "approach": DoorApproach(env) if args.task == "door_opening" else None}[oracle_name]
+    ends: collections.Counter[str] = collections.Counter()
+    for episode in range(args.episodes):
+        _, info = env.reset(seed=args.seed + episode)
+        done = False
+        while not done:
+            _, _, done, _, info = env.step(oracle(env, info))
+        reason = info["failure_reason"] or "success condition not met"
+        end = "success" if info["success"] else ("fell" if "fall" in reason or "fell" in reason else reason.split(" in ")[0])
+        ends[end] += 1
+        print(f"seed {args.seed + episode}: {end} (in {info['completed_stage']}, {info['sim_time_s']:.1f} s)", flush=True)
+    total = args.episodes
+    print(f"{args.task}, oracle {oracle_name}: success {ends['success']}/{total} ({100 * ends['success'] / total:.0f} %), "
+          f"falls {ends['fell']}/{total}; " + ", ".join(f"{k} {v}" for k, v in ends.most_common()))
+
+
+if __name__ == "__main__":
+    main()
