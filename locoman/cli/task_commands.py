@@ -103,7 +103,8 @@ def write_output(path: Path, text: str, *, option: str = "") -> None:
     reason (exit 1), and leaves no partial file where there was none."""
     existed = path.exists()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        if not path.parent.exists():  # (a folder that is a file: "Not a directory" from open)
+            path.parent.mkdir(parents=True)
         with path.open("w", encoding="utf-8") as file:
             file.write(text)
     except OSError as error:

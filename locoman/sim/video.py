@@ -19,7 +19,8 @@ def check_writable(path: Path) -> None:
 
     Raises OSError. The file is left empty until the first frame.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.exists():  # (a folder that is a file: "Not a directory" from open)
+        path.parent.mkdir(parents=True)
     with path.open("ab"):
         pass
 
