@@ -1,11 +1,13 @@
 """`locoman train` and `locoman eval`: thin shells over locoman.rl (torch imported inside).
 
-Exit codes: 0 ok, 1 the run failed (or was interrupted: resume it with --resume), 2 usage error.
+Exit codes: 0 ok, 1 the run failed (or was interrupted: resume it with --resume), 2 usage error
+(bad target or --config, a run directory that is in use, foreign, or has nothing to resume).
 Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import sys
@@ -13,11 +15,12 @@ from pathlib import Path
 
 import click
 
-from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides
+from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides, validate_training
 
 
 def _fail(message: str, code: int) -> None:
-    click.echo(f"error: {message}", err=True)
+    lines = str(message).strip().splitlines() or ["failed"]
+    click.echo(f"error: {lines[0]}", err=True)  # one line, whatever a lower layer wrote
     sys.exit(code)
 
 
@@ -61,28 +64,49 @@ class _ProgressLine:
             click.echo("", err=True)
 
 
-def _base_spec(target: str) -> TrainingSpec:
-    """The task file's `training:` section (when the task language provides it), else the defaults."""
+def _task(target: str):
+    """The validated task of a task-file TARGET (its first problem as one line), None for gym: or a missing file."""
     from locoman.rl.envs import is_task_file
 
-    if is_task_file(target):
-        from locoman.spec.check import TaskFileError, load_task
+    if not is_task_file(target) or not Path(target).is_file():
+        return None  # make_env says what is wrong
+    from locoman.spec.check import TaskFileError, load_task
 
-        try:
-            training = getattr(load_task(target), "training", None)
-        except TaskFileError as error:
-            more = f" (and {len(error.problems) - 1} more: locoman validate {target})" if len(error.problems) > 1 else ""
-            raise TrainingConfigError(f"{error.problems[0]}{more}") from None
-        if isinstance(training, TrainingSpec):
-            return training
-    return TrainingSpec()
+    try:
+        return load_task(target)
+    except TaskFileError as error:
+        more = f" (and {len(error.problems) - 1} more: locoman validate {target})" if len(error.problems) > 1 else ""
+        raise TrainingConfigError(f"{error.problems[0]}{more}") from None
+
+
+def _base_spec(target: str) -> TrainingSpec:
+    """The task file's `training:` section (when the task language provides it), else the defaults."""
+    training = getattr(_task(target), "training", None)
+    return training if isinstance(training, TrainingSpec) else TrainingSpec()
 
 
 DEFAULT_STEPS = 100_000  # without a training.steps budget
 
 
-def _interrupt(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit 1
-    raise KeyboardInterrupt
+class _Interrupts:
+    """SIGINT and SIGTERM during a run. The first stops it: a checkpoint, then exit 1. A second says
+    it is stopping; a third stops at once without that checkpoint (the previous one stays), exit 1.
+    Later ones are ignored, so no signal turns the exit into a traceback or 130."""
+
+    def __init__(self, resume_command: str):
+        self.resume_command = resume_command
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count == 1:
+            raise KeyboardInterrupt
+        if self.count == 2:
+            click.echo("\nstopping: writing a checkpoint (interrupt once more to stop without it)", err=True)
+        elif self.count == 3:  # a checkpoint being written is a temporary file: the newest complete one stays
+            click.echo(f"\nerror: interrupted again: stopped at once (the newest complete checkpoint stays); "
+                       f"continue with: {self.resume_command}", err=True)
+            raise SystemExit(1)
 
 
 @click.command()
@@ -100,54 +124,65 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
     out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
     try:
         from locoman.rl.envs import TargetError, make_env
-        from locoman.rl.train import TrainingError, read_run_config
+        from locoman.rl.train import TrainingError, open_run_dir, read_run_config
         from locoman.rl.train import train as run_training
     except ImportError as error:
         _fail(f"training needs torch and gymnasium: {error}", 1)
-    try:
-        make_env(target).close()  # a bad TARGET is a usage error, before any process starts
-        if resume:
-            config = read_run_config(out)
-            if config["target"] != target:
-                _fail(f"--resume: {out} trains {config['target']}, not {target}", 2)
-            spec = TrainingSpec.model_validate(config["training"])
-            steps = steps or config["steps"]
-            actors = config["actors"] if actors is None else actors
-        else:
-            if (out / "config.json").exists():
-                _fail(f"{out} already holds a run: continue it with --resume, or choose another --out", 2)
-            spec = _base_spec(target)
-        if seed is not None:
-            overrides = (*overrides, f"seed={seed}")
-        stored = spec
-        spec = apply_overrides(spec, list(overrides))
-        steps = steps or spec.steps or DEFAULT_STEPS
-        if resume and (spec.network != stored.network or spec.atoms != stored.atoms
-                       or spec.support() != stored.support()):
-            _fail("--resume: the networks and the critic support of a run cannot change (network.*, atoms, "
-                  "v_min, v_max, reward_bounds); start a new run with another --out", 2)
-    except TrainingConfigError as error:
-        _fail(str(error), 2)
-    except TargetError as error:
-        _fail(str(error), 2)
-    except TrainingError as error:
-        _fail(str(error), 2)
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    progress = _ProgressLine()
-    try:
-        summary = run_training(target, out, steps, spec, actors=actors, resume=resume, report=progress, warn=_warn)
-    except KeyboardInterrupt:
-        progress.close()
-        _fail(f"interrupted; continue with: locoman train {target} --out {out} --resume", 1)
-    except (TrainingError, TargetError) as error:
-        progress.close()
-        _fail(str(error), 1)
-    except Exception as error:  # noqa: BLE001 - one line, never a traceback
-        progress.close()
-        _fail(f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}", 1)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with contextlib.ExitStack() as held:  # the run directory's lock, held until the command ends
+        try:
+            base = _base_spec(target)  # an invalid task file is its first problem, before any environment
+            make_env(target).close()  # a bad TARGET is a usage error, before any process starts
+            if resume:
+                held.enter_context(open_run_dir(out, resume=True))
+                config = read_run_config(out)
+                if config["target"] != target:
+                    _fail(f"--resume: {out} trains {config['target']}, not {target}", 2)
+                try:
+                    spec = validate_training(config["training"])
+                except TrainingConfigError as error:
+                    _fail(f"--resume: {out / 'config.json'} holds invalid training settings ({error})", 2)
+                steps = steps or config["steps"]
+                actors = config["actors"] if actors is None else actors
+            else:
+                spec = base
+            if seed is not None:
+                overrides = (*overrides, f"seed={seed}")
+            stored = spec
+            spec = apply_overrides(spec, list(overrides))
+            steps = steps or spec.steps or DEFAULT_STEPS
+            if resume and (spec.network != stored.network or spec.atoms != stored.atoms
+                           or spec.support() != stored.support()):
+                _fail("--resume: the networks and the critic support of a run cannot change (network.*, atoms, "
+                      "v_min, v_max, reward_bounds); start a new run with another --out", 2)
+            if not resume:
+                held.enter_context(open_run_dir(out, resume=False))
+        except (TrainingConfigError, TargetError, TrainingError) as error:
+            _fail(str(error), 2)
+        except ValueError as error:  # e.g. a task the environment cannot build
+            _fail(f"{target}: {error}", 2)
+        interrupts = _Interrupts(f"locoman train {target} --out {out} --resume")
+        previous = {number: signal.signal(number, interrupts) for number in (signal.SIGINT, signal.SIGTERM)}
+        progress = _ProgressLine()
+        code, message = 0, ""
+        try:
+            summary = run_training(target, out, steps, spec, actors=actors, resume=resume, report=progress, warn=_warn)
+        except KeyboardInterrupt:
+            code, message = 1, f"interrupted; continue with: {interrupts.resume_command}"
+        except TrainingError as error:  # a refusal of the run directory (RunDirError) is a usage error
+            from locoman.rl.train import RunDirError
+
+            code, message = (2 if isinstance(error, RunDirError) else 1), str(error)
+        except TargetError as error:
+            code, message = 1, str(error)
+        except Exception as error:  # noqa: BLE001 - one line, never a traceback
+            code, message = 1, f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+        finally:
+            if interrupts.count == 0:  # after an interrupt, later signals must not raise while this exits
+                for number, handler in previous.items():
+                    signal.signal(number, handler)
     progress.close()
+    if code:
+        _fail(message, code)
     click.echo(json.dumps({"run_dir": str(out), **summary}))
 
 
@@ -169,17 +204,23 @@ def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json:
     except ImportError as error:
         _fail(f"evaluation needs torch and gymnasium: {error}", 1)
     try:
+        _task(target)  # an invalid task file is its first problem
         policy = load_policy(run, which=which)
-        env = make_env(target)
-    except (CheckpointError, ValueError) as error:
-        _fail(str(error), 2)
-    except TargetError as error:
+    except (CheckpointError, TrainingConfigError) as error:
         _fail(str(error), 2)
     except Exception as error:  # noqa: BLE001 - e.g. an unreadable file
-        _fail(f"{run}: cannot load the policy ({type(error).__name__}: {error})", 2)
-    layout = observation_layout(env.observation_space)
-    if layout != policy.layout:
-        _fail(f"{run} was trained on observations {policy.layout}, {target} gives {layout}", 2)
+        _fail(f"{run}: cannot load the policy ({type(error).__name__}: {str(error).strip()})", 2)
+    try:
+        env = make_env(target)
+    except TargetError as error:
+        _fail(str(error), 2)
+    except ValueError as error:  # e.g. a task the environment cannot build
+        _fail(f"{target}: {error}", 2)
+    try:
+        policy.check_layout(observation_layout(env.observation_space))
+    except ValueError as error:  # the policy of another environment
+        env.close()
+        _fail(str(error), 2)
     try:
         result = evaluate(policy.network, env, episodes, seed)
     except Exception as error:  # noqa: BLE001

@@ -13,19 +13,27 @@ steps is the configured one on any machine, and only the small buffer depends on
 
 Resume: the newest verified checkpoint restores networks, targets, optimiser, replay table (when
 saved), counters and RNGs; episodes in progress at the kill are lost and their steps redone.
+
+The run directory: `open_run_dir` holds an OS lock (flock on RUN_DIR/lock) for the run's life,
+refuses a directory that is neither empty nor a locoman run, and a fresh run where one exists;
+a resume refuses to restart a run that has records but no usable checkpoint (docs/training.md,
+"Run directories").
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import multiprocessing
 import os
+import socket
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait as wait_connections
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import torch
@@ -36,7 +44,7 @@ from locoman.rl.actor import (ActorLoop, Episode, RateLimit, SharedCounters, act
                               evaluator_process)
 from locoman.rl.envs import make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
-from locoman.rl.metrics import MetricsLog
+from locoman.rl.metrics import MetricsLog, read_metrics
 from locoman.rl.networks import Policy
 from locoman.rl.policy import policy_meta
 from locoman.rl.replay import Replay
@@ -103,14 +111,115 @@ def _read(slot: _ActorSlot) -> tuple | None:
         return None
 
 
+class RunDirError(TrainingError):
+    """The run directory cannot be used as asked (in use, foreign, nothing to resume): a usage error (exit 2)."""
+
+
+LOCK = "lock"  # RUN_DIR/lock: flock'ed for the run's life; holds the owner's pid, host and start time
+RUN_KEYS = {"target": str, "steps": int, "actors": int, "training": dict}  # what makes config.json locoman's
+_held: dict[Path, int] = {}  # the run directories this process holds the lock of, and the lock's descriptor
+
+
 def read_run_config(run_dir: Path) -> dict[str, Any]:
+    """A run directory's config.json, checked to be one that `write_run_config` wrote."""
     path = Path(run_dir) / "config.json"
     if not path.is_file():
-        raise TrainingError(f"{run_dir}: not a locoman run directory (no config.json)")
+        raise RunDirError(f"{run_dir}: not a locoman run directory (no config.json)")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise TrainingError(f"{path}: unreadable ({error})") from None
+        config = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise RunDirError(f"{path}: unreadable ({error})") from None
+    wrong = [key for key, kind in RUN_KEYS.items() if not isinstance(config, dict) or not isinstance(config.get(key), kind)]
+    if wrong:
+        raise RunDirError(f"{run_dir}: not a locoman run directory (its config.json lacks or mistypes {wrong})")
+    return config
+
+
+def _check_run_dir(run_dir: Path, resume: bool) -> None:
+    if resume:
+        read_run_config(run_dir)
+        return
+    if not run_dir.exists():
+        return
+    if not run_dir.is_dir():
+        raise RunDirError(f"{run_dir}: not a directory")
+    entries = sorted(entry.name for entry in run_dir.iterdir() if entry.name != LOCK)
+    if not entries:
+        return
+    try:
+        read_run_config(run_dir)
+    except RunDirError:
+        shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
+        raise RunDirError(f"{run_dir} is not empty ({shown}) and not a locoman run: neither a new run nor --resume "
+                          "may use it; choose a new or empty --out") from None
+    raise RunDirError(f"{run_dir} already holds a run: continue it with --resume, or choose another --out")
+
+
+@contextmanager
+def open_run_dir(run_dir: Path, resume: bool) -> Iterator[Path]:
+    """Hold the run directory for a run: checked, then locked (flock) until the block ends.
+
+    A fresh run needs `run_dir` absent or empty (it is created); a resume needs a locoman run. The
+    lock is the kernel's: it goes with the process that holds it, so the lock of a killed run is
+    free and the next run takes it. Nested use in the process that holds it only checks again.
+    """
+    run_dir = Path(run_dir)
+    key = run_dir.resolve()
+    try:
+        _check_run_dir(run_dir, resume)  # before the lock file is created: a foreign directory stays untouched
+    except RunDirError:
+        owner = None if key in _held else _lock_owner(run_dir)
+        if owner is not None:  # a run that is starting, or running: say that, not what it looks like
+            raise RunDirError(f"{run_dir} is in use by another run ({owner}); wait for it to end or stop it") from None
+        raise
+    if key in _held:
+        yield run_dir
+        return
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        descriptor = os.open(run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as error:
+        raise RunDirError(f"{run_dir}: cannot lock it ({error.strerror or error})") from None
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        owner = _owner(os.pread(descriptor, 4096, 0))
+        os.close(descriptor)
+        raise RunDirError(f"{run_dir} is in use by another run ({owner}); wait for it to end or stop it") from None
+    os.ftruncate(descriptor, 0)
+    os.pwrite(descriptor, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}).encode(), 0)
+    _held[key] = descriptor
+    try:
+        _check_run_dir(run_dir, resume)  # again under the lock: another run may have begun meanwhile
+        yield run_dir
+    finally:
+        del _held[key]
+        os.close(descriptor)  # releases the lock
+
+
+def _owner(text: bytes) -> str:
+    try:
+        owner = json.loads(text)
+        return f"pid {owner['pid']} on {owner['host']}, started {owner['started']}"
+    except (ValueError, KeyError, TypeError):
+        return "its owner has not said who it is yet"
+
+
+def _lock_owner(run_dir: Path) -> str | None:
+    """Who holds the lock of `run_dir` now, or None when nobody does (nothing is created)."""
+    try:
+        descriptor = os.open(Path(run_dir) / LOCK, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return _owner(os.pread(descriptor, 4096, 0))
+    else:
+        return None
+    finally:
+        os.close(descriptor)  # a shared lock taken here goes with it
 
 
 class Trainer:
@@ -133,39 +242,76 @@ class Trainer:
         self.state = _State(generations=[0] * max(1, actors))
         self.episode_returns: deque[float] = deque(maxlen=20)
         self.episode_successes: deque[bool] = deque(maxlen=20)
-        resume_step = self._restore() if resume else None
-        self.metrics = MetricsLog(self.run_dir, resume_step=resume_step)
+        try:
+            resume_step = self._restore() if resume else None  # a refusal comes before anything is written
+            write_run_config(self.run_dir, target, total_steps, actors, spec)
+            self.metrics = MetricsLog(self.run_dir, resume_step=resume_step)
+        except BaseException:
+            self.eval_env.close()
+            raise
         self._session_start = time.monotonic()
         self._session_env_start = self.state.env_steps
         self._normalization_fitted = resume_step is not None and resume_step > 0
         self._last_report = (0.0, self.state.env_steps, self.state.learner_steps)
         self._rates = (0.0, 0.0)
+        self._saved_step = -1  # the learner step of the checkpoint this session wrote last
 
     # -- persistence ------------------------------------------------------------------------------
     def _restore(self) -> int:
-        if not checkpoint.complete_checkpoints(self.run_dir):  # killed before its first checkpoint
+        skipped: list[Path] = []
+        try:
+            payload, replay, info = checkpoint.load_latest(self.run_dir, with_replay=True, warn=self.warn, skipped=skipped)
+        except checkpoint.CheckpointError:
+            return self._start_over()
+        try:
+            self.learner.load_state_dict(payload["learner"])
+            counters = payload["counters"]
+            self.state.learner_steps = counters["learner_steps"]
+            self.state.env_steps = counters["env_steps"]
+            self.state.episodes = counters["episodes"]
+            self.state.best_return = counters["best_return"]
+            self.state.last_eval = counters["last_eval"]
+            self.state.elapsed = counters["elapsed"]
+            saved = list(counters["generations"]) + [0] * len(self.state.generations)
+            torch.set_rng_state(payload["torch_rng"])
+            if replay is not None:
+                self.replay.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in replay.items()})
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:  # verified, but not this run's kind
+            reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+            raise RunDirError(f"--resume: checkpoint {info['learner_step']} of {self.run_dir} does not fit this "
+                              f"run ({type(error).__name__}: {reason}); nothing was changed") from None
+        self.state.generations = [g + 1 for g in saved[: len(self.state.generations)]]  # fresh seeds
+        if replay is None:
+            self.warn("warning: the checkpoint has no replay table; learning resumes from an empty replay")
+        # best.pt may come from the lost work after this checkpoint: it is replaced only when beaten.
+        best = checkpoint.best_return(self.run_dir)
+        if best is not None and (self.state.best_return is None or best > self.state.best_return):
+            self.state.best_return = best
+        for sidecar in skipped:  # the damaged newer ones: never loaded again, never counted as kept
+            checkpoint.set_aside(sidecar)
+            self.warn(f"warning: set aside the damaged checkpoint {sidecar.stem} as {sidecar.stem}.*{checkpoint.DAMAGED}")
+        return self.state.learner_steps
+
+    def _start_over(self) -> int:
+        """A resume with no usable checkpoint: only a run that left nothing behind starts again."""
+        records = read_metrics(self.run_dir)
+        folder = self.run_dir / "checkpoints"
+        files = sorted(path.name for path in folder.iterdir()) if folder.is_dir() else []
+        if not records and not files:  # killed before it wrote anything
             self.warn("warning: the run has no checkpoint yet; starting it from the beginning")
             return 0
-        try:
-            payload, replay, info = checkpoint.load_latest(self.run_dir, with_replay=True, warn=self.warn)
-        except checkpoint.CheckpointError as error:
-            raise TrainingError(str(error)) from None
-        self.learner.load_state_dict(payload["learner"])
-        counters = payload["counters"]
-        self.state.learner_steps = counters["learner_steps"]
-        self.state.env_steps = counters["env_steps"]
-        self.state.episodes = counters["episodes"]
-        self.state.best_return = counters["best_return"]
-        self.state.last_eval = counters["last_eval"]
-        self.state.elapsed = counters["elapsed"]
-        saved = list(counters["generations"]) + [0] * len(self.state.generations)
-        self.state.generations = [g + 1 for g in saved[: len(self.state.generations)]]  # fresh seeds
-        torch.set_rng_state(payload["torch_rng"])
-        if replay is not None:
-            self.replay.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in replay.items()})
-        else:
-            self.warn("warning: the checkpoint has no replay table; learning resumes from an empty replay")
-        return self.state.learner_steps
+        held = []
+        if records:
+            held.append(f"{len(records)} records up to learner step {max(r.get('learner_step', 0) for r in records)}")
+        best = checkpoint.best_return(self.run_dir)
+        if (folder / "best.pt").is_file():
+            held.append("best.pt" + (f" (eval {best:.1f})" if best is not None else ""))
+        steps = [name for name in files if name.startswith("step-")]
+        if steps:
+            held.append(f"{len(steps)} step-* file(s) (none a usable checkpoint)")
+        listed = ", ".join(held[:-1]) + " and " + held[-1] if len(held) > 1 else held[0]
+        raise RunDirError(f"--resume: {self.run_dir} has no usable checkpoint but holds {listed}; starting over "
+                          "would replace them, so nothing was changed (start a new run with another --out)")
 
     def _payload(self) -> dict[str, Any]:
         return {
@@ -190,6 +336,7 @@ class Trainer:
                       for k, v in self.replay.state_dict().items()}
         info = {"env_steps": state.env_steps, "eval_return": state.last_eval, "target": self.target}
         checkpoint.save(self.run_dir, state.learner_steps, payload, replay, info)
+        self._saved_step = state.learner_steps
         self._record("checkpoint", step=state.learner_steps)
 
     # -- bookkeeping ------------------------------------------------------------------------------
@@ -300,8 +447,7 @@ class Trainer:
                 if self.state.env_steps < self.total_steps or self.state.learner_steps == 0:
                     self._run_in_process() if self.actors == 0 else self._run_processes()
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep the work done so far, then stop
-                if self.state.learner_steps > 0:
-                    self.save_checkpoint()
+                self._interrupted()
                 raise
             if self.state.last_eval_step != self.state.learner_steps:
                 self.evaluate()  # the final policy, always
@@ -315,6 +461,11 @@ class Trainer:
         finally:
             self.metrics.close()
             self.eval_env.close()
+
+    def _interrupted(self) -> None:
+        """Checkpoint the learner at an interrupt, once (a checkpoint of this very step may exist)."""
+        if self.state.learner_steps > 0 and self._saved_step != self.state.learner_steps:
+            self.save_checkpoint()
 
     def _run_in_process(self) -> None:
         """`actors: 0`: one actor interleaved with the learner by the same rate limit (reproducible)."""
@@ -370,6 +521,10 @@ class Trainer:
                 elif all(slot.done for slot in self.slots):
                     break
                 self._progress()
+        except KeyboardInterrupt:  # save before waiting for the children, which can take seconds
+            self.counters.stop.set()
+            self._interrupted()
+            raise
         finally:
             self._stop_actors()
 
@@ -542,11 +697,9 @@ def train(target: str, run_dir: Path, steps: int, spec: TrainingSpec, actors: in
           resume: bool = False, report: Callable[[Progress], None] | None = None,
           warn: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`."""
-    run_dir = Path(run_dir)
     spec = with_task_support(spec, target)
     actors = spec.actors if actors is None else actors
     actors = default_actors() if actors is None else actors
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_run_config(run_dir, target, steps, actors, spec)
-    trainer = Trainer(target, run_dir, steps, spec, actors, resume=resume, report=report, warn=warn)
-    return trainer.run()
+    with open_run_dir(run_dir, resume) as run_dir:
+        trainer = Trainer(target, run_dir, steps, spec, actors, resume=resume, report=report, warn=warn)
+        return trainer.run()
