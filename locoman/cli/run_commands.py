@@ -59,36 +59,39 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
             raise click.UsageError(f"{option} {path.name!r}: use an .mp4 or .gif file")
         if path is not None:
             _check_writable(option, path, inputs=(task,) if policy == "zero" else (task, Path(policy)))
-    spec = checked_task(task, "nothing run")
-    _policy(policy)  # a bad --policy is a usage error before anything runs
-    from locoman.env.episode import TaskNotExecutable
-
     details: list[dict] = []
     recording_failures: dict[str, str] = {}  # option: what went wrong
     stopped_by: str | None = None  # "SIGINT" or "SIGTERM"
-    progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
-                                                       show_pos=True)
-    episode_reports = run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
-                                   randomize=not no_randomize, solver=solver, video=video, depth_video=depth_video,
-                                   video_options={"width": video_size[0], "height": video_size[1],
-                                                  "fps": video_fps},
-                                   recording_failures=recording_failures)
-    try:
-        with _sigterm_interrupts():
-            try:
-                for detail in episode_reports:
-                    details.append(detail)
-                    if progress is not None:
-                        progress.update(1)
-            except KeyboardInterrupt as interrupt:
-                stopped_by = "SIGTERM" if isinstance(interrupt, Terminated) else "SIGINT"
-                details += _finished_after(episode_reports, interrupt)
-    except TaskNotExecutable as error:
-        click.echo(f"{task}: {error}", err=True)
-        sys.exit(1)
-    finally:
-        if progress is not None:
-            progress.render_finish()
+    with _sigterm_interrupts():
+        try:
+            spec = checked_task(task, "nothing run")
+            _policy(policy)  # a bad --policy is a usage error before anything runs
+            from locoman.env.episode import TaskNotExecutable
+        except KeyboardInterrupt as interrupt:
+            stopped_by = _signal_name(interrupt)
+            click.echo(f"{task}: interrupted by {stopped_by} before any episode ran", err=True)
+            sys.exit(128 + signal.Signals[stopped_by])
+        progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
+                                                           show_pos=True)
+        episode_reports = run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
+                                       randomize=not no_randomize, solver=solver, video=video,
+                                       depth_video=depth_video, recording_failures=recording_failures,
+                                       video_options={"width": video_size[0], "height": video_size[1],
+                                                      "fps": video_fps})
+        try:
+            for detail in episode_reports:
+                details.append(detail)
+                if progress is not None:
+                    progress.update(1)
+        except KeyboardInterrupt as interrupt:
+            stopped_by = _signal_name(interrupt)
+            details += _finished_after(episode_reports, interrupt)
+        except TaskNotExecutable as error:
+            click.echo(f"{task}: {error}", err=True)
+            sys.exit(1)
+        finally:
+            if progress is not None:
+                progress.render_finish()
     details.sort(key=lambda e: e["seed"])
     if details:
         _report(spec.task, details, as_json, stopped_by)
@@ -130,6 +133,10 @@ def _report(task: str, details: list[dict], as_json: bool, stopped_by: str | Non
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt, so both stop a run the same way."""
+
+
+def _signal_name(interrupt: KeyboardInterrupt) -> str:
+    return "SIGTERM" if isinstance(interrupt, Terminated) else "SIGINT"
 
 
 @contextlib.contextmanager

@@ -192,6 +192,22 @@ def test_a_signalled_run_reports_the_finished_episodes_then_exits_128_plus_the_s
     assert signal.getsignal(signal.SIGTERM) is handler  # the run's SIGTERM handler is gone after it
 
 
+def test_a_run_signalled_before_its_first_episode_says_so_and_exits_143(monkeypatch):
+    import time
+
+    import locoman.cli.task_commands as task_commands
+
+    def slow_check(task, consequence):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+        raise AssertionError("SIGTERM did not stop the run")
+
+    monkeypatch.setattr(task_commands, "checked_task", slow_check)
+    result = CliRunner().invoke(main, ["run", str(STAND)])
+    assert result.exit_code == 143, result.output
+    assert result.output.strip() == f"{STAND}: interrupted by SIGTERM before any episode ran"
+
+
 DRIVER = '''
 """`locoman run ARGS`; 0.5 s after its first episode finishes, SIGNAL goes to TARGET (self, group)."""
 import multiprocessing, os, signal, sys, threading
