@@ -87,6 +87,10 @@ stages:
       dx: {dims: 0, scale: 0.10, clip: [-0.10, 0.10]}
       dy: {dims: 1, scale: 0.08}
       dtheta_deg: {dims: 2, scale: 20.0}
+    reward:
+      # where the unrandomised robot stands after this step: 0.52 m before the lever, 0.30 m to
+      # its left, facing the door (a dense signal for the correction; success comes 13 stages later)
+      stance_to: {target: door.handle, offset: [-0.52, 0.30], heading_deg: 0.0, weight: -4.0}
 
   raise_hand:
     description: right palm above the lever (approach it from above, not from the side)

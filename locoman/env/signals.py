@@ -394,6 +394,19 @@ def _hand_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
     return float(np.linalg.norm(s.frame_pose(p.effector)[:3, 3] - target))
 
 
+@reward("stance_to")
+def _stance_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    feet = s.controller.description.feet
+    left, right = s.frame_pose(feet.left), s.frame_pose(feet.right)
+    middle = (left[:2, 3] + right[:2, 3]) / 2
+    value = float(np.linalg.norm(middle - (prop_position(s, p.target)[:2] + np.asarray(p.offset))))
+    if p.heading_deg is not None:
+        heading = math.atan2(left[1, 0] + right[1, 0], left[0, 0] + right[0, 0])
+        error = (heading - math.radians(p.heading_deg) + math.pi) % (2 * math.pi) - math.pi
+        value += p.yaw_weight * abs(error)
+    return value
+
+
 @reward("prop_height")
 def _prop_height(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
     start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("rise", 0.0)

@@ -12,7 +12,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, create_model
 
-from locoman.spec.base import FrameRef, PositiveReal, PropRef, Real, SpecModel, Vec3
+from locoman.spec.base import FrameRef, NonNegativeReal, PositiveReal, PropRef, Real, SpecModel, Vec2, Vec3
 from locoman.spec.registry import Registry, cached_on_registries
 
 
@@ -77,6 +77,17 @@ class HandTo(RewardTerm):
     effector: FrameRef
     target: PropRef
     offset: Vec3 = Field([0.0, 0.0, 0.0], description="m, in the prop's frame")
+
+
+@register_reward_term("stance_to", unit="m", bounds=(0.0, 2.0))
+class StanceTo(RewardTerm):
+    """How far the robot stands from a place next to a prop at the end of the stage: the planar distance of the floor between the feet from the prop (plus an offset), plus `yaw_weight` m per radian of heading error."""
+
+    target: PropRef
+    offset: Vec2 = Field([0.0, 0.0], description="m, along the scene's x and y axes, from the prop")
+    heading_deg: Optional[Real] = Field(
+        None, description="the heading wanted, degrees in the scene's frame (0: along +x); omitted: any heading")
+    yaw_weight: NonNegativeReal = Field(0.5, description="m of distance per radian of heading error")
 
 
 @register_reward_term("prop_height", unit="m", bounds=(-0.5, 0.5))

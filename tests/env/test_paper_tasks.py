@@ -53,3 +53,37 @@ def test_box_is_lifted_carried_and_taken_away():
     held = runner.task.success  # held, lifted, away from the table, not fallen
     assert holds(held, runner.signals)
     upright(runner)
+
+
+def test_the_door_approach_reward_measures_how_far_the_spawn_pose_is_undone():
+    """`stance_to` on the door's approach: ~0 where the unrandomised robot stands after it; a robot
+    spawned turned and shifted that does not correct scores its planar and heading error, and a
+    step that turns and walks back to the nominal stance scores ~0 again."""
+    import locoman.env
+
+    nominal = locoman.env.make_env(TASKS / "door_opening.yaml", randomize=False)
+    nominal.reset(seed=0)
+    assert nominal.step(np.zeros(4))[4]["reward_terms"]["stance_to"] == pytest.approx(0.0, abs=0.06)
+
+    env = locoman.env.make_env(TASKS / "door_opening.yaml")
+    env.reset(seed=3)
+    feet = env.runner.controller.description.feet
+    left, right = (env.runner.signals.frame_pose(f) for f in (feet.left, feet.right))
+    x, y = (left[:2, 3] + right[:2, 3]) / 2
+    yaw = math.atan2(left[1, 0] + right[1, 0], left[0, 0] + right[0, 0])
+    terms = env.step(np.zeros(4))[4]["reward_terms"]
+    assert terms["stance_to"] < -0.2  # the spawn pose is still there
+
+    # undo it: walk to the nominal stance (0.15, 0) and turn to heading 0, within the action ranges
+    approach = env.spec_task.stages["approach"]
+    world = np.array([0.15 - x, 0.0 - y])
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = np.array([c * world[0] + s * world[1], -s * world[0] + c * world[1]])
+    wanted = {"dx": local[0] - approach.dx, "dy": local[1], "dtheta_deg": -math.degrees(yaw)}
+    action = np.zeros(4)
+    for name, term in approach.action.items():
+        action[term.dims] = wanted[name] / term.scale
+    assert np.all(np.abs(action) <= 1.0)
+    env.reset(seed=3)
+    corrected = env.step(action)[4]["reward_terms"]["stance_to"]
+    assert corrected > 0.25 * terms["stance_to"] and corrected == pytest.approx(0.0, abs=0.15)

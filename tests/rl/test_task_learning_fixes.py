@@ -64,7 +64,7 @@ def test_the_critic_support_follows_each_paper_task_reward_terms():
     door = with_task_support(spec, str(TASKS / "door_opening.yaml"))
     # box: events fall -5 and success +10 once; lift's prop_height 10 x +-0.5 m; stage_done 3.7 in all ...
     assert box.support() == pytest.approx((-18.52, 23.72))
-    assert door.support() == pytest.approx((-28.81, 40.91))
+    assert door.support() == pytest.approx((-37.61, 41.71))  # approach: stance_to -4 x [0, 2] m
     assert with_task_support(TrainingSpec(v_min=-1.0, v_max=1.0), str(REACH)).support() == (-1.0, 1.0)
     assert with_task_support(spec, "gym:Pendulum-v1").support() == (-150.0, 150.0)
     scaled = with_task_support(TrainingSpec(reward_scale=0.5), str(TASKS / "load_carrying.yaml"))
