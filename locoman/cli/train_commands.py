@@ -176,10 +176,9 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
             code, message = 1, str(error)
         except Exception as error:  # noqa: BLE001 - one line, never a traceback
             code, message = 1, f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
-        finally:
-            if interrupts.count == 0:  # after an interrupt, later signals must not raise while this exits
-                for number, handler in previous.items():
-                    signal.signal(number, handler)
+        finally:  # after an interrupt, later ones are ignored while this exits (no traceback, no 130)
+            for number, handler in previous.items():
+                signal.signal(number, handler if interrupts.count == 0 else signal.SIG_IGN)
     progress.close()
     if code:
         _fail(message, code)
