@@ -302,13 +302,15 @@ class Trainer:
             return 0
         held = []
         if records:
-            held.append(f"{len(records)} records up to learner step {max(r.get('learner_step', 0) for r in records)}")
+            last = max((r["learner_step"] for r in records if isinstance(r, dict) and isinstance(r.get("learner_step"), int)),
+                       default=0)
+            held.append(f"{len(records)} records up to learner step {last}")
         best = checkpoint.best_return(self.run_dir)
         if (folder / "best.pt").is_file():
             held.append("best.pt" + (f" (eval {best:.1f})" if best is not None else ""))
-        steps = [name for name in files if name.startswith("step-")]
-        if steps:
-            held.append(f"{len(steps)} step-* file(s) (none a usable checkpoint)")
+        others = [name for name in files if name not in ("best.pt", "best.json")]
+        if others or not held:
+            held.append(f"{len(others or files)} file(s) in checkpoints/ (none a usable checkpoint)")
         listed = ", ".join(held[:-1]) + " and " + held[-1] if len(held) > 1 else held[0]
         raise RunDirError(f"--resume: {self.run_dir} has no usable checkpoint but holds {listed}; starting over "
                           "would replace them, so nothing was changed (start a new run with another --out)")

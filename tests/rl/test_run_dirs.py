@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -92,6 +93,18 @@ def test_resume_when_every_checkpoint_is_damaged_refuses_too(run):
         train("gym:Pendulum-v1", run, 300, TINY, actors=0, resume=True, warn=warnings.append)
     assert len([w for w in warnings if "skipping checkpoint" in w]) == 2
     assert _snapshot(run) == before
+
+
+@pytest.mark.parametrize("left, text", [(["best.pt", "best.json"], "holds best.pt (eval"),
+                                        (["best.json"], "holds 1 file(s) in checkpoints/")])
+def test_resume_with_only_a_best_policy_left_refuses(run, left, text):
+    (run / "metrics.jsonl").unlink()
+    for path in (run / "checkpoints").iterdir():
+        if path.name not in left:
+            path.unlink()
+    with pytest.raises(RunDirError, match=re.escape(text)):
+        train("gym:Pendulum-v1", run, 300, TINY, actors=0, resume=True)
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == sorted(left)
 
 
 _HOLDER = """
