@@ -20,10 +20,11 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
     1 when any is invalid, 2 for usage errors.
     """
     from locoman.spec.check import check_file
+    from locoman.spec.source import printable
 
     missing = [p for p in paths if not p.exists()]
     if missing:
-        raise click.UsageError(f"no such file: {missing[0]}")
+        raise click.UsageError(f"no such file: {printable(str(missing[0]))}")
     files: list[Path] = []
     for path in paths:
         found = sorted(path.rglob("*.yaml")) if path.is_dir() else [path]
@@ -48,26 +49,27 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
             if result.ok:
                 s = result.summary()
                 midway = len(s["midway_init_stages"])
-                click.echo(f"{result.file}: ok: task {s['task']!r}, {_count(s['stages'], 'stage')}, "
+                click.echo(f"{printable(str(result.file))}: ok: task {s['task']!r}, {_count(s['stages'], 'stage')}, "
                            f"{_count(s['transitions'], 'transition')}, action size {s['action_size']}, "
                            f"proprio {s['proprio_size']}, {_count(midway, 'mid-way init stage')}")
             else:
                 errors = sum(p.severity == "error" for p in result.problems)
-                click.echo(f"{result.file}: invalid: {errors} error{'s' if errors != 1 else ''}")
+                click.echo(f"{printable(str(result.file))}: invalid: {errors} error{'s' if errors != 1 else ''}")
     sys.exit(0 if all(r.ok for r in results) else 1)
 
 
 def checked_task(task: Path, consequence: str):
     """The validated spec of TASK, or every problem on stderr and exit 1 (2: no such file)."""
     from locoman.spec.check import check_file
+    from locoman.spec.source import printable
 
     if not task.exists():
-        raise click.UsageError(f"no such file: {task}")
+        raise click.UsageError(f"no such file: {printable(str(task))}")
     result = check_file(task)
     if not result.ok:
         for problem in result.problems:
             click.echo(str(problem), err=True)
-        click.echo(f"{task}: invalid; {consequence}", err=True)
+        click.echo(f"{printable(str(task))}: invalid; {consequence}", err=True)
         sys.exit(1)
     return result.spec
 

@@ -10,6 +10,7 @@ import pytest
 from locoman.spec.check import TaskFileError, check_bytes, check_file
 from locoman.spec.source import MAX_FILE_BYTES, MAX_NODES, load_yaml
 from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides
+from locoman.paths import PROJECT_ROOT
 from tests.spec.conftest import MINIMAL, line_of, problems_of
 
 
@@ -173,3 +174,17 @@ def test_a_nul_byte_is_one_line_at_its_line_and_column():
     assert "\\x00" in problem.message and "U+0000" in problem.message
     assert "\n" not in str(problem)
 
+
+
+def test_validate_escapes_the_file_name_in_its_summary_lines(tmp_path):
+    from click.testing import CliRunner
+
+    from locoman.cli import main
+
+    valid = tmp_path / "ok\x1b[2J.yaml"
+    valid.write_text((PROJECT_ROOT / "tasks" / "examples" / "stand.yaml").read_text())
+    invalid = tmp_path / "bad\x1b[2J.yaml"
+    invalid.write_text("task: [\n")
+    for path, word in ((valid, ": ok:"), (invalid, ": invalid:")):
+        result = CliRunner().invoke(main, ["validate", str(path)])
+        assert "\x1b" not in result.output and "\\x1b[2J.yaml" + word in result.output
