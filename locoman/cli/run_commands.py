@@ -301,7 +301,7 @@ def _policy(policy: str):
 
         return load_policy(path)
     except (ValueError, OSError, KeyError) as error:
-        raise click.UsageError(f"--policy {policy!r}: {error}") from None
+        raise click.UsageError(f"--policy: {error}") from None  # the error names the file
 
 
 def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None,
