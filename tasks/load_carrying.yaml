@@ -193,10 +193,9 @@ training:
   residual_alpha: 1.0          # TD3+BC towards the zero residual (the default FSM)
   twin_critic: true            # clipped double Q against the critic's errors
   aux_weight: 1.0              # estimate the box pose and size from depth (paper Table 1)
-  asymmetric_critic: true      # the critic reads the true box pose and size; the policy its estimate
   depth_shift: 4               # DrQ random shift
   actor_update_period: 25
-  eval_period: 500            # 10 episodes per 250 stages: a third of the simulation time
+  eval_period: 250
   eval_episodes: 10
   log_period: 50
   checkpoint_period: 500
