@@ -15,6 +15,12 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
 
 Prints how the episodes ended and the success and fall rates. Seeds start at --seed (default
 9000, the seeds of docs/results.md's 100-episode comparison).
+
+    python benchmarks/stage_corrections.py --task door_opening --compare policies/door_opening
+
+`--compare POLICY`: no episodes; on --episodes fresh spawns, the policy's deterministic action at
+the first stage the oracle corrects against the oracle's, per action component (correlation and
+RMS distance, the zero action's RMS distance for scale): does the policy learn the correction?
 """
 
 from __future__ import annotations
@@ -83,6 +89,30 @@ class DoorApproach:
         return np.clip(action, -1.0, 1.0)
 
 
+def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
+    from locoman.rl.policy import load_policy
+
+    policy = load_policy(policy_path)
+    first = "approach" if "approach" in env.spec_task.stages else "pre_grasp"
+    stage = env.spec_task.stages[first]
+    policy_actions, oracle_actions = [], []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        while info["stage"] != first:  # the default FSM up to the stage
+            obs, _, _, _, info = env.step(np.zeros(env.action_space.shape))
+        policy_actions.append(np.asarray(policy(obs)))
+        oracle_actions.append(oracle(env, info))
+    p, o = np.array(policy_actions), np.array(oracle_actions)
+    print(f"{first}: the policy's action against the oracle's on {episodes} spawns (seeds {seed}...)")
+    for name, term in stage.action.items():
+        for d in np.atleast_1d(term.dims):
+            if np.std(o[:, d]) < 1e-9:
+                continue
+            corr = np.corrcoef(p[:, d], o[:, d])[0, 1]
+            print(f"  {name}[{d}]: correlation {corr:.2f}, RMS policy - oracle {np.sqrt(np.mean((p[:, d] - o[:, d]) ** 2)):.2f}, "
+                  f"RMS zero - oracle {np.sqrt(np.mean(o[:, d] ** 2)):.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", choices=sorted(ORACLES), default="load_carrying")
@@ -90,6 +120,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=9000)
     parser.add_argument("--margin", type=float, default=0.03, help="squeeze: palms this far inside the box (m)")
+    parser.add_argument("--compare", default=None, metavar="POLICY", help="a run directory or checkpoint")
     args = parser.parse_args()
     oracle_name = args.oracle or ORACLES[args.task][1]
     if oracle_name not in ORACLES[args.task]:
@@ -98,6 +129,9 @@ def main() -> None:
     oracle = {"zero": lambda env, info: np.zeros(env.action_space.shape),
               "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
               "approach": DoorApproach(env) if args.task == "door_opening" else None}[oracle_name]
+    if args.compare:
+        compare(env, oracle, args.compare, args.episodes, args.seed)
+        return
     ends: collections.Counter[str] = collections.Counter()
     for episode in range(args.episodes):
         _, info = env.reset(seed=args.seed + episode)
