@@ -130,8 +130,9 @@ def test_an_action_moves_the_mapped_target_by_its_scale(tmp_path):
     env.runner.run_stage = spy
     env.step(np.array([1.0, -1.0, 0.0, 0.0], np.float32))
     approach = env.spec_task.stages["approach"]
-    assert seen["stage"].dx == pytest.approx(approach.dx + 0.05)  # dims 0, scale 0.05
-    assert seen["stage"].dy == pytest.approx(approach.dy - 0.03)  # dims 1, scale 0.03
+    assert approach.action["dx"].scale == 0.10 and approach.action["dy"].scale == 0.08  # dims 0 and 1
+    assert seen["stage"].dx == pytest.approx(approach.dx + 0.10)
+    assert seen["stage"].dy == pytest.approx(approach.dy - 0.08)
 
 
 def test_async_vector_env():
