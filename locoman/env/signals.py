@@ -396,12 +396,13 @@ def _hand_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
 
 @reward("stance_to")
 def _stance_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+    from locoman.wbc.stages import stance_frame
+
     feet = s.controller.description.feet
-    left, right = s.frame_pose(feet.left), s.frame_pose(feet.right)
-    middle = (left[:2, 3] + right[:2, 3]) / 2
-    value = float(np.linalg.norm(middle - (prop_position(s, p.target)[:2] + np.asarray(p.offset))))
+    stance = stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right))
+    value = float(np.linalg.norm(stance[:2, 3] - (prop_position(s, p.target)[:2] + np.asarray(p.offset))))
     if p.heading_deg is not None:
-        heading = math.atan2(left[1, 0] + right[1, 0], left[0, 0] + right[0, 0])
+        heading = math.atan2(stance[1, 0], stance[0, 0])
         error = (heading - math.radians(p.heading_deg) + math.pi) % (2 * math.pi) - math.pi
         value += p.yaw_weight * abs(error)
     return value

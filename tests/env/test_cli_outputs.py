@@ -62,14 +62,20 @@ def test_graph_to_an_unwritable_place_leaves_nothing_behind(tmp_path):
 
 # --- nothing is written over an input, through a dangling symlink, or over a task without --force -
 
+def _task_and_link_to_it(tmp_path, link_name: str):
+    """A copy of the stand task and an output-looking symlink that points at it."""
+    task = tmp_path / "t.yaml"
+    task.write_text(STAND.read_text())
+    link = tmp_path / link_name
+    link.symlink_to(task)
+    return task, link
+
+
 def test_graph_never_writes_over_its_task_file(tmp_path):
     named_svg = tmp_path / "t.svg"  # a task file that happens to be called .svg
     named_svg.write_text(STAND.read_text())
     assert "an input of this command" in one_line_error(invoke("graph", named_svg, "-o", named_svg), 2)
-    task = tmp_path / "t.yaml"
-    task.write_text(STAND.read_text())
-    link = tmp_path / "link.svg"
-    link.symlink_to(task)
+    task, link = _task_and_link_to_it(tmp_path, "link.svg")
     assert one_line_error(invoke("graph", task, "-o", link), 2) == \
         f"-o {link}: that is {task}, an input of this command; write elsewhere"
     assert named_svg.read_text() == task.read_text() == STAND.read_text()
@@ -122,10 +128,7 @@ def test_new_with_its_refusals_still_imports_neither_torch_nor_mujoco(tmp_path):
 # --- run --video ---------------------------------------------------------------------------------
 
 def test_a_video_never_writes_over_the_task_or_the_other_video(tmp_path):
-    task = tmp_path / "t.yaml"
-    task.write_text(STAND.read_text())
-    link = tmp_path / "t.mp4"
-    link.symlink_to(task)
+    task, link = _task_and_link_to_it(tmp_path, "t.mp4")
     assert one_line_error(invoke("run", task, "--video", link), 2) == \
         f"--video {link}: that is {task}, an input of this command; write elsewhere"
     assert task.read_text() == STAND.read_text()
