@@ -96,8 +96,16 @@ def walk(solver: str, steps: int) -> dict:
             solves.append(loop.last.solve_time_s)
     rtf = (sim.time - start_sim) / (time.perf_counter() - start)
     plan_ms, table_ms = wbc.last_walk.plan_time_s * 1e3, wbc.last_walk.sample_time_s * 1e3
-    return {"rtf": rtf, "walked": float(sim.state().base_position[0]), "ticks": ticks, "physics": physics,
-            "solves": solves, "plan_ms": plan_ms, "table_ms": table_ms, "substeps": loop.substeps}
+    return {
+        "rtf": rtf,
+        "walked": float(sim.state().base_position[0]),
+        "ticks": ticks,
+        "physics": physics,
+        "solves": solves,
+        "plan_ms": plan_ms,
+        "table_ms": table_ms,
+        "substeps": loop.substeps,
+    }
 
 
 def walk_untimed(solver: str, steps: int) -> float:
@@ -137,8 +145,13 @@ def paced_walks(planner: str, walks: int = 3, steps: int = 4) -> dict:
             else:
                 time.sleep(deadline - now)
         deadline = time.perf_counter()  # the stage machine may take its time between stages
-    return {"missed": missed, "late_ms": 1e3 * max(late, default=0.0), "walk_call_ms": 1e3 * max(walk_calls),
-            "waits": wbc.planner.waits, "walked": float(sim.state().base_position[0])}
+    return {
+        "missed": missed,
+        "late_ms": 1e3 * max(late, default=0.0),
+        "walk_call_ms": 1e3 * max(walk_calls),
+        "waits": wbc.planner.waits,
+        "walked": float(sim.state().base_position[0]),
+    }
 
 
 def main() -> None:
@@ -154,21 +167,27 @@ def main() -> None:
         print(f"WBC solve, {solver:10s} (stand + reach):", _us(r.solve_time_s), f"  ok={r.ok}")
     for planner in ("inline", "background"):
         p = paced_walks(planner)
-        print(f"paced at 250 Hz, 3 walks of 4 x 0.15 m, {planner:10s} planner: {p['missed']} late control periods"
-              f" (worst {p['late_ms']:.1f} ms late), walk() call {p['walk_call_ms']:.1f} ms, walked {p['walked']:.2f} m")
+        print(
+            f"paced at 250 Hz, 3 walks of 4 x 0.15 m, {planner:10s} planner: {p['missed']} late control periods"
+            f" (worst {p['late_ms']:.1f} ms late), walk() call {p['walk_call_ms']:.1f} ms, walked {p['walked']:.2f} m"
+        )
     for solver in ("kinematics", "dynamics"):
         w = walk(solver, args.walk_steps)
         ticks, physics, solves = (np.asarray(w[k]) for k in ("ticks", "physics", "solves"))
         overhead = ticks - physics - solves
-        print(f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor"
-              f" {walk_untimed(solver, args.walk_steps):.1f}x (untimed loop),"
-              f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (once, inline)")
+        print(
+            f"walk {args.walk_steps} x 0.2 m, {solver}: walked {w['walked']:.2f} m, real-time factor"
+            f" {walk_untimed(solver, args.walk_steps):.1f}x (untimed loop),"
+            f" plan {w['plan_ms']:.1f} ms + tabulate {w['table_ms']:.1f} ms (once, inline)"
+        )
         print(f"  full control tick ({w['substeps']} mj_step + solve + rest):", _us(ticks))
         print("  mj_step while walking (per step):       ", _us(physics / w["substeps"]))
         print("  WBC solve while walking:                 ", _us(solves))
-        print(f"  framework overhead (tick - mj_step - solve): median {np.median(overhead) * 1e6:.1f} µs"
-              f" = {100 * np.median(overhead) / np.median(physics + solves):.0f} % of physics + solve"
-              f" (totals: {100 * overhead.sum() / (physics + solves).sum():.0f} %)")
+        print(
+            f"  framework overhead (tick - mj_step - solve): median {np.median(overhead) * 1e6:.1f} µs"
+            f" = {100 * np.median(overhead) / np.median(physics + solves):.0f} % of physics + solve"
+            f" (totals: {100 * overhead.sum() / (physics + solves).sum():.0f} %)"
+        )
 
 
 if __name__ == "__main__":

@@ -18,10 +18,21 @@ import time
 from pathlib import Path
 
 SETTINGS = [
-    "reward_scale=0.1", "v_min=-170", "v_max=5", "n_step=5", "policy_lr=3e-4", "critic_lr=3e-4",
-    "target_update=soft", "tau=0.005", "samples_per_insert=256", "min_replay=1000",
-    "network.policy_layers=[256,256]", "network.critic_layers=[256,256]",
-    "eval_period=2000", "eval_episodes=5", "checkpoint_period=5000",
+    "reward_scale=0.1",
+    "v_min=-170",
+    "v_max=5",
+    "n_step=5",
+    "policy_lr=3e-4",
+    "critic_lr=3e-4",
+    "target_update=soft",
+    "tau=0.005",
+    "samples_per_insert=256",
+    "min_replay=1000",
+    "network.policy_layers=[256,256]",
+    "network.critic_layers=[256,256]",
+    "eval_period=2000",
+    "eval_episodes=5",
+    "checkpoint_period=5000",
 ]
 
 
@@ -54,13 +65,30 @@ def main() -> None:
         env = gymnasium.make("Pendulum-v1")
         result = evaluate(policy.network, env, args.episodes, seed=10_000)
         finals.append(result["mean_return"])
-        print(json.dumps({"seed": seed, "env_steps": summary["env_steps"], "learner_steps": summary["learner_steps"],
-                          "final_mean_return": round(result["mean_return"], 1),
-                          "best_eval_return": round(summary["best_eval_return"], 1), "wall_s": round(wall, 1)}),
-              flush=True)
-    print(json.dumps({"seeds": args.seeds, "mean_final_return": round(statistics.mean(finals), 1),
-                      "worst_final_return": round(min(finals), 1), "goal": -200,
-                      "passed": all(value >= -200 for value in finals)}))
+        print(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "env_steps": summary["env_steps"],
+                    "learner_steps": summary["learner_steps"],
+                    "final_mean_return": round(result["mean_return"], 1),
+                    "best_eval_return": round(summary["best_eval_return"], 1),
+                    "wall_s": round(wall, 1),
+                }
+            ),
+            flush=True,
+        )
+    print(
+        json.dumps(
+            {
+                "seeds": args.seeds,
+                "mean_final_return": round(statistics.mean(finals), 1),
+                "worst_final_return": round(min(finals), 1),
+                "goal": -200,
+                "passed": all(value >= -200 for value in finals),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -52,10 +52,20 @@ def main() -> None:
         sim.reset(**robot_start(task))
         depth = task.observation.depth
         noise = DepthNoise(depth.noise.std, depth.noise.relative_std, depth.noise.dropout)
-        cam = DepthCamera(sim.model, "head", width=args.size, height=args.size, max_range=depth.max_range,
-                          fill=depth.fill, noise=noise, rng=np.random.default_rng(0))
+        cam = DepthCamera(
+            sim.model,
+            "head",
+            width=args.size,
+            height=args.size,
+            max_range=depth.max_range,
+            fill=depth.fill,
+            noise=noise,
+            rng=np.random.default_rng(0),
+        )
         image = cam.render(sim.data)
-        print(f"{name}: {args.size}x{args.size}, {sim.model.ngeom} geoms, {np.mean(image != depth.fill):.0%} pixels in range")
+        print(
+            f"{name}: {args.size}x{args.size}, {sim.model.ngeom} geoms, {np.mean(image != depth.fill):.0%} pixels in range"
+        )
         print(f"  rays only         {_ms(timed(lambda: cam.ray_depth(sim.data), args.images))}")
         print(f"  image (+ noise)   {_ms(timed(lambda: cam.render(sim.data), args.images))}")
         if os.environ.get("MUJOCO_GL"):
@@ -72,11 +82,15 @@ def main() -> None:
 
             ref = gl()
             ref = np.where(ref <= depth.max_range, ref, 0.0)
-            clean = DepthCamera(sim.model, "head", width=args.size, height=args.size, max_range=depth.max_range).render(sim.data)
+            clean = DepthCamera(sim.model, "head", width=args.size, height=args.size, max_range=depth.max_range).render(
+                sim.data
+            )
             both = (ref > 0) & (clean > 0)
             print(f"  Renderer depth    {_ms(timed(gl, max(20, args.images // 5)))}   ({os.environ['MUJOCO_GL']})")
-            print(f"  vs Renderer       max |diff| {np.abs(ref - clean)[both].max() * 1e3:.3f} mm, "
-                  f"mask differs on {np.mean((ref > 0) != (clean > 0)):.2%} of pixels")
+            print(
+                f"  vs Renderer       max |diff| {np.abs(ref - clean)[both].max() * 1e3:.3f} mm, "
+                f"mask differs on {np.mean((ref > 0) != (clean > 0)):.2%} of pixels"
+            )
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ def default_episode(task: str) -> None:
             held = check(signals)
             wall["conditions"] += clock() - t0
             return held
+
         return timed
 
     def timed_step(*args):
@@ -66,13 +67,17 @@ def default_episode(task: str) -> None:
     rest = timed.wall_time_s - base - wall["conditions"]
     name = spec.task
     stages = len(plain.stages)
-    print(f"{name}: default episode {plain.sim_time_s:.1f} s simulated in {plain.wall_time_s:.2f} s: "
-          f"{plain.sim_time_s / plain.wall_time_s:.1f} simulated s per wall s, "
-          f"{stages / plain.wall_time_s:.2f} stage-steps/s ({stages} stages, {plain.terminated_reason})")
-    print(f"{name}: split (timed run, {timed.wall_time_s:.2f} s) as a ratio to physics + solve ({base:.2f} s): "
-          f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
-          f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "
-          f"framework {(timed.wall_time_s - base) / base:.2f}")
+    print(
+        f"{name}: default episode {plain.sim_time_s:.1f} s simulated in {plain.wall_time_s:.2f} s: "
+        f"{plain.sim_time_s / plain.wall_time_s:.1f} simulated s per wall s, "
+        f"{stages / plain.wall_time_s:.2f} stage-steps/s ({stages} stages, {plain.terminated_reason})"
+    )
+    print(
+        f"{name}: split (timed run, {timed.wall_time_s:.2f} s) as a ratio to physics + solve ({base:.2f} s): "
+        f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
+        f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "
+        f"framework {(timed.wall_time_s - base) / base:.2f}"
+    )
 
 
 def environment(task: str, episodes: int) -> None:
@@ -102,10 +107,14 @@ def environment(task: str, episodes: int) -> None:
         env.reset(seed=200 + seed, options={"midway_init": True})
         midway.append(time.perf_counter() - t0)
     name = env.spec_task.task
-    print(f"{name}: environment {steps / wall_steps:.2f} stage-steps/s, {episodes / total * 60:.1f} episodes/min, "
-          f"{sim / total:.1f} simulated s per wall s over {episodes} randomised episodes")
-    print(f"{name}: reset {statistics.median(resets) * 1e3:.1f} ms (median of 5), mid-way reset "
-          f"{statistics.median(midway) * 1e3:.1f} ms ({len(names)} recorded stages: {', '.join(names)})")
+    print(
+        f"{name}: environment {steps / wall_steps:.2f} stage-steps/s, {episodes / total * 60:.1f} episodes/min, "
+        f"{sim / total:.1f} simulated s per wall s over {episodes} randomised episodes"
+    )
+    print(
+        f"{name}: reset {statistics.median(resets) * 1e3:.1f} ms (median of 5), mid-way reset "
+        f"{statistics.median(midway) * 1e3:.1f} ms ({len(names)} recorded stages: {', '.join(names)})"
+    )
 
 
 def parallel(task: str, episodes: int, jobs: int) -> None:
@@ -116,21 +125,28 @@ def parallel(task: str, episodes: int, jobs: int) -> None:
         t0 = time.perf_counter()
         list(run_episodes(Path(task), range(episodes), jobs=j))
         times[j] = time.perf_counter() - t0
-    print(f"{Path(task).stem}: {episodes} episodes with --jobs 1 {times[1]:.1f} s, --jobs {jobs} {times[jobs]:.1f} s: "
-          f"{times[1] / times[jobs]:.2f}x")
+    print(
+        f"{Path(task).stem}: {episodes} episodes with --jobs 1 {times[1]:.1f} s, --jobs {jobs} {times[jobs]:.1f} s: "
+        f"{times[1] / times[jobs]:.2f}x"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=2, help="randomised environment episodes per task")
-    parser.add_argument("--tasks", nargs="*", default=[str(PROJECT_ROOT / "tasks" / "load_carrying.yaml"),
-                                                       str(PROJECT_ROOT / "tasks" / "door_opening.yaml")])
+    parser.add_argument(
+        "--tasks",
+        nargs="*",
+        default=[str(PROJECT_ROOT / "tasks" / "load_carrying.yaml"), str(PROJECT_ROOT / "tasks" / "door_opening.yaml")],
+    )
     parser.add_argument("--jobs", type=int, default=0, help="also time `locoman run --jobs JOBS` (0: skip)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.environ.setdefault("LOCOMAN_CACHE", tempfile.mkdtemp(prefix="locoman-bench-"))
-    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores, "
-          f"{time.strftime('%Y-%m-%d %H:%M')}")
+    print(
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores, "
+        f"{time.strftime('%Y-%m-%d %H:%M')}"
+    )
     for task in args.tasks:
         default_episode(task)
     for task in args.tasks:

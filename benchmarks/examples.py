@@ -1,12 +1,11 @@
 """The example tasks over 10 seeds each (issue: stand, walk, turn, reach must succeed over 10 seeds).
 
-    python benchmarks/examples.py [--seeds 10]
+python benchmarks/examples.py [--seeds 10]
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 
 from locoman.env.episode import TaskRunner
 from locoman.paths import PROJECT_ROOT
@@ -23,8 +22,10 @@ def main() -> None:
         sim = sum(r.sim_time_s for r in results)
         wall = sum(r.wall_time_s for r in results)
         failures = [f"seed {r.seed}: {r.terminated_reason}" for r in results if not r.success]
-        print(f"{name}: {sum(r.success for r in results)}/{len(results)} succeeded, "
-              f"{sim / wall:.1f}x real time" + (f"; {'; '.join(failures)}" if failures else ""))
+        print(
+            f"{name}: {sum(r.success for r in results)}/{len(results)} succeeded, "
+            f"{sim / wall:.1f}x real time" + (f"; {'; '.join(failures)}" if failures else "")
+        )
 
 
 if __name__ == "__main__":

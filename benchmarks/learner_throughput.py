@@ -46,8 +46,18 @@ def _measure(stride: int, tuned: bool, threads: int, steps: int, priority: str) 
     rng = np.random.default_rng(0)
     for _ in range(2000):
         obs = {key: rng.random(shape, dtype=np.float32) for key, shape in LAYOUT.items()}
-        replay.add([Transition(obs, rng.uniform(-1, 1, ACTION_DIM).astype(np.float32), float(rng.normal()), 0.95,
-                               obs, float(rng.integers(0, 5)))])
+        replay.add(
+            [
+                Transition(
+                    obs,
+                    rng.uniform(-1, 1, ACTION_DIM).astype(np.float32),
+                    float(rng.normal()),
+                    0.95,
+                    obs,
+                    float(rng.integers(0, 5)),
+                )
+            ]
+        )
 
     def learner_step() -> None:
         index, fields, weights = replay.sample(spec.batch_size, learner.steps)
@@ -78,10 +88,18 @@ def _measure(stride: int, tuned: bool, threads: int, steps: int, priority: str) 
             step()
             times.append(time.perf_counter() - start)
     raw, full = statistics.median(raw_times), statistics.median(full_times)
-    return {"conv_stride": stride, "malloc_tuned": tuned, "threads": threads, "batch": spec.batch_size,
-            "encoder_params": count_parameters(net.policy.encoder), "params": count_parameters(net),
-            "raw_ms": round(1e3 * raw, 1), "learner_ms": round(1e3 * full, 1),
-            "learner_updates_per_s": round(1 / full, 2), "overhead_ratio": round(full / raw, 2)}
+    return {
+        "conv_stride": stride,
+        "malloc_tuned": tuned,
+        "threads": threads,
+        "batch": spec.batch_size,
+        "encoder_params": count_parameters(net.policy.encoder),
+        "params": count_parameters(net),
+        "raw_ms": round(1e3 * raw, 1),
+        "learner_ms": round(1e3 * full, 1),
+        "learner_updates_per_s": round(1 / full, 2),
+        "overhead_ratio": round(full / raw, 2),
+    }
 
 
 def main() -> None:
@@ -97,8 +115,19 @@ def main() -> None:
         return
     for stride in args.strides:
         for tuned in (0, 1):
-            command = [sys.executable, __file__, "--one", str(stride), str(tuned), "--threads", str(args.threads),
-                       "--steps", str(args.steps), "--priority", args.priority]
+            command = [
+                sys.executable,
+                __file__,
+                "--one",
+                str(stride),
+                str(tuned),
+                "--threads",
+                str(args.threads),
+                "--steps",
+                str(args.steps),
+                "--priority",
+                args.priority,
+            ]
             print(subprocess.run(command, capture_output=True, text=True, check=True).stdout.strip(), flush=True)
 
 

@@ -15,7 +15,6 @@ import os
 import random
 import time
 
-import mujoco
 import numpy as np
 
 from locoman.paths import PROJECT_ROOT
@@ -42,8 +41,9 @@ def main() -> None:
         rng = random.Random(0)
         description = load_robot_description(task.robot.name)  # parsed once, as make_simulation does
         build_scene(task)  # the robot's spec is parsed once per process
-        phases: dict[str, list[float]] = {k: [] for k in ("sample_task", "build_scene", "spec.compile",
-                                                          "Simulation(...)", "sim.reset", "total")}
+        phases: dict[str, list[float]] = {
+            k: [] for k in ("sample_task", "build_scene", "spec.compile", "Simulation(...)", "sim.reset", "total")
+        }
         for _ in range(args.episodes):
             t0 = time.perf_counter()
             sampled = sample_task(task, rng)

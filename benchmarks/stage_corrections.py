@@ -109,8 +109,10 @@ def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
             if np.std(o[:, d]) < 1e-9:
                 continue
             corr = np.corrcoef(p[:, d], o[:, d])[0, 1]
-            print(f"  {name}[{d}]: correlation {corr:.2f}, RMS policy - oracle {np.sqrt(np.mean((p[:, d] - o[:, d]) ** 2)):.2f}, "
-                  f"RMS zero - oracle {np.sqrt(np.mean(o[:, d] ** 2)):.2f}")
+            print(
+                f"  {name}[{d}]: correlation {corr:.2f}, RMS policy - oracle {np.sqrt(np.mean((p[:, d] - o[:, d]) ** 2)):.2f}, "
+                f"RMS zero - oracle {np.sqrt(np.mean(o[:, d] ** 2)):.2f}"
+            )
 
 
 def main() -> None:
@@ -126,9 +128,11 @@ def main() -> None:
     if oracle_name not in ORACLES[args.task]:
         parser.error(f"--oracle for {args.task}: one of {', '.join(ORACLES[args.task])}")
     env = make_env(PROJECT_ROOT / "tasks" / f"{args.task}.yaml")
-    oracle = {"zero": lambda env, info: np.zeros(env.action_space.shape),
-              "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
-              "approach": DoorApproach(env) if args.task == "door_opening" else None}[oracle_name]
+    oracle = {
+        "zero": lambda env, info: np.zeros(env.action_space.shape),
+        "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
+        "approach": DoorApproach(env) if args.task == "door_opening" else None,
+    }[oracle_name]
     if args.compare:
         compare(env, oracle, args.compare, args.episodes, args.seed)
         return
@@ -139,12 +143,20 @@ def main() -> None:
         while not done:
             _, _, done, _, info = env.step(oracle(env, info))
         reason = info["failure_reason"] or "success condition not met"
-        end = "success" if info["success"] else ("fell" if "fall" in reason or "fell" in reason else reason.split(" in ")[0])
+        end = (
+            "success"
+            if info["success"]
+            else ("fell" if "fall" in reason or "fell" in reason else reason.split(" in ")[0])
+        )
         ends[end] += 1
-        print(f"seed {args.seed + episode}: {end} (in {info['completed_stage']}, {info['sim_time_s']:.1f} s)", flush=True)
+        print(
+            f"seed {args.seed + episode}: {end} (in {info['completed_stage']}, {info['sim_time_s']:.1f} s)", flush=True
+        )
     total = args.episodes
-    print(f"{args.task}, oracle {oracle_name}: success {ends['success']}/{total} ({100 * ends['success'] / total:.0f} %), "
-          f"falls {ends['fell']}/{total}; " + ", ".join(f"{k} {v}" for k, v in ends.most_common()))
+    print(
+        f"{args.task}, oracle {oracle_name}: success {ends['success']}/{total} ({100 * ends['success'] / total:.0f} %), "
+        f"falls {ends['fell']}/{total}; " + ", ".join(f"{k} {v}" for k, v in ends.most_common())
+    )
 
 
 if __name__ == "__main__":

@@ -80,8 +80,9 @@ def parse_baseline(text: str) -> Baseline:
                 raise ValueError
             baseline.success_rate = float(success.strip()[:-1]) / 100
     except ValueError:
-        raise RunError(f"--baseline {text!r}: write LABEL=RETURN or LABEL=RETURN,SUCCESS% "
-                       f"(e.g. 'default FSM=11.9,52%')") from None
+        raise RunError(
+            f"--baseline {text!r}: write LABEL=RETURN or LABEL=RETURN,SUCCESS% (e.g. 'default FSM=11.9,52%')"
+        ) from None
     return baseline
 
 
@@ -91,8 +92,11 @@ def eval_records(run_dir: Path) -> list[dict]:
 
     if not Path(run_dir).is_dir():
         raise RunError(f"{run_dir}: no such run directory")
-    by_step = {r["learner_step"]: r for r in read_metrics(run_dir)
-               if r.get("kind") == "eval" and isinstance(r.get("mean_return"), (int, float))}
+    by_step = {
+        r["learner_step"]: r
+        for r in read_metrics(run_dir)
+        if r.get("kind") == "eval" and isinstance(r.get("mean_return"), (int, float))
+    }
     if not by_step:
         raise RunError(f"{run_dir}: no evaluation records (kind 'eval') in metrics.jsonl")
     return [by_step[step] for step in sorted(by_step)]
@@ -111,8 +115,9 @@ def group_curve(label: str, run_dirs: list[Path]) -> Curve:
     first = max(records[0]["learner_step"] for records in runs)
     last = min(records[-1]["learner_step"] for records in runs)
     if first > last:
-        raise RunError(f"group {label!r}: its runs' evaluations share no range of learner steps "
-                       f"(one ends before another starts)")
+        raise RunError(
+            f"group {label!r}: its runs' evaluations share no range of learner steps (one ends before another starts)"
+        )
     steps = np.unique([r["learner_step"] for records in runs for r in records])
     steps = steps[(steps >= first) & (steps <= last)].astype(float)
 
@@ -124,12 +129,25 @@ def group_curve(label: str, run_dirs: list[Path]) -> Curve:
     returns = np.stack([aligned(records, "mean_return") for records in runs])
     has_success = all(any(isinstance(r.get("success_rate"), (int, float)) for r in records) for records in runs)
     success = np.stack([aligned(records, "success_rate") for records in runs]) if has_success else None
-    return Curve(label, len(runs), steps, returns.mean(0), returns.std(0),
-                 None if success is None else success.mean(0), None if success is None else success.std(0))
+    return Curve(
+        label,
+        len(runs),
+        steps,
+        returns.mean(0),
+        returns.std(0),
+        None if success is None else success.mean(0),
+        None if success is None else success.std(0),
+    )
 
 
-def draw(curves: list[Curve], out: Path, baselines: list[Baseline] = (), title: str | None = None,
-         size: tuple[float, float] = (6.4, 6.0), dpi: int = 150) -> None:
+def draw(
+    curves: list[Curve],
+    out: Path,
+    baselines: list[Baseline] = (),
+    title: str | None = None,
+    size: tuple[float, float] = (6.4, 6.0),
+    dpi: int = 150,
+) -> None:
     """Write the figure to `out` (format from its suffix): episode gain above, success rate below.
 
     The success panel is left out when no curve has a success rate. Raises OSError when `out`
@@ -145,12 +163,24 @@ def draw(curves: list[Curve], out: Path, baselines: list[Baseline] = (), title: 
     for curve, colour in zip(curves, colours):
         name = f"{curve.label} ({curve.runs} runs)" if curve.runs > 1 else curve.label
         gain.plot(curve.steps, curve.return_mean, color=colour, label=name)
-        gain.fill_between(curve.steps, curve.return_mean - curve.return_std, curve.return_mean + curve.return_std,
-                          color=colour, alpha=0.25, linewidth=0)
+        gain.fill_between(
+            curve.steps,
+            curve.return_mean - curve.return_std,
+            curve.return_mean + curve.return_std,
+            color=colour,
+            alpha=0.25,
+            linewidth=0,
+        )
         if curve.success_mean is not None:
             axes[1].plot(curve.steps, 100 * curve.success_mean, color=colour)
-            axes[1].fill_between(curve.steps, 100 * (curve.success_mean - curve.success_std),
-                                 100 * (curve.success_mean + curve.success_std), color=colour, alpha=0.25, linewidth=0)
+            axes[1].fill_between(
+                curve.steps,
+                100 * (curve.success_mean - curve.success_std),
+                100 * (curve.success_mean + curve.success_std),
+                color=colour,
+                alpha=0.25,
+                linewidth=0,
+            )
     for index, baseline in enumerate(baselines):
         style = {"color": "0.3", "linestyle": ("--", ":", "-.")[index % 3], "linewidth": 1.2}
         gain.axhline(baseline.mean_return, label=baseline.label, **style)
@@ -187,16 +217,30 @@ def _size(text: str) -> tuple[float, float]:
 
 @click.command()
 @click.argument("runs", nargs=-1, required=True, metavar="[LABEL=]RUN_DIR...")
-@click.option("-o", "--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="The figure: .png, .svg or .pdf.")
-@click.option("--baseline", "baselines", multiple=True, metavar="LABEL=RETURN[,SUCCESS%]",
-              help="A horizontal reference line, e.g. 'default FSM=11.9,52%' (repeatable).")
+@click.option(
+    "-o",
+    "--out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The figure: .png, .svg or .pdf.",
+)
+@click.option(
+    "--baseline",
+    "baselines",
+    multiple=True,
+    metavar="LABEL=RETURN[,SUCCESS%]",
+    help="A horizontal reference line, e.g. 'default FSM=11.9,52%' (repeatable).",
+)
 @click.option("--title", help="A title above the figure.")
 @click.option("--size", default="6.4x6", show_default=True, help="Figure size WIDTHxHEIGHT in inches.")
-@click.option("--dpi", default=150, show_default=True, type=click.IntRange(min=10, max=1200),
-              help="Pixels per inch (PNG size = size × dpi).")
-def plot(runs: tuple[str, ...], out: Path, baselines: tuple[str, ...], title: str | None, size: str,
-         dpi: int) -> None:
+@click.option(
+    "--dpi",
+    default=150,
+    show_default=True,
+    type=click.IntRange(min=10, max=1200),
+    help="Pixels per inch (PNG size = size × dpi).",
+)
+def plot(runs: tuple[str, ...], out: Path, baselines: tuple[str, ...], title: str | None, size: str, dpi: int) -> None:
     """Draw the learning curves of training runs (the paper's Fig. 6/8).
 
     Top: the evaluation episode gain (mean return of the deterministic evaluations) against learner

@@ -28,12 +28,21 @@ def robot_info(name: str) -> dict:
         "joints": desc.joint_names,
         "chains": desc.chains,
         "sensors": {k: {"type": s.type, "site": s.site} for k, s in desc.sensors.items()},
-        "camera": {"name": desc.camera.name, "site": desc.camera.site, "width": desc.camera.width,
-                   "height": desc.camera.height, **desc.camera.intrinsics},
+        "camera": {
+            "name": desc.camera.name,
+            "site": desc.camera.site,
+            "width": desc.camera.width,
+            "height": desc.camera.height,
+            **desc.camera.intrinsics,
+        },
         "frames": desc.frame_names,
         "models_agree": agreement.ok,
-        "agreement": {"mass_error": agreement.mass_error, "com_error": agreement.com_error,
-                      "frame_error": agreement.frame_error, "tolerance": agreement.tolerance},
+        "agreement": {
+            "mass_error": agreement.mass_error,
+            "com_error": agreement.com_error,
+            "frame_error": agreement.frame_error,
+            "tolerance": agreement.tolerance,
+        },
     }
 
 
@@ -87,8 +96,10 @@ def info(name: str, as_json: bool) -> None:
     click.echo(f"camera  {cam['name']}: {cam['width']}x{cam['height']}, fx=fy={cam['fx']:.2f} px at {cam['site']}")
     click.echo(f"frames  {', '.join(facts['frames'])}")
     a = facts["agreement"]
-    click.echo(f"models_agree {str(facts['models_agree']).lower()} (mass {a['mass_error']:.1e} kg, "
-               f"CoM {a['com_error']:.1e} m, frames {a['frame_error']:.1e}; tolerance {a['tolerance']:.0e})")
+    click.echo(
+        f"models_agree {str(facts['models_agree']).lower()} (mass {a['mass_error']:.1e} kg, "
+        f"CoM {a['com_error']:.1e} m, frames {a['frame_error']:.1e}; tolerance {a['tolerance']:.0e})"
+    )
 
 
 COMMANDS = [robot]

@@ -19,29 +19,74 @@ import click
 @click.command()
 @click.argument("task", type=click.Path(path_type=Path))
 @click.option("--episodes", default=1, show_default=True, type=click.IntRange(min=1), help="Episodes to run.")
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
-              help="Seed of the first episode; episode i uses seed + i.")
-@click.option("--policy", default="zero", show_default=True,
-              help="'zero': the default FSM (every action 0, the paper's method 4); or a training run "
-                   "directory / checkpoint from `locoman train`.")
+@click.option(
+    "--seed",
+    default=0,
+    show_default=True,
+    type=click.IntRange(min=0),
+    help="Seed of the first episode; episode i uses seed + i.",
+)
+@click.option(
+    "--policy",
+    default="zero",
+    show_default=True,
+    help="'zero': the default FSM (every action 0, the paper's method 4); or a training run "
+    "directory / checkpoint from `locoman train`.",
+)
 @click.option("--no-randomize", is_flag=True, help="Use the file's parameters, not the randomize ranges.")
-@click.option("--solver", type=click.Choice(["kinematics", "dynamics"]), default="kinematics", show_default=True,
-              help="Whole-body QP: PlaCo's KinematicsSolver or DynamicsSolver (docs/controller.md).")
+@click.option(
+    "--solver",
+    type=click.Choice(["kinematics", "dynamics"]),
+    default="kinematics",
+    show_default=True,
+    help="Whole-body QP: PlaCo's KinematicsSolver or DynamicsSolver (docs/controller.md).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@click.option("--video", type=click.Path(dir_okay=False, path_type=Path),
-              help="Render the first episode to an .mp4 or .gif (a camera following the robot).")
-@click.option("--video-size", default="640x480", show_default=True, callback=lambda ctx, param, value: _size(value),
-              help="--video's width x height in pixels (WxH).")
-@click.option("--video-fps", default=30, show_default=True, type=click.IntRange(min=1),
-              help="--video's frames per second of simulated time.")
-@click.option("--depth-video", type=click.Path(dir_okay=False, path_type=Path),
-              help="The first episode as the policy's depth camera sees it (.mp4 or .gif).")
-@click.option("--jobs", type=click.IntRange(min=1), default=None,
-              help="Episodes run at once, each job in its own process; 1: all in this process. "
-                   "The results do not depend on it.  [default: the number of cores]")
-def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, solver: str,
-        as_json: bool, video: Path | None, video_size: tuple[int, int], video_fps: int, depth_video: Path | None,
-        jobs: int | None) -> None:
+@click.option(
+    "--video",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Render the first episode to an .mp4 or .gif (a camera following the robot).",
+)
+@click.option(
+    "--video-size",
+    default="640x480",
+    show_default=True,
+    callback=lambda ctx, param, value: _size(value),
+    help="--video's width x height in pixels (WxH).",
+)
+@click.option(
+    "--video-fps",
+    default=30,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="--video's frames per second of simulated time.",
+)
+@click.option(
+    "--depth-video",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The first episode as the policy's depth camera sees it (.mp4 or .gif).",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Episodes run at once, each job in its own process; 1: all in this process. "
+    "The results do not depend on it.  [default: the number of cores]",
+)
+def run(
+    task: Path,
+    episodes: int,
+    seed: int,
+    policy: str,
+    no_randomize: bool,
+    solver: str,
+    as_json: bool,
+    video: Path | None,
+    video_size: tuple[int, int],
+    video_fps: int,
+    depth_video: Path | None,
+    jobs: int | None,
+) -> None:
     """Run episodes of TASK in physics (through its Gymnasium environment) and report them.
 
     Exit status (docs/cli.md): 0 every episode ran and every video was written; 1 the task cannot
@@ -71,13 +116,21 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
             stopped_by = _signal_name(interrupt)
             click.echo(f"{task}: interrupted by {stopped_by} before any episode ran", err=True)
             sys.exit(128 + signal.Signals[stopped_by])
-        progress = None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr,
-                                                           show_pos=True)
-        episode_reports = run_episodes(task, range(seed, seed + episodes), policy, jobs or default_jobs(),
-                                       randomize=not no_randomize, solver=solver, video=video,
-                                       depth_video=depth_video, recording_failures=recording_failures,
-                                       video_options={"width": video_size[0], "height": video_size[1],
-                                                      "fps": video_fps})
+        progress = (
+            None if as_json else click.progressbar(length=episodes, label=spec.task, file=sys.stderr, show_pos=True)
+        )
+        episode_reports = run_episodes(
+            task,
+            range(seed, seed + episodes),
+            policy,
+            jobs or default_jobs(),
+            randomize=not no_randomize,
+            solver=solver,
+            video=video,
+            depth_video=depth_video,
+            recording_failures=recording_failures,
+            video_options={"width": video_size[0], "height": video_size[1], "fps": video_fps},
+        )
         try:
             for detail in episode_reports:
                 details.append(detail)
@@ -101,8 +154,7 @@ def run(task: Path, episodes: int, seed: int, policy: str, no_randomize: bool, s
         elif path is not None and path.is_file() and path.stat().st_size > 0 and not as_json:
             click.echo(f"{option.removeprefix('--').replace('-', ' ')}: {path}")
     if stopped_by is not None:
-        click.echo(f"{spec.task}: interrupted by {stopped_by} after {len(details)} of {episodes} episode(s)",
-                   err=True)
+        click.echo(f"{spec.task}: interrupted by {stopped_by} after {len(details)} of {episodes} episode(s)", err=True)
         sys.exit(128 + signal.Signals[stopped_by])  # what a shell reports for a process the signal killed
     if recording_failures or not details:
         sys.exit(1)
@@ -124,11 +176,15 @@ def _report(task: str, details: list[dict], as_json: bool, stopped_by: str | Non
         return
     click.echo(f"{'seed':>6} {'success':>8} {'return':>9} {'stages':>7} {'sim s':>7} {'wall s':>7}  reason")
     for e in details:
-        click.echo(f"{e['seed']:>6} {'yes' if e['success'] else 'no':>8} {e['return']:>9.3f} "
-                   f"{e['stages_completed']:>7} {e['sim_time_s']:>7.2f} {e['wall_time_s']:>7.2f}  "
-                   f"{e['terminated_reason']}")
-    click.echo(f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
-               f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}")
+        click.echo(
+            f"{e['seed']:>6} {'yes' if e['success'] else 'no':>8} {e['return']:>9.3f} "
+            f"{e['stages_completed']:>7} {e['sim_time_s']:>7.2f} {e['wall_time_s']:>7.2f}  "
+            f"{e['terminated_reason']}"
+        )
+    click.echo(
+        f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
+        f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}"
+    )
 
 
 class Terminated(KeyboardInterrupt):
@@ -200,10 +256,19 @@ def default_jobs() -> int:
     return len(os.sched_getaffinity(0))
 
 
-def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, randomize: bool = True,
-                 solver: str = "kinematics", video: Path | None = None,
-                 depth_video: Path | None = None, video_options: dict | None = None,
-                 recording_failures: dict[str, str] | None = None) -> Iterator[dict]:
+def run_episodes(
+    task: Path,
+    seeds,
+    policy: str = "zero",
+    jobs: int = 1,
+    *,
+    randomize: bool = True,
+    solver: str = "kinematics",
+    video: Path | None = None,
+    depth_video: Path | None = None,
+    video_options: dict | None = None,
+    recording_failures: dict[str, str] | None = None,
+) -> Iterator[dict]:
     """The report of each episode of TASK (one per seed) as it finishes: sort on "seed" for seed order.
 
     jobs 1 runs them in this process on one environment. With more, each of `jobs` spawned processes
@@ -236,8 +301,7 @@ def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, rand
     # process's to handle (a worker interrupted while importing would print a traceback).
     interrupt_handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if _in_main_thread() else None
     try:
-        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker,
-                                                         (str(task), policy, randomize, solver))
+        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(task), policy, randomize, solver))
     finally:
         if interrupt_handler is not None:
             signal.signal(signal.SIGINT, interrupt_handler)
@@ -246,8 +310,9 @@ def run_episodes(task: Path, seeds, policy: str = "zero", jobs: int = 1, *, rand
         try:
             if recorded:
                 env = _episode_env(task, randomize, solver)
-                yield _recorded_episode(env, seeds[0], _policy(policy), video, depth_video, video_options,
-                                        recording_failures)
+                yield _recorded_episode(
+                    env, seeds[0], _policy(policy), video, depth_video, video_options, recording_failures
+                )
             yield from finished
         except KeyboardInterrupt:
             yield from _ready(finished)
@@ -304,8 +369,15 @@ def _policy(policy: str):
         raise click.UsageError(f"--policy: {error}") from None  # the error names the file
 
 
-def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path | None,
-                      video_options: dict | None = None, recording_failures: dict[str, str] | None = None) -> dict:
+def _recorded_episode(
+    env,
+    seed: int,
+    act,
+    video: Path | None,
+    depth_video: Path | None,
+    video_options: dict | None = None,
+    recording_failures: dict[str, str] | None = None,
+) -> dict:
     from locoman.sim.video import DepthVideoRecorder, VideoRecorder
 
     recorders = {}
@@ -335,8 +407,10 @@ def _recorded_episode(env, seed: int, act, video: Path | None, depth_video: Path
                 failed.setdefault(option, error)
         for option, error in failed.items():
             reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-            message = (f"{option} {recorders[option].path}: recording stopped after "
-                       f"{recorders[option].frames_written} frame(s): {reason}")
+            message = (
+                f"{option} {recorders[option].path}: recording stopped after "
+                f"{recorders[option].frames_written} frame(s): {reason}"
+            )
             if recording_failures is None:
                 click.echo(message, err=True)
             else:
@@ -358,9 +432,15 @@ def _episode(env, seed: int, act) -> dict:
         stages += info["done_by"] in ("condition", "timeout")
         done = terminated or truncated
     reason = "success" if info["success"] else (info["failure_reason"] or info["done_by"])
-    return {"seed": seed, "success": bool(info["success"]), "return": round(total, 6), "stages_completed": stages,
-            "terminated_reason": reason, "sim_time_s": round(info["sim_time_s"], 4),
-            "wall_time_s": round(time.perf_counter() - started, 4)}
+    return {
+        "seed": seed,
+        "success": bool(info["success"]),
+        "return": round(total, 6),
+        "stages_completed": stages,
+        "terminated_reason": reason,
+        "sim_time_s": round(info["sim_time_s"], 4),
+        "wall_time_s": round(time.perf_counter() - started, 4),
+    }
 
 
 COMMANDS = [run]

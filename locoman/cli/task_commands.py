@@ -36,8 +36,7 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
         report = {
             "valid": all(r.ok for r in results),
             "files": [
-                {"file": r.file, "valid": r.ok, **r.summary(),
-                 "problems": [p.to_dict() for p in r.problems]}
+                {"file": r.file, "valid": r.ok, **r.summary(), "problems": [p.to_dict() for p in r.problems]}
                 for r in results
             ],
         }
@@ -49,9 +48,11 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
             if result.ok:
                 s = result.summary()
                 midway = len(s["midway_init_stages"])
-                click.echo(f"{printable(str(result.file))}: ok: task {s['task']!r}, {_count(s['stages'], 'stage')}, "
-                           f"{_count(s['transitions'], 'transition')}, action size {s['action_size']}, "
-                           f"proprio {s['proprio_size']}, {_count(midway, 'mid-way init stage')}")
+                click.echo(
+                    f"{printable(str(result.file))}: ok: task {s['task']!r}, {_count(s['stages'], 'stage')}, "
+                    f"{_count(s['transitions'], 'transition')}, action size {s['action_size']}, "
+                    f"proprio {s['proprio_size']}, {_count(midway, 'mid-way init stage')}"
+                )
             else:
                 errors = sum(p.severity == "error" for p in result.problems)
                 click.echo(f"{printable(str(result.file))}: invalid: {errors} error{'s' if errors != 1 else ''}")
@@ -94,8 +95,9 @@ def check_output(path: Path, *, option: str = "", inputs: tuple[Path, ...] = (),
         if path.exists() and source.exists() and os.path.samefile(path, source):
             raise Refused(f"{where}: that is {source}, an input of this command; write elsewhere")
     if path.is_symlink() and not path.exists():
-        raise Refused(f"{where}: a symlink to {os.readlink(path)}, which does not exist; "
-                      "remove the link or write elsewhere")
+        raise Refused(
+            f"{where}: a symlink to {os.readlink(path)}, which does not exist; remove the link or write elsewhere"
+        )
     if not force and path.exists():
         raise Refused(f"{where}: exists; use --force to overwrite it")
 
@@ -117,8 +119,12 @@ def write_output(path: Path, text: str, *, option: str = "") -> None:
 
 
 @click.command()
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path),
-              help="Write the schema to this file instead of standard output.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the schema to this file instead of standard output.",
+)
 def schema(output: Path | None) -> None:
     """Print the JSON Schema of task files (for editors: see docs/editor.md)."""
     from locoman.spec.schema import task_json_schema
@@ -135,8 +141,13 @@ def schema(output: Path | None) -> None:
 
 @click.command()
 @click.argument("task", type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Diagram file: .svg, .html, .mmd (Mermaid) or .dot (Graphviz).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Diagram file: .svg, .html, .mmd (Mermaid) or .dot (Graphviz).",
+)
 @click.option("--columns", type=click.IntRange(min=1, max=20), help="Stages per row (default: from the size).")
 def graph(task: Path, output: Path, columns: int | None) -> None:
     """Draw a task's state machine; the format follows the output's extension."""
@@ -144,8 +155,9 @@ def graph(task: Path, output: Path, columns: int | None) -> None:
 
     fmt = EXTENSIONS.get(output.suffix.lower())
     if fmt is None:  # refused before anything is checked
-        raise click.UsageError(f"cannot tell the diagram format of {output.name!r}; use one of: "
-                               + ", ".join(EXTENSIONS))
+        raise click.UsageError(
+            f"cannot tell the diagram format of {output.name!r}; use one of: " + ", ".join(EXTENSIONS)
+        )
     check_output(output, option="-o", inputs=(task,))
     spec = checked_task(task, "nothing drawn")
     try:
@@ -158,8 +170,14 @@ def graph(task: Path, output: Path, columns: int | None) -> None:
 
 @click.command()
 @click.argument("name")
-@click.option("--dir", "directory", type=click.Path(file_okay=False, path_type=Path), default=Path("."),
-              show_default=True, help="Folder to write NAME.yaml into.")
+@click.option(
+    "--dir",
+    "directory",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("."),
+    show_default=True,
+    help="Folder to write NAME.yaml into.",
+)
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
 def new(name: str, directory: Path, force: bool) -> None:
     """Write NAME.yaml: a small, commented, valid task to start from."""
@@ -173,8 +191,10 @@ def new(name: str, directory: Path, force: bool) -> None:
     path = directory / f"{name}.yaml"
     check_output(path, force=force)
     write_output(path, text)
-    click.echo(f"wrote {path}: check it with `locoman validate {path}`, draw it with "
-               f"`locoman graph {path} -o {path.with_suffix('.svg')}`")
+    click.echo(
+        f"wrote {path}: check it with `locoman validate {path}`, draw it with "
+        f"`locoman graph {path} -o {path.with_suffix('.svg')}`"
+    )
 
 
 COMMANDS = [validate, schema, graph, new]

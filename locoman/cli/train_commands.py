@@ -49,10 +49,12 @@ class _ProgressLine:
         evaluation = "--" if progress.eval_return is None else f"{progress.eval_return:.1f}"
         eval_success = "" if progress.eval_success is None else f" ({100 * progress.eval_success:.0f}%)"
         eta = "--" if progress.eta_s is None else _duration(progress.eta_s)
-        line = (f"env {progress.env_steps}/{progress.total_steps} ({progress.env_steps_per_s:.1f}/s) | "
-                f"learner {progress.learner_steps} ({progress.learner_steps_per_s:.1f}/s) | "
-                f"episode gain {gain} | success {success} | eval {evaluation}{eval_success} | "
-                f"{_duration(progress.elapsed_s)} elapsed, ETA {eta}")
+        line = (
+            f"env {progress.env_steps}/{progress.total_steps} ({progress.env_steps_per_s:.1f}/s) | "
+            f"learner {progress.learner_steps} ({progress.learner_steps_per_s:.1f}/s) | "
+            f"episode gain {gain} | success {success} | eval {evaluation}{eval_success} | "
+            f"{_duration(progress.elapsed_s)} elapsed, ETA {eta}"
+        )
         if self.tty:
             click.echo("\r" + line.ljust(150), err=True, nl=False)
         elif time.monotonic() - self._last >= 30 or progress.env_steps >= progress.total_steps:
@@ -104,22 +106,53 @@ class _Interrupts:
         if self.count == 2:
             click.echo("\nstopping: writing a checkpoint (interrupt once more to stop without it)", err=True)
         elif self.count == 3:  # a checkpoint being written is a temporary file: the newest complete one stays
-            click.echo(f"\nerror: interrupted again: stopped at once (the newest complete checkpoint stays); "
-                       f"continue with: {self.resume_command}", err=True)
+            click.echo(
+                f"\nerror: interrupted again: stopped at once (the newest complete checkpoint stays); "
+                f"continue with: {self.resume_command}",
+                err=True,
+            )
             raise SystemExit(1)
 
 
 @click.command()
 @click.argument("target")
-@click.option("--steps", type=click.IntRange(min=1), default=None,
-              help="Environment steps in total [default: the resumed run's, else training.steps, else 100000].")
-@click.option("--actors", type=click.IntRange(min=0), default=None, help="Actor processes K (0: in the learner process) [default: number of cores].")
+@click.option(
+    "--steps",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Environment steps in total [default: the resumed run's, else training.steps, else 100000].",
+)
+@click.option(
+    "--actors",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Actor processes K (0: in the learner process) [default: number of cores].",
+)
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides training.seed).")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run directory [default: runs/<target>].")
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Run directory [default: runs/<target>].",
+)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its latest complete checkpoint.")
-@click.option("--config", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a training setting, e.g. replay.priority=td (repeatable).")
-def train(target: str, steps: int | None, actors: int | None, seed: int | None, out: Path | None, resume: bool,
-          overrides: tuple[str, ...]) -> None:
+@click.option(
+    "--config",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a training setting, e.g. replay.priority=td (repeatable).",
+)
+def train(
+    target: str,
+    steps: int | None,
+    actors: int | None,
+    seed: int | None,
+    out: Path | None,
+    resume: bool,
+    overrides: tuple[str, ...],
+) -> None:
     """Train D4PG on TARGET: a task file or gym:ENV_ID (a Gymnasium task with a Box action)."""
     out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
     try:
@@ -150,10 +183,14 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
             stored = spec
             spec = apply_overrides(spec, list(overrides))
             steps = steps or spec.steps or DEFAULT_STEPS
-            if resume and (spec.network != stored.network or spec.atoms != stored.atoms
-                           or spec.support() != stored.support()):
-                _fail("--resume: the networks and the critic support of a run cannot change (network.*, atoms, "
-                      "v_min, v_max, reward_bounds); start a new run with another --out", 2)
+            if resume and (
+                spec.network != stored.network or spec.atoms != stored.atoms or spec.support() != stored.support()
+            ):
+                _fail(
+                    "--resume: the networks and the critic support of a run cannot change (network.*, atoms, "
+                    "v_min, v_max, reward_bounds); start a new run with another --out",
+                    2,
+                )
             if not resume:
                 held.enter_context(open_run_dir(out, resume=False))
         except (TrainingConfigError, TargetError, TrainingError) as error:
@@ -175,7 +212,10 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
         except TargetError as error:
             code, message = 1, str(error)
         except Exception as error:  # noqa: BLE001 - one line, never a traceback
-            code, message = 1, f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+            code, message = (
+                1,
+                f"training failed: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}",
+            )
         finally:  # after an interrupt, later ones are ignored while this exits (no traceback, no 130)
             for number, handler in previous.items():
                 signal.signal(number, handler if interrupts.count == 0 else signal.SIG_IGN)
@@ -190,9 +230,17 @@ def train(target: str, steps: int | None, actors: int | None, seed: int | None, 
 @click.argument("run", metavar="RUN_DIR_OR_CHECKPOINT", type=click.Path(path_type=Path))
 @click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True, help="Evaluation episodes.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the first episode.")
-@click.option("--checkpoint", "which", type=click.Choice(["best", "latest"]), default="best", show_default=True,
-              help="Which checkpoint of a run directory.")
-@click.option("--json", "as_json", is_flag=True, help="Print mean_return, success_rate and per-episode returns as JSON.")
+@click.option(
+    "--checkpoint",
+    "which",
+    type=click.Choice(["best", "latest"]),
+    default="best",
+    show_default=True,
+    help="Which checkpoint of a run directory.",
+)
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print mean_return, success_rate and per-episode returns as JSON."
+)
 def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json: bool) -> None:
     """Evaluate a trained policy deterministically (no exploration noise) on TARGET."""
     try:

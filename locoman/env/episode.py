@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Optional
+from typing import Any, Literal
 
 import numpy as np
 
@@ -29,13 +30,13 @@ class TaskNotExecutable(ValueError):
 @dataclass
 class StageOutcome:
     stage: str
-    next_stage: Optional[str]
+    next_stage: str | None
     reward: float
     terms: dict[str, float]
     #: 'condition' (its done condition held), 'timeout', 'failure', 'fault', 'truncated'
     done_by: str
-    success: Optional[bool] = None
-    failure_reason: Optional[str] = None
+    success: bool | None = None
+    failure_reason: str | None = None
     sim_time_s: float = 0.0
 
     @property
@@ -55,9 +56,15 @@ class EpisodeResult:
     stages: list[StageOutcome] = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "success": self.success, "return": round(self.episode_return, 6),
-                "stages_completed": self.stages_completed, "terminated_reason": self.terminated_reason,
-                "sim_time_s": round(self.sim_time_s, 4), "wall_time_s": round(self.wall_time_s, 4)}
+        return {
+            "seed": self.seed,
+            "success": self.success,
+            "return": round(self.episode_return, 6),
+            "stages_completed": self.stages_completed,
+            "terminated_reason": self.terminated_reason,
+            "sim_time_s": round(self.sim_time_s, 4),
+            "wall_time_s": round(self.wall_time_s, 4),
+        }
 
 
 class _CachedSignals(Signals):
@@ -97,23 +104,30 @@ class _CachedSignals(Signals):
 class TaskRunner:
     """One task, executed episode after episode."""
 
-    def __init__(self, task: Any, *, solver: Literal["kinematics", "dynamics"] = "kinematics",
-                 randomize: bool = True, control_dt: float = 0.004,
-                 on_tick: Callable[[TaskRunner], None] | None = None) -> None:
+    def __init__(
+        self,
+        task: Any,
+        *,
+        solver: Literal["kinematics", "dynamics"] = "kinematics",
+        randomize: bool = True,
+        control_dt: float = 0.004,
+        on_tick: Callable[[TaskRunner], None] | None = None,
+    ) -> None:
         missing = unsupported(task)
         from locoman.wbc.stages import stage_programs
 
         missing += [f"stage type {s.type!r}" for s in task.stages.values() if s.type not in stage_programs]
         if missing:
-            raise TaskNotExecutable(f"task {task.task!r} uses {', '.join(sorted(set(missing)))}, "
-                                    "which cannot be executed yet")
+            raise TaskNotExecutable(
+                f"task {task.task!r} uses {', '.join(sorted(set(missing)))}, which cannot be executed yet"
+            )
         self.task = task
         self.solver = solver
         self.randomize = randomize
         self.control_dt = control_dt
         self.on_tick = on_tick
         self.episode_task = task
-        self.stage_name: Optional[str] = None
+        self.stage_name: str | None = None
 
     # -- episode ---------------------------------------------------------------------------------
 
@@ -132,18 +146,21 @@ class TaskRunner:
         # episodes run faster than real time: a walk planned in the background could only make its
         # handoff tick wait for the plan, and the walk would start later. Planning inline keeps
         # every episode's timing as measured (docs/controller.md, "Walk planning").
-        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt,
-                                              planner="inline")
+        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt, planner="inline")
         self.controller.reset(state)
         self.controller.set_context(task.task)
         self.loop = ControlLoop(self.sim, self.controller)
         for push in task.disturbances:
             self.sim.push(push.force, push.duration, start=push.at, body=self._body_of(push.frame))
         feet = self.controller.description.feet
-        self.signals = _CachedSignals(sim=self.sim, controller=self.controller, start_frame=np.eye(4),
-                                      episode_start=self.sim.time, props=self._prop_reader())
-        self.signals.start_frame = stance_frame(self.signals.frame_pose(feet.left),
-                                                self.signals.frame_pose(feet.right))
+        self.signals = _CachedSignals(
+            sim=self.sim,
+            controller=self.controller,
+            start_frame=np.eye(4),
+            episode_start=self.sim.time,
+            props=self._prop_reader(),
+        )
+        self.signals.start_frame = stance_frame(self.signals.frame_pose(feet.left), self.signals.frame_pose(feet.right))
         self.stage_name = task.initial_stage()
         self.stages_run = 0
         self.memory: dict[str, Any] = {}
@@ -167,7 +184,7 @@ class TaskRunner:
 
         return lambda name: props_state(self.sim.model, self.sim.data, name)
 
-    def run_stage(self, action: Optional[np.ndarray] = None) -> StageOutcome:
+    def run_stage(self, action: np.ndarray | None = None) -> StageOutcome:
         """Run the current stage with its targets adjusted by `action`; advance the FSM."""
         from locoman.wbc.stages import StageContext, stance_frame, start_stage
 
@@ -181,10 +198,8 @@ class TaskRunner:
         s.stages_started.add(name)
         s.settled_since = {}
         feet = ctl.description.feet
-        frame = (stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right))
-                 if stage.frame == "robot" else np.eye(4))
-        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose,
-                               memory=self.memory)
+        frame = stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right)) if stage.frame == "robot" else np.eye(4)
+        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose, memory=self.memory)
         outcome_info: dict[str, Any] = {
             "stage_start_position": s.in_start_frame(s.state().base_position),
             "stage_start_props": {p: s.prop(p) for p in task.scene} if task.scene else {},
@@ -193,6 +208,7 @@ class TaskRunner:
             program = start_stage(stage, context)
         except ValueError as error:  # an impossible target the controller refuses
             return self._end(stage, name, "failure", f"{task.task}/{name}: {error}", outcome_info)
+
         def tracking_error() -> float:
             context.state = s.state()  # the context of the stage, with this tick's measurement
             return program.error(context)
@@ -215,16 +231,18 @@ class TaskRunner:
                 return self._end(stage, name, "fault", reason, outcome_info)
             if failed(s):
                 return self._end(stage, name, "failure", self._failure_reason(task), outcome_info)
-            finished = completed(s) if completed is not None else (
-                _default_done(s) or s.time - s.stage_start >= timeout)
+            finished = (
+                completed(s) if completed is not None else (_default_done(s) or s.time - s.stage_start >= timeout)
+            )
             if finished:
                 by = "condition" if done is None or not _only_timeout(done, s) else "timeout"
                 if done is None and s.time - s.stage_start >= timeout:
                     by = "timeout"
                 return self._transition(stage, name, by, outcome_info)
             if s.time - s.episode_start >= episode.max_time:
-                return self._end(stage, name, "truncated", f"time limit {episode.max_time:g} s in stage {name!r}",
-                                 outcome_info)
+                return self._end(
+                    stage, name, "truncated", f"time limit {episode.max_time:g} s in stage {name!r}", outcome_info
+                )
 
     def _failure_reason(self, task: Any) -> str:
         from locoman.spec.conditions import condition_key, condition_value
@@ -245,8 +263,16 @@ class TaskRunner:
             info.update(done_by=done_by, success=success)
             reward, terms = reward_of(stage.reward, self.signals, info)
             self.stage_name = None
-            return StageOutcome(name, None, reward, terms, done_by, success,
-                                None if success else "success condition not met", self.sim.time)
+            return StageOutcome(
+                name,
+                None,
+                reward,
+                terms,
+                done_by,
+                success,
+                None if success else "success condition not met",
+                self.sim.time,
+            )
         target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)), None)
         if target is None:  # the checker rules this out for task files; a hand-built spec may not
             return self._end(stage, name, "failure", f"no transition out of stage {name!r} applies", info)
@@ -254,8 +280,16 @@ class TaskRunner:
         reward, terms = reward_of(stage.reward, self.signals, info)
         if self.stages_run >= task.episode.max_stages:
             self.stage_name = None
-            return StageOutcome(name, None, reward, terms, "truncated", False,
-                                f"stage limit {task.episode.max_stages} after {name!r}", self.sim.time)
+            return StageOutcome(
+                name,
+                None,
+                reward,
+                terms,
+                "truncated",
+                False,
+                f"stage limit {task.episode.max_stages} after {name!r}",
+                self.sim.time,
+            )
         self.stage_name = target
         return StageOutcome(name, target, reward, terms, done_by, None, None, self.sim.time)
 
@@ -285,9 +319,12 @@ class TaskRunner:
                 if self.task.stages[name].midway_init and name not in records:
                     state = np.empty(mujoco.mj_stateSize(self.sim.model, kind))
                     mujoco.mj_getState(self.sim.model, self.sim.data, state, kind)
-                    records[name] = {"state": state, "memory": dict(self.memory),
-                                     "started": sorted(self.signals.stages_started),
-                                     "elapsed": self.sim.time - self.signals.episode_start}
+                    records[name] = {
+                        "state": state,
+                        "memory": dict(self.memory),
+                        "started": sorted(self.signals.stages_started),
+                        "elapsed": self.sim.time - self.signals.episode_start,
+                    }
                 outcome = self.run_stage(None)
                 if outcome.episode_over and outcome.done_by not in ("condition", "timeout"):
                     break
@@ -295,8 +332,9 @@ class TaskRunner:
             self.randomize = randomize
         return records
 
-    def restore(self, stage: str, record: dict[str, Any], seed: int, *, max_shift: float = 0.03,
-                max_yaw_deg: float = 3.0) -> None:
+    def restore(
+        self, stage: str, record: dict[str, Any], seed: int, *, max_shift: float = 0.03, max_yaw_deg: float = 3.0
+    ) -> None:
         """Start an episode at `stage` from a recorded state, the robot (and what it holds) displaced
         by a random shift of up to `max_shift` m and `max_yaw_deg`."""
         import mujoco
@@ -320,12 +358,12 @@ class TaskRunner:
                 continue  # a prop the robot does not hold stays where it is
             adr = model.jnt_qposadr[joint]
             c, s_ = np.cos(yaw), np.sin(yaw)
-            offset = data.qpos[adr:adr + 2] - pivot
-            data.qpos[adr:adr + 2] = pivot + shift + [c * offset[0] - s_ * offset[1], s_ * offset[0] + c * offset[1]]
+            offset = data.qpos[adr : adr + 2] - pivot
+            data.qpos[adr : adr + 2] = pivot + shift + [c * offset[0] - s_ * offset[1], s_ * offset[0] + c * offset[1]]
             turn = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
             quat = np.empty(4)
-            mujoco.mju_mulQuat(quat, turn, data.qpos[adr + 3:adr + 7].copy())
-            data.qpos[adr + 3:adr + 7] = quat
+            mujoco.mju_mulQuat(quat, turn, data.qpos[adr + 3 : adr + 7].copy())
+            data.qpos[adr + 3 : adr + 7] = quat
         mujoco.mj_forward(model, data)
         self.signals.forget()
         state = self.sim.state()
@@ -348,7 +386,7 @@ class TaskRunner:
         self.signals.stages_started = set(record["started"])
         self.stage_name = stage
 
-    def run_episode(self, seed: int, policy: Callable[[TaskRunner], Optional[np.ndarray]] | None = None) -> EpisodeResult:
+    def run_episode(self, seed: int, policy: Callable[[TaskRunner], np.ndarray | None] | None = None) -> EpisodeResult:
         """A whole episode; `policy(runner)` gives each stage's action (None: the default targets)."""
         self.reset(seed)
         outcomes: list[StageOutcome] = []
@@ -358,9 +396,16 @@ class TaskRunner:
         last = outcomes[-1]
         completed = sum(o.done_by in ("condition", "timeout") for o in outcomes)
         reason = "success" if last.success else (last.failure_reason or last.done_by)
-        return EpisodeResult(seed, bool(last.success), sum(o.reward for o in outcomes), completed, reason,
-                             self.sim.time - self.signals.episode_start, time.perf_counter() - self.wall_start,
-                             outcomes)
+        return EpisodeResult(
+            seed,
+            bool(last.success),
+            sum(o.reward for o in outcomes),
+            completed,
+            reason,
+            self.sim.time - self.signals.episode_start,
+            time.perf_counter() - self.wall_start,
+            outcomes,
+        )
 
 
 def _default_done(s: Signals) -> bool:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -35,7 +35,6 @@ from gymnasium import spaces
 
 from locoman.env.episode import StageOutcome, TaskNotExecutable, TaskRunner
 from locoman.env.proprio import missing_terms, proprioception
-
 
 #: Values per prop in `info["privileged"]`, by prop type.
 PRIVILEGED_SIZES = {"box": 8, "door": 5, "table": 3}
@@ -57,8 +56,14 @@ class TaskEnv(gym.Env):
 
     metadata = {"render_modes": ["depth_array"], "render_fps": 1}
 
-    def __init__(self, task: Union[str, Path, Any], *, randomize: bool = True, solver: str = "kinematics",
-                 render_mode: Optional[str] = None) -> None:
+    def __init__(
+        self,
+        task: str | Path | Any,
+        *,
+        randomize: bool = True,
+        solver: str = "kinematics",
+        render_mode: str | None = None,
+    ) -> None:
         self.spec_task = _load(task)
         missing = missing_terms(self.spec_task.observation.proprio)
         if missing:
@@ -83,13 +88,13 @@ class TaskEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (max(1, self.spec_task.action_size),), np.float32)
         self.render_mode = render_mode
         self._camera = None
-        self._last_depth: Optional[np.ndarray] = None
-        self._start_stage: Optional[str] = None
-        self._midway: Optional[dict[str, dict[str, Any]]] = None
+        self._last_depth: np.ndarray | None = None
+        self._start_stage: str | None = None
+        self._midway: dict[str, dict[str, Any]] | None = None
 
     # -- Gymnasium API ------------------------------------------------------------------------------
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
         episode_seed = int(self.np_random.integers(0, 2**31 - 1))
@@ -113,9 +118,12 @@ class TaskEnv(gym.Env):
         if self.depth_spec is not None:
             from locoman.sim.depth import DepthCamera
 
-            self._camera = DepthCamera.from_spec(self.runner.sim.model, self.depth_spec,
-                                                 rng=np.random.default_rng(episode_seed),
-                                                 robot=self.spec_task.robot.name)
+            self._camera = DepthCamera.from_spec(
+                self.runner.sim.model,
+                self.depth_spec,
+                rng=np.random.default_rng(episode_seed),
+                robot=self.spec_task.robot.name,
+            )
         self._start_stage = self.runner.stage_name
         self._return = 0.0
         return self._observation(), self._info(None)
@@ -202,7 +210,7 @@ class TaskEnv(gym.Env):
                 values += local(state["top_center"])
         return np.asarray(values, dtype=np.float32)
 
-    def _info(self, outcome: Optional[StageOutcome]) -> dict[str, Any]:
+    def _info(self, outcome: StageOutcome | None) -> dict[str, Any]:
         runner = self.runner
         current = runner.stage_name
         info: dict[str, Any] = {
@@ -220,7 +228,7 @@ class TaskEnv(gym.Env):
             info.update(completed_stage=outcome.stage, done_by=outcome.done_by, reward_terms=dict(outcome.terms))
         return info
 
-    def _distance(self, outcome: Optional[StageOutcome]) -> int:
+    def _distance(self, outcome: StageOutcome | None) -> int:
         """The paper's l (eq. 6) of the step that led here: the stage steps still needed to complete
         the task from this point, counting the terminal stage itself. 0 only for the step that
         completes the task; 1 for the step into the terminal stage; a failure, a fall or a limit in
@@ -235,7 +243,7 @@ class TaskEnv(gym.Env):
         return 1 + int(self.distance.get(current, unreachable - 1)) if current else unreachable
 
 
-def make_env(task: Union[str, Path, Any], **overrides: Any) -> TaskEnv:
+def make_env(task: str | Path | Any, **overrides: Any) -> TaskEnv:
     """The Gymnasium environment of a task file (or a validated TaskSpec).
 
     Keyword overrides: `randomize` (default True), `solver` ('kinematics' or 'dynamics'),

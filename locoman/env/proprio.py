@@ -8,7 +8,8 @@ Positions and orientations are in the episode's start frame (the robot frame at 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -108,8 +109,9 @@ def _hand_load(s: Signals) -> np.ndarray:
 
 @proprio("foot_contact")
 def _foot_contact(s: Signals) -> np.ndarray:
-    return np.array([float(proprio_functions[f"{side}_foot_force"](s)[0] > CONTACT_FORCE)
-                     for side in ("left", "right")])
+    return np.array(
+        [float(proprio_functions[f"{side}_foot_force"](s)[0] > CONTACT_FORCE) for side in ("left", "right")]
+    )
 
 
 def proprioception(terms: list[str], s: Signals) -> np.ndarray:

@@ -8,8 +8,9 @@ same name: a small function of (params, signals).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -85,17 +86,20 @@ def compile_condition(condition: Any) -> Check:
     if key in ("all", "any"):
         children = tuple(compile_condition(c) for c in value)
         if key == "all":
+
             def check(s: Signals) -> bool:
                 for child in children:
                     if not child(s):
                         return False
                 return True
         else:
+
             def check(s: Signals) -> bool:
                 for child in children:
                     if child(s):
                         return True
                 return False
+
         return check
     if key == "not":
         inner = compile_condition(value)
@@ -228,8 +232,10 @@ def reward_of(reward_spec: Any, signals: Signals, outcome: dict[str, Any]) -> tu
 
     if reward_spec is None:
         return 0.0, {}
-    terms = {name: params.weight * reward_functions[name](params, signals, outcome)
-             for name, params in iter_terms(reward_spec)}
+    terms = {
+        name: params.weight * reward_functions[name](params, signals, outcome)
+        for name, params in iter_terms(reward_spec)
+    }
     return float(sum(terms.values())), terms
 
 

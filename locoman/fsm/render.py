@@ -91,18 +91,198 @@ def stage_detail(stage: StageNode) -> str:
 # wide, Arial narrower) in 1/1000 em for ASCII 32..126, so text can be fitted to boxes.
 
 _SANS = (
-    318, 401, 460, 838, 636, 950, 780, 275, 390, 390, 500, 838, 318, 361, 318, 337, 636, 636, 636,
-    636, 636, 636, 636, 636, 636, 636, 337, 337, 838, 838, 838, 531, 1000, 684, 686, 698, 770, 632,
-    575, 775, 752, 295, 295, 656, 557, 863, 748, 787, 603, 787, 695, 635, 611, 732, 684, 989, 685,
-    611, 685, 390, 337, 390, 838, 500, 500, 613, 635, 550, 635, 615, 352, 635, 634, 278, 278, 579,
-    278, 974, 634, 612, 635, 635, 411, 521, 392, 634, 592, 818, 592, 592, 525, 636, 337, 636, 838,
+    318,
+    401,
+    460,
+    838,
+    636,
+    950,
+    780,
+    275,
+    390,
+    390,
+    500,
+    838,
+    318,
+    361,
+    318,
+    337,
+    636,
+    636,
+    636,
+    636,
+    636,
+    636,
+    636,
+    636,
+    636,
+    636,
+    337,
+    337,
+    838,
+    838,
+    838,
+    531,
+    1000,
+    684,
+    686,
+    698,
+    770,
+    632,
+    575,
+    775,
+    752,
+    295,
+    295,
+    656,
+    557,
+    863,
+    748,
+    787,
+    603,
+    787,
+    695,
+    635,
+    611,
+    732,
+    684,
+    989,
+    685,
+    611,
+    685,
+    390,
+    337,
+    390,
+    838,
+    500,
+    500,
+    613,
+    635,
+    550,
+    635,
+    615,
+    352,
+    635,
+    634,
+    278,
+    278,
+    579,
+    278,
+    974,
+    634,
+    612,
+    635,
+    635,
+    411,
+    521,
+    392,
+    634,
+    592,
+    818,
+    592,
+    592,
+    525,
+    636,
+    337,
+    636,
+    838,
 )
 _SANS_BOLD = (
-    348, 456, 521, 838, 696, 1002, 872, 306, 457, 457, 523, 838, 380, 415, 380, 365, 696, 696, 696,
-    696, 696, 696, 696, 696, 696, 696, 400, 400, 838, 838, 838, 580, 1000, 774, 762, 734, 830, 683,
-    683, 821, 837, 372, 372, 775, 637, 995, 837, 850, 733, 850, 770, 720, 682, 812, 774, 1103, 771,
-    724, 725, 457, 365, 457, 838, 500, 500, 675, 716, 593, 716, 678, 435, 716, 712, 343, 343, 665,
-    343, 1042, 712, 687, 716, 716, 493, 595, 478, 712, 652, 924, 645, 652, 582, 712, 365, 712, 838,
+    348,
+    456,
+    521,
+    838,
+    696,
+    1002,
+    872,
+    306,
+    457,
+    457,
+    523,
+    838,
+    380,
+    415,
+    380,
+    365,
+    696,
+    696,
+    696,
+    696,
+    696,
+    696,
+    696,
+    696,
+    696,
+    696,
+    400,
+    400,
+    838,
+    838,
+    838,
+    580,
+    1000,
+    774,
+    762,
+    734,
+    830,
+    683,
+    683,
+    821,
+    837,
+    372,
+    372,
+    775,
+    637,
+    995,
+    837,
+    850,
+    733,
+    850,
+    770,
+    720,
+    682,
+    812,
+    774,
+    1103,
+    771,
+    724,
+    725,
+    457,
+    365,
+    457,
+    838,
+    500,
+    500,
+    675,
+    716,
+    593,
+    716,
+    678,
+    435,
+    716,
+    712,
+    343,
+    343,
+    665,
+    343,
+    1042,
+    712,
+    687,
+    716,
+    716,
+    493,
+    595,
+    478,
+    712,
+    652,
+    924,
+    645,
+    652,
+    582,
+    712,
+    365,
+    712,
+    838,
 )
 
 
@@ -200,16 +380,19 @@ class Box:
         return self.y + self.h / 2
 
     def overlaps(self, other: Box, gap: float = 0.0) -> bool:
-        return (self.x < other.right + gap and other.x < self.right + gap
-                and self.y < other.bottom + gap and other.y < self.bottom + gap)
+        return (
+            self.x < other.right + gap
+            and other.x < self.right + gap
+            and self.y < other.bottom + gap
+            and other.y < self.bottom + gap
+        )
 
     def crossed_by(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
         """Whether the axis-parallel segment a-b passes through the inside of this box."""
         (x1, y1), (x2, y2) = a, b
         lo_x, hi_x, lo_y, hi_y = min(x1, x2), max(x1, x2), min(y1, y2), max(y1, y2)
         eps = 0.5
-        return (lo_x < self.right - eps and hi_x > self.x + eps
-                and lo_y < self.bottom - eps and hi_y > self.y + eps)
+        return lo_x < self.right - eps and hi_x > self.x + eps and lo_y < self.bottom - eps and hi_y > self.y + eps
 
 
 @dataclass
@@ -357,9 +540,15 @@ class _Grid:
             else:
                 kinds.append("back" if j <= i else "branch")
         col_of = {name: i % ncols for name, i in order.items()}
-        return cls(graph, ncols, max(1, math.ceil(count / ncols)),
-                   {name: i // ncols for name, i in order.items()}, col_of, kinds,
-                   start_on_left=col_of.get(graph.initial) == 0)
+        return cls(
+            graph,
+            ncols,
+            max(1, math.ceil(count / ncols)),
+            {name: i // ncols for name, i in order.items()},
+            col_of,
+            kinds,
+            start_on_left=col_of.get(graph.initial) == 0,
+        )
 
     # ---- the phases
 
@@ -373,16 +562,20 @@ class _Grid:
             natural.append(text_width(stage_detail(stage), DETAIL_SIZE))
         inner = min(NODE_MAX_WIDTH - 2 * NODE_PAD_X, max(natural))
         self.node_w = inner + 2 * NODE_PAD_X
-        self.texts = {s.name: (wrap_text(s.name, inner, NAME_SIZE, bold=True),
-                               wrap_text(stage_detail(s), inner, DETAIL_SIZE)) for s in stages}
+        self.texts = {
+            s.name: (wrap_text(s.name, inner, NAME_SIZE, bold=True), wrap_text(stage_detail(s), inner, DETAIL_SIZE))
+            for s in stages
+        }
         self.row_height = [46.0] * self.nrows
         for name, (names, details) in self.texts.items():
-            height = (2 * NODE_PAD_Y + len(names) * (NAME_SIZE + 3)
-                      + len(details) * (DETAIL_SIZE + 3) + 2)
+            height = 2 * NODE_PAD_Y + len(names) * (NAME_SIZE + 3) + len(details) * (DETAIL_SIZE + 3) + 2
             row = self.row_of[name]
             self.row_height[row] = max(self.row_height[row], height)
-        flow_labels = [t.condition for t, kind in zip(self.graph.transitions, self.kinds)
-                       if kind == "flow" and t.condition and self.col_of[t.source] != self.ncols - 1]
+        flow_labels = [
+            t.condition
+            for t, kind in zip(self.graph.transitions, self.kinds)
+            if kind == "flow" and t.condition and self.col_of[t.source] != self.ncols - 1
+        ]
         widest = max((text_width(c, LABEL_SIZE) for c in flow_labels), default=0.0)
         self.gap = min(130.0, max(44.0, widest + 16))
 
@@ -413,8 +606,9 @@ class _Grid:
             route.gutter = "left" if left_cost < right_cost else "right"
         for side in ("left", "right"):
             taken: list[list[tuple[float, float]]] = []
-            for route in sorted((r for r in self.routes if r.gutter == side),
-                                key=lambda r: abs(r.exit_channel - r.entry_channel)):
+            for route in sorted(
+                (r for r in self.routes if r.gutter == side), key=lambda r: abs(r.exit_channel - r.entry_channel)
+            ):
                 span = sorted((route.exit_channel, route.entry_channel))
                 route.gutter_track = _free_track(taken, (span[0], span[1]))
             self.gutter_width[side] = 10.0 + len(taken) * TRACK_STEP if taken else 0.0
@@ -475,8 +669,10 @@ class _Grid:
             else:
                 gx, up = self.gutter_x(route), route.entry_channel < route.exit_channel
                 own = [route.exit_x] if route.exit_side == "bottom" else []
-                runs[route.index] = [(route.exit_channel, route.exit_x, gx, own + [gx] * up),
-                                     (route.entry_channel, gx, route.entry_x, [gx] * (not up))]
+                runs[route.index] = [
+                    (route.exit_channel, route.exit_x, gx, own + [gx] * up),
+                    (route.entry_channel, gx, route.entry_x, [gx] * (not up)),
+                ]
             for channel, a, b, _own in runs[route.index]:
                 segments.setdefault(channel, []).append((route, a, b))
         self.place_labels(segments, runs)
@@ -492,8 +688,7 @@ class _Grid:
                     lo, hi = min(lo, route.label_x - half), max(hi, route.label_x + half)
                 # Below every overlapping segment stacked before it, so the stacking order holds.
                 lo, hi = lo - 5, hi + 5
-                track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)),
-                                default=-1)
+                track = 1 + max((t for plo, phi, t in placed if not (hi < plo or phi < lo)), default=-1)
                 placed.append((lo, hi, track))
                 route.tracks[channel] = track
                 while track >= len(heights):
@@ -502,8 +697,11 @@ class _Grid:
                     heights[track] = max(heights[track], len(lines) * (LABEL_SIZE + 2) + 5)
             self.channel_tracks[channel] = heights
 
-    def place_labels(self, segments: dict[int, list[tuple[_Route, float, float]]],
-                     runs: dict[int, list[tuple[int, float, float, list[float]]]]) -> None:
+    def place_labels(
+        self,
+        segments: dict[int, list[tuple[_Route, float, float]]],
+        runs: dict[int, list[tuple[int, float, float, list[float]]]],
+    ) -> None:
         """Put each condition on the first run of its edge where no other line cuts it (the run
         that leaves the source, else the one that enters the target), next to the source."""
         bounds = (MARGIN, self.grid_right + self.gutter_width["right"])
@@ -519,13 +717,14 @@ class _Grid:
                 for channel, a, b, own in runs[route.index]:
                     # Lines dropping through this channel: the other runs' ends and the gutter
                     # lines that pass it on their way to a farther channel.
-                    verticals = own + [x for other, c, d in segments[channel]
-                                       if other is not route for x in (c, d)]
-                    verticals += [self.gutter_x(r) for r in self.routes if r.gutter and
-                                  min(r.exit_channel, r.entry_channel) < channel
-                                  < max(r.exit_channel, r.entry_channel)]
-                    centre, cuts = _label_centre(min(a, b), max(a, b), a, width, verticals,
-                                                 bounds)
+                    verticals = own + [x for other, c, d in segments[channel] if other is not route for x in (c, d)]
+                    verticals += [
+                        self.gutter_x(r)
+                        for r in self.routes
+                        if r.gutter
+                        and min(r.exit_channel, r.entry_channel) < channel < max(r.exit_channel, r.entry_channel)
+                    ]
+                    centre, cuts = _label_centre(min(a, b), max(a, b), a, width, verticals, bounds)
                     if best is None or cuts < best[0]:
                         best = (cuts, channel, centre, lines)
                     if cuts == 0:
@@ -559,11 +758,9 @@ class _Grid:
         """Boxes, edge polylines, labels, the start marker and the legend, in coordinates."""
         graph = self.graph
         distance = graph.distance_to_goal()
-        nodes = {stage.name: self.node(i, stage, distance.get(stage.name))
-                 for i, stage in enumerate(graph.stages)}
+        nodes = {stage.name: self.node(i, stage, distance.get(stage.name)) for i, stage in enumerate(graph.stages)}
         by_index = {route.index: route for route in self.routes}
-        edges = [self.edge(index, nodes, by_index.get(index))
-                 for index in range(len(graph.transitions))]
+        edges = [self.edge(index, nodes, by_index.get(index)) for index in range(len(graph.transitions))]
         start = None
         if graph.initial in nodes:
             box = nodes[graph.initial].box
@@ -575,14 +772,14 @@ class _Grid:
         subtitle = f"{_count(len(nodes), 'stage')} · {_count(len(edges), 'transition')}"
         kinds = sorted(set(self.kinds), key=list(EDGE_STYLE).index)
         entries = _legend_entries(kinds)
-        inner = max(self.grid_right + self.gutter_width["right"] - MARGIN,
-                    text_width(graph.task, TITLE_SIZE, bold=True) + 10
-                    + text_width(subtitle, SUBTITLE_SIZE),
-                    max(width for *_entry, width in entries))
+        inner = max(
+            self.grid_right + self.gutter_width["right"] - MARGIN,
+            text_width(graph.task, TITLE_SIZE, bold=True) + 10 + text_width(subtitle, SUBTITLE_SIZE),
+            max(width for *_entry, width in entries),
+        )
         legend, legend_h = _legend(entries, MARGIN, self.bottom + 8, inner)
         height = self.bottom + 8 + legend_h + MARGIN
-        return Layout(graph.task, subtitle, inner + 2 * MARGIN, height, self.ncols, nodes, edges,
-                      start, legend)
+        return Layout(graph.task, subtitle, inner + 2 * MARGIN, height, self.ncols, nodes, edges, start, legend)
 
     # ---- drawing one stage or transition
 
@@ -599,8 +796,7 @@ class _Grid:
         for text in details:
             baseline += DETAIL_SIZE + 3
             lines.append(TextLine(text, box.cx, baseline, DETAIL_SIZE, fill="#546e7a"))
-        return NodeLayout(stage, order, row, col, box, lines, stage.name == self.graph.initial,
-                          distance)
+        return NodeLayout(stage, order, row, col, box, lines, stage.name == self.graph.initial, distance)
 
     def edge(self, index: int, nodes: dict[str, NodeLayout], route: _Route | None) -> EdgeLayout:
         t, kind = self.graph.transitions[index], self.kinds[index]
@@ -614,10 +810,14 @@ class _Grid:
                 lines = wrap_text(t.condition, self.gap - 10, LABEL_SIZE)
                 above = (len(lines) + 1) // 2
                 cx = (src.right + dst.x) / 2
-                texts = [TextLine(line, cx, mid - 4 - (above - 1 - k) * (LABEL_SIZE + 2),
-                                  LABEL_SIZE, fill=colour) for k, line in enumerate(lines[:above])]
-                texts += [TextLine(line, cx, mid + LABEL_SIZE + 3 + k * (LABEL_SIZE + 2),
-                                   LABEL_SIZE, fill=colour) for k, line in enumerate(lines[above:])]
+                texts = [
+                    TextLine(line, cx, mid - 4 - (above - 1 - k) * (LABEL_SIZE + 2), LABEL_SIZE, fill=colour)
+                    for k, line in enumerate(lines[:above])
+                ]
+                texts += [
+                    TextLine(line, cx, mid + LABEL_SIZE + 3 + k * (LABEL_SIZE + 2), LABEL_SIZE, fill=colour)
+                    for k, line in enumerate(lines[above:])
+                ]
                 label = _label_box(texts, background=False)
             return EdgeLayout(t, kind, points, label)
         exit_y = src.bottom if route.exit_side == "bottom" else src.y
@@ -632,8 +832,12 @@ class _Grid:
         if index in self.label_lines:
             line_y = self.track_y(route.label_segment, route)
             lines = self.label_lines[index]
-            texts = [TextLine(line, route.label_x, line_y - 4 - (len(lines) - 1 - k) * (LABEL_SIZE + 2),
-                              LABEL_SIZE, fill=colour) for k, line in enumerate(lines)]
+            texts = [
+                TextLine(
+                    line, route.label_x, line_y - 4 - (len(lines) - 1 - k) * (LABEL_SIZE + 2), LABEL_SIZE, fill=colour
+                )
+                for k, line in enumerate(lines)
+            ]
             label = _label_box(texts)
         return EdgeLayout(t, kind, _simplify(points), label)
 
@@ -697,8 +901,9 @@ def _stack_order(items: list[tuple[_Route, float, float]], channel: int) -> list
 
     def crossings(upper, lower) -> int:
         (ulo, uhi), (llo, lhi) = sorted(upper[1:]), sorted(lower[1:])
-        return (sum(1 for x, down in ends(upper) if down and llo < x < lhi)
-                + sum(1 for x, down in ends(lower) if not down and ulo < x < uhi))
+        return sum(1 for x, down in ends(upper) if down and llo < x < lhi) + sum(
+            1 for x, down in ends(lower) if not down and ulo < x < uhi
+        )
 
     def compare(p, q) -> int:
         difference = crossings(p, q) - crossings(q, p)
@@ -719,8 +924,9 @@ def _free_track(taken: list[list[tuple[float, float]]], span: tuple[float, float
     return len(taken) - 1
 
 
-def _label_centre(lo: float, hi: float, near: float, width: float, verticals: list[float],
-                  bounds: tuple[float, float]) -> tuple[float, int]:
+def _label_centre(
+    lo: float, hi: float, near: float, width: float, verticals: list[float], bounds: tuple[float, float]
+) -> tuple[float, int]:
     """Where to centre a label on the segment lo..hi, and how many vertical lines cut it there:
     clear of them if it can be, next to `near` (the end the edge comes from) or, on a short
     segment, over its middle; at worst beside an end of the segment, within `bounds`."""
@@ -742,8 +948,9 @@ def _label_centre(lo: float, hi: float, near: float, width: float, verticals: li
     if free:
         return min((min(max(ideal, a), b) for a, b in free), key=lambda c: abs(c - ideal)), 0
     # No room anywhere: the place, among those just clear of one line, that fewest lines cut.
-    candidates = [min(max(c, allowed_lo), allowed_hi)
-                  for c in [ideal] + [x + s * half for x in verticals for s in (-1, 1)]]
+    candidates = [
+        min(max(c, allowed_lo), allowed_hi) for c in [ideal] + [x + s * half for x in verticals for s in (-1, 1)]
+    ]
 
     def cut(c: float) -> int:
         return sum(1 for x in verticals if c - half < x < c + half)
@@ -768,8 +975,7 @@ def _simplify(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
             continue
         if len(out) >= 2:
             (ax, ay), (bx, by) = out[-2], out[-1]
-            if (abs(ax - bx) < 1e-6 and abs(bx - p[0]) < 1e-6) or (
-                    abs(ay - by) < 1e-6 and abs(by - p[1]) < 1e-6):
+            if (abs(ax - bx) < 1e-6 and abs(bx - p[0]) < 1e-6) or (abs(ay - by) < 1e-6 and abs(by - p[1]) < 1e-6):
                 out[-1] = p
                 continue
         out.append(p)
@@ -779,19 +985,19 @@ def _simplify(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
 def _legend_entries(kinds: list[str]) -> list[tuple[str, str, str, float]]:
     """(symbol, edge kind, text, width) of each legend entry: the stage markers, then the
     styles of the edge kinds drawn."""
-    entries = [("start", "", "initial stage"), ("terminal", "", "terminal stage"),
-               ("midway", "", "mid-way init stage")]
+    entries = [("start", "", "initial stage"), ("terminal", "", "terminal stage"), ("midway", "", "mid-way init stage")]
     entries += [("edge", kind, EDGE_STYLE[kind][2]) for kind in kinds]
-    return [(symbol, kind, text, 34 + text_width(text, LABEL_SIZE) + 16)
-            for symbol, kind, text in entries]
+    return [(symbol, kind, text, 34 + text_width(text, LABEL_SIZE) + 16) for symbol, kind, text in entries]
 
 
-def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float,
-            width: float) -> tuple[list[dict], float]:
+def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float, width: float) -> tuple[list[dict], float]:
     """The legend's items, placed in one line or, where that would be wider than `width`, the
     stage markers and the edge styles each from a new line, wrapped; and its height."""
-    groups = [entries] if sum(e[3] for e in entries) <= width else [
-        [e for e in entries if e[0] != "edge"], [e for e in entries if e[0] == "edge"]]
+    groups = (
+        [entries]
+        if sum(e[3] for e in entries) <= width
+        else [[e for e in entries if e[0] != "edge"], [e for e in entries if e[0] == "edge"]]
+    )
     items: list[dict] = []
     step, line = 20.0, 0
     for group in filter(None, groups):
@@ -800,8 +1006,9 @@ def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float,
             if cx > x and cx + item_width > x + width:
                 cx, line = x, line + 1
             colour, dash = (EDGE_STYLE[kind][0], EDGE_STYLE[kind][1]) if kind else ("", "")
-            items.append({"symbol": symbol, "text": text, "x": cx, "y": y + 10 + line * step,
-                          "colour": colour, "dash": dash})
+            items.append(
+                {"symbol": symbol, "text": text, "x": cx, "y": y + 10 + line * step, "colour": colour, "dash": dash}
+            )
             cx += item_width
         line += 1
     return items, line * step
@@ -809,6 +1016,7 @@ def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float,
 
 # --------------------------------------------------------------------------------------------
 # Output.
+
 
 @functools.lru_cache(maxsize=1)
 def _environment() -> jinja2.Environment:
@@ -843,28 +1051,40 @@ def _template(name: str) -> jinja2.Template:
 
 def _svg(layout: Layout, *, links: bool = False) -> str:
     return _template("diagram.svg.j2").render(
-        layout=layout, styles=EDGE_STYLE, midway_fill=MIDWAY_FILL, midway_stroke=MIDWAY_STROKE,
-        links=links, anchor=_anchor, describe=_describe, title_size=TITLE_SIZE,
+        layout=layout,
+        styles=EDGE_STYLE,
+        midway_fill=MIDWAY_FILL,
+        midway_stroke=MIDWAY_STROKE,
+        links=links,
+        anchor=_anchor,
+        describe=_describe,
+        title_size=TITLE_SIZE,
         subtitle_size=SUBTITLE_SIZE,
     )
 
 
 def _html(graph: StageGraph, layout: Layout) -> str:
     svg = _svg(layout, links=True)
-    svg = svg[svg.index("<svg"):]  # drop the XML declaration inside HTML
+    svg = svg[svg.index("<svg") :]  # drop the XML declaration inside HTML
     rows = []
     for order, stage in enumerate(graph.stages):
-        rows.append({
-            "order": order,
-            "stage": stage,
-            "anchor": _anchor(stage.name),
-            "initial": stage.name == graph.initial,
-            "dims": action_label(stage.action_dims),
-            "distance": layout.nodes[stage.name].distance,
-            "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
-        })
+        rows.append(
+            {
+                "order": order,
+                "stage": stage,
+                "anchor": _anchor(stage.name),
+                "initial": stage.name == graph.initial,
+                "dims": action_label(stage.action_dims),
+                "distance": layout.nodes[stage.name].distance,
+                "next": [(t.target, _anchor(t.target), t.condition) for t in graph.successors(stage.name)],
+            }
+        )
     return _template("diagram.html.j2").render(
-        graph=graph, rows=rows, svg=Markup(svg), midway_fill=MIDWAY_FILL, facts=layout.subtitle,
+        graph=graph,
+        rows=rows,
+        svg=Markup(svg),
+        midway_fill=MIDWAY_FILL,
+        facts=layout.subtitle,
     )
 
 
@@ -893,21 +1113,32 @@ def _describe(stage: StageNode) -> str:
 def _text_context(graph: StageGraph, quote) -> dict:
     """What the Mermaid and DOT templates draw, with every user string escaped by `quote`."""
     ids = {stage.name: f"s{i}" for i, stage in enumerate(graph.stages)}
-    stages = [{
-        "id": ids[s.name],
-        "name": quote(s.name),
-        "detail": quote(stage_detail(s)),
-        "terminal": s.terminal,
-        "midway": s.midway_init,
-    } for s in graph.stages]
-    transitions = [{
-        "source": ids[t.source],
-        "target": ids[t.target],
-        "condition": quote(t.condition) if t.condition else "",
-    } for t in graph.transitions]
-    return {"task": quote(graph.task), "stages": stages, "transitions": transitions,
-            "initial": ids.get(graph.initial), "midway_fill": MIDWAY_FILL,
-            "midway_stroke": MIDWAY_STROKE}
+    stages = [
+        {
+            "id": ids[s.name],
+            "name": quote(s.name),
+            "detail": quote(stage_detail(s)),
+            "terminal": s.terminal,
+            "midway": s.midway_init,
+        }
+        for s in graph.stages
+    ]
+    transitions = [
+        {
+            "source": ids[t.source],
+            "target": ids[t.target],
+            "condition": quote(t.condition) if t.condition else "",
+        }
+        for t in graph.transitions
+    ]
+    return {
+        "task": quote(graph.task),
+        "stages": stages,
+        "transitions": transitions,
+        "initial": ids.get(graph.initial),
+        "midway_fill": MIDWAY_FILL,
+        "midway_stroke": MIDWAY_STROKE,
+    }
 
 
 def _mermaid_text(text: str) -> str:

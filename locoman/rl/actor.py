@@ -152,8 +152,16 @@ class SharedCounters:
 
 
 def actor_process(
-    target: str, spec_json: str, actor_id: int, seed: int, actors: int, total_steps: int,
-    counters: SharedCounters, weights, weights_lock, connection,
+    target: str,
+    spec_json: str,
+    actor_id: int,
+    seed: int,
+    actors: int,
+    total_steps: int,
+    counters: SharedCounters,
+    weights,
+    weights_lock,
+    connection,
 ) -> None:
     """Entry point of one actor process: steps its environment and sends transitions to the learner."""
     import torch
@@ -203,8 +211,9 @@ def _env_and_policy(target: str, spec: TrainingSpec):
     from locoman.rl.networks import Policy
 
     env = make_env(target)
-    policy = Policy(observation_layout(env.observation_space), env.action_space.shape[0], spec.network,
-                    aux_size(env, spec))
+    policy = Policy(
+        observation_layout(env.observation_space), env.action_space.shape[0], spec.network, aux_size(env, spec)
+    )
     return env, policy
 
 
@@ -251,8 +260,9 @@ def evaluate(policy, env, episodes: int, seed: int, stop: Any = None) -> dict[st
     }
 
 
-def evaluator_process(target: str, spec_json: str, seed: int, last_step: int, counters: SharedCounters,
-                      weights, weights_lock, connection) -> None:
+def evaluator_process(
+    target: str, spec_json: str, seed: int, last_step: int, counters: SharedCounters, weights, weights_lock, connection
+) -> None:
     """Entry point of the evaluator: once `eval_period` learner steps have passed since the weights
     it last evaluated, it takes the newest pushed weights, runs `eval_episodes` deterministic
     episodes and sends ("eval", learner step of the weights, result, weight vector)."""

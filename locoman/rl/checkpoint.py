@@ -72,11 +72,15 @@ def _read_sidecar(path: Path, step: bool) -> dict:
     except (OSError, ValueError) as error:
         raise CheckpointError(f"{path}: {_reason(error)}") from None
     sums = info.get("sha256") if isinstance(info, dict) else None
-    if (not isinstance(sums, dict) or not isinstance(sums.get("pt"), str)
-            or not isinstance(sums.get("replay", ""), str)
-            or (step and (not isinstance(info.get("learner_step"), int) or isinstance(info["learner_step"], bool)))):
-        raise CheckpointError(f"{path}: not a checkpoint sidecar (a JSON object with sha256.pt"
-                              f"{' and learner_step' if step else ''})")
+    if (
+        not isinstance(sums, dict)
+        or not isinstance(sums.get("pt"), str)
+        or not isinstance(sums.get("replay", ""), str)
+        or (step and (not isinstance(info.get("learner_step"), int) or isinstance(info["learner_step"], bool)))
+    ):
+        raise CheckpointError(
+            f"{path}: not a checkpoint sidecar (a JSON object with sha256.pt{' and learner_step' if step else ''})"
+        )
     return info
 
 
@@ -130,7 +134,7 @@ def save(run_dir: Path, learner_step: int, payload: dict, replay: dict | None, i
     # Only checkpoints older than this one go (a resume sets newer, damaged ones aside first), so the
     # newest `keep` complete ones are this one and its predecessors.
     older = [path for path in complete_checkpoints(run_dir) if path.stem < stem]
-    for old in older[keep - 1:]:
+    for old in older[keep - 1 :]:
         for suffix in (".json", ".pt", ".replay.pt"):  # the sidecar first: a half-deleted one is skipped
             old.with_name(old.stem + suffix).unlink(missing_ok=True)
     return folder / f"{stem}.pt"
@@ -181,8 +185,9 @@ def _verified(sidecar: Path, with_replay: bool) -> tuple[dict, dict | None, dict
     return payload, replay, info
 
 
-def load_latest(run_dir: Path, with_replay: bool = True, warn=None,
-                skipped: list[Path] | None = None) -> tuple[dict, dict | None, dict]:
+def load_latest(
+    run_dir: Path, with_replay: bool = True, warn=None, skipped: list[Path] | None = None
+) -> tuple[dict, dict | None, dict]:
     """The newest checkpoint whose files are complete and match their checksums.
 
     The sidecars of the newer ones that were skipped (damaged) are appended to `skipped`.
@@ -216,7 +221,9 @@ def load_policy_payload(path: Path, which: str = "best", warn=None) -> tuple[dic
         try:
             return _verify_best(best)
         except _UNREADABLE as error:
-            (warn or (lambda m: print(m, file=sys.stderr)))(f"warning: best checkpoint unusable ({_reason(error)}); using the latest")
+            (warn or (lambda m: print(m, file=sys.stderr)))(
+                f"warning: best checkpoint unusable ({_reason(error)}); using the latest"
+            )
     payload, _, info = load_latest(path, with_replay=False, warn=warn)
     return payload, info
 

@@ -27,7 +27,7 @@ def make_env(target: str, **kwargs: Any):
     import gymnasium
 
     if not is_task_file(target):
-        env_id = target[len("gym:"):]
+        env_id = target[len("gym:") :]
         try:
             env = gymnasium.make(env_id, **kwargs)
         except gymnasium.error.Error as error:

@@ -67,7 +67,9 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator | No
     padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
     dy = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
     dx = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
-    rows = (dy[:, None] + torch.arange(height)[None, :])[:, None, :, None].expand(batch, channels, height, width + 2 * pad)
+    rows = (dy[:, None] + torch.arange(height)[None, :])[:, None, :, None].expand(
+        batch, channels, height, width + 2 * pad
+    )
     cropped = padded.gather(2, rows)
     cols = (dx[:, None] + torch.arange(width)[None, :])[:, None, None, :].expand(batch, channels, height, width)
     out = cropped.gather(3, cols)
@@ -98,12 +100,17 @@ class D4PGLearner:
         self.spec = spec
         torch.manual_seed(spec.seed)
         aux_size = aux_size if spec.aux_weight > 0 else 0
-        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic)  # line 1-2
+        self.net = ActorCritic(
+            layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic
+        )  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
         self.atoms = torch.linspace(*spec.support(), spec.atoms)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
-        self.groups = {"encoder": list(encoder.parameters()), "policy": list(policy_head.parameters()),
-                       "critic": list(critic.parameters())}
+        self.groups = {
+            "encoder": list(encoder.parameters()),
+            "policy": list(policy_head.parameters()),
+            "critic": list(critic.parameters()),
+        }
         if self.net.critic2 is not None:
             self.groups["critic"] += list(self.net.critic2.parameters())
         if self.net.policy.estimator is not None:  # the state estimator learns with the encoder's rate
@@ -164,8 +171,13 @@ class D4PGLearner:
         critics = [self.net.critic] + ([self.net.critic2] if twin else [])
         for critic in critics:
             critic.requires_grad_(False)
-        q_policy = torch.stack([(F.softmax(critic(seen.detach(), policy_action), dim=1) * self.atoms).sum(dim=1)
-                                for critic in critics]).min(dim=0).values  # twin: the pessimistic one
+        q_policy = (
+            torch.stack(
+                [(F.softmax(critic(seen.detach(), policy_action), dim=1) * self.atoms).sum(dim=1) for critic in critics]
+            )
+            .min(dim=0)
+            .values
+        )  # twin: the pessimistic one
         for critic in critics:
             critic.requires_grad_(True)
         if self.spec.residual_alpha is None:
@@ -186,9 +198,17 @@ class D4PGLearner:
         with torch.no_grad():
             q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
             td_error = (target_probs * self.atoms).sum(dim=1) - q_taken  # for `td` priorities
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "aux_loss": aux_loss, "aux_error": aux_error,
-                "q_taken": q_taken, "td_error": td_error,
-                "q_policy": q_policy.detach(), "policy_action": policy_action.detach(), "features": seen.detach()}
+        return {
+            "critic_loss": critic_loss,
+            "actor_loss": actor_loss,
+            "aux_loss": aux_loss,
+            "aux_error": aux_error,
+            "q_taken": q_taken,
+            "td_error": td_error,
+            "q_policy": q_policy.detach(),
+            "policy_action": policy_action.detach(),
+            "features": seen.detach(),
+        }
 
     def critic_features(self, features: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """What the critic reads: the policy's features, or with `asymmetric_critic` the encoder's
@@ -226,8 +246,11 @@ class D4PGLearner:
             elif self.steps % self.spec.target_period == 0:
                 torch._foreach_copy_(target, online)
 
-        metrics = {"critic_loss": losses["critic_loss"].item(), "actor_loss": losses["actor_loss"].item(),
-                   "q_mean": losses["q_taken"].mean().item()}
+        metrics = {
+            "critic_loss": losses["critic_loss"].item(),
+            "actor_loss": losses["actor_loss"].item(),
+            "q_mean": losses["q_taken"].mean().item(),
+        }
         if self.net.aux_target is not None:
             metrics["aux_loss"] = losses["aux_loss"].item()  # MSE in standard deviations of the targets
         self._last = losses
@@ -255,14 +278,21 @@ class D4PGLearner:
             index = stage.argmax(dim=1)
             for s in torch.unique(index[stage.sum(dim=1) > 0]).tolist():
                 rows = action[index == s]
-                per_stage[int(s)] = [round(rows.abs().mean().item(), 4), round((rows.abs() > 0.95).float().mean().item(), 4)]
+                per_stage[int(s)] = [
+                    round(rows.abs().mean().item(), 4),
+                    round((rows.abs() > 0.95).float().mean().item(), 4),
+                ]
             out["residual_by_stage"] = per_stage
         return out
 
     # -- checkpoints ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        return {"net": self.net.state_dict(), "target": self.target.state_dict(),
-                "optimizer": self.optimizer.state_dict(), "steps": self.steps}
+        return {
+            "net": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "steps": self.steps,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.net.load_state_dict(state["net"])

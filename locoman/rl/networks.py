@@ -35,8 +35,9 @@ def vector_keys(layout: ObservationLayout) -> list[str]:
     return [key for key in sorted(layout) if len(layout[key]) not in (2, 3)]
 
 
-def mlp(sizes: list[int], out_activation: nn.Module | None = None, layer_norm: bool = True,
-        near_zero_output: bool = False) -> nn.Sequential:
+def mlp(
+    sizes: list[int], out_activation: nn.Module | None = None, layer_norm: bool = True, near_zero_output: bool = False
+) -> nn.Sequential:
     """Linear layers with ReLU between them.
 
     layer_norm: the first hidden layer is Linear -> LayerNorm -> tanh (Acme's LayerNormMLP), which
@@ -120,10 +121,13 @@ class ObservationEncoder(nn.Module):
         self.images = image_keys(layout)
         self.vectors = vector_keys(layout)
         self.depth = nn.ModuleDict({key: DepthEncoder(layout[key], spec) for key in self.images})
-        self.standardize = nn.ModuleDict({
-            key: Standardizer(math.prod(layout[key]))
-            for key in self.vectors if spec.normalize and key not in UNNORMALIZED_KEYS
-        })
+        self.standardize = nn.ModuleDict(
+            {
+                key: Standardizer(math.prod(layout[key]))
+                for key in self.vectors
+                if spec.normalize and key not in UNNORMALIZED_KEYS
+            }
+        )
         self.out_features = sum(self.depth[key].out_features for key in self.images) + sum(
             math.prod(layout[key]) for key in self.vectors
         )
@@ -193,8 +197,15 @@ class ActorCritic(nn.Module):
     training targets, which only the learner needs.
     """
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, atoms: int, spec: NetworkSpec, aux_size: int = 0,
-                 twin: bool = False):
+    def __init__(
+        self,
+        layout: ObservationLayout,
+        action_dim: int,
+        atoms: int,
+        spec: NetworkSpec,
+        aux_size: int = 0,
+        twin: bool = False,
+    ):
         super().__init__()
         self.policy = Policy(layout, action_dim, spec, aux_size)
         hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers

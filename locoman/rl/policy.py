@@ -51,8 +51,12 @@ class LoadedPolicy:
         self.layout = {key: tuple(shape) for key, shape in meta["layout"].items()}
         self.target = meta["target"]
         self.info = info or {}
-        self.network = Policy(self.layout, len(meta["action_low"]), NetworkSpec.model_validate_json(meta["network"]),
-                              int(meta.get("aux_size", 0)))
+        self.network = Policy(
+            self.layout,
+            len(meta["action_low"]),
+            NetworkSpec.model_validate_json(meta["network"]),
+            int(meta.get("aux_size", 0)),
+        )
         self.network.load_state_dict(payload["policy"])
         self.network.eval()
         self.scaler = ActionScaler(np.array(meta["action_low"]), np.array(meta["action_high"]))
@@ -69,12 +73,17 @@ class LoadedPolicy:
             differences.append(f"only the policy has {sorted(ours - theirs)}")
         if theirs - ours:
             differences.append(f"only the environment has {sorted(theirs - ours)}")
-        shapes = [f"{key} {self.layout[key]} vs {layout[key]}" for key in sorted(ours & theirs) if self.layout[key] != layout[key]]
+        shapes = [
+            f"{key} {self.layout[key]} vs {layout[key]}"
+            for key in sorted(ours & theirs)
+            if self.layout[key] != layout[key]
+        ]
         if shapes:
             differences.append(f"other shapes: {', '.join(shapes)}")
         raise ObservationMismatch(
             f"{self.source} was trained on observations {_layout_text(self.layout)} (target {self.target}), "
-            f"the environment gives {_layout_text(layout)}: {'; '.join(differences)}")
+            f"the environment gives {_layout_text(layout)}: {'; '.join(differences)}"
+        )
 
     def normalized(self, obs: Any) -> np.ndarray:
         """The action in [-1, 1]^d (the network's output)."""
@@ -104,5 +113,6 @@ def load_policy(path: str | Path, which: str = "best") -> LoadedPolicy:
         return LoadedPolicy(payload, info, source=path)
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as error:  # a foreign or edited payload
         reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        raise CheckpointError(f"{path}: not a usable locoman policy checkpoint ({type(error).__name__}: {reason})") from None
-
+        raise CheckpointError(
+            f"{path}: not a usable locoman policy checkpoint ({type(error).__name__}: {reason})"
+        ) from None

@@ -46,7 +46,12 @@ class NStepBuilder:
         self._obs = obs
 
     def step(
-        self, action: np.ndarray, reward: float, next_obs: Observation, terminated: bool, truncated: bool,
+        self,
+        action: np.ndarray,
+        reward: float,
+        next_obs: Observation,
+        terminated: bool,
+        truncated: bool,
         distance_to_goal: float = 0.0,
     ) -> list[Transition]:
         assert self._obs is not None, "reset() first"
@@ -124,7 +129,9 @@ class Replay:
     # -- storage ----------------------------------------------------------------------------------
     def _allocate(self, transition: Transition) -> None:
         fields = self._flatten(transition)
-        self.data = {name: np.zeros((self._initial, *np.shape(v)), dtype=np.asarray(v).dtype) for name, v in fields.items()}
+        self.data = {
+            name: np.zeros((self._initial, *np.shape(v)), dtype=np.asarray(v).dtype) for name, v in fields.items()
+        }
 
     @staticmethod
     def _flatten(transition: Transition) -> dict[str, Any]:
@@ -207,8 +214,14 @@ class Replay:
         if self.tree is not None:
             state["priorities"] = self.tree.get(np.arange(self.size))
         state["meta"] = json.dumps(
-            {"size": self.size, "cursor": self.cursor, "inserted": self.inserted, "max_priority": self.max_priority,
-             "priority": self.spec.priority, "rng": self.rng.bit_generator.state}
+            {
+                "size": self.size,
+                "cursor": self.cursor,
+                "inserted": self.inserted,
+                "max_priority": self.max_priority,
+                "priority": self.spec.priority,
+                "rng": self.rng.bit_generator.state,
+            }
         )
         return state
 
@@ -223,7 +236,7 @@ class Replay:
                 array = np.asarray(array)
                 storage = np.zeros((max(len(array), min(self._initial, self.capacity)), *array.shape[1:]), array.dtype)
                 storage[: len(array)] = array
-                self.data[key[len("data/"):]] = storage
+                self.data[key[len("data/") :]] = storage
         if self.tree is not None and self.size:
             every = np.arange(self.size)
             if "priorities" in state and meta["priority"] == self.spec.priority:

@@ -29,19 +29,28 @@ import os
 import socket
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait as wait_connections
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 import torch
 
 from locoman import __version__
 from locoman.rl import checkpoint
-from locoman.rl.actor import (ActorLoop, Episode, RateLimit, SharedCounters, actor_process, aux_size, evaluate,
-                              evaluator_process)
+from locoman.rl.actor import (
+    ActorLoop,
+    Episode,
+    RateLimit,
+    SharedCounters,
+    actor_process,
+    aux_size,
+    evaluate,
+    evaluator_process,
+)
 from locoman.rl.envs import make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
 from locoman.rl.metrics import MetricsLog, read_metrics
@@ -129,7 +138,9 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
         config = json.loads(path.read_text())
     except (OSError, ValueError) as error:
         raise RunDirError(f"{path}: unreadable ({error})") from None
-    wrong = [key for key, kind in RUN_KEYS.items() if not isinstance(config, dict) or not isinstance(config.get(key), kind)]
+    wrong = [
+        key for key, kind in RUN_KEYS.items() if not isinstance(config, dict) or not isinstance(config.get(key), kind)
+    ]
     if wrong:
         raise RunDirError(f"{run_dir}: not a locoman run directory (its config.json lacks or mistypes {wrong})")
     return config
@@ -150,8 +161,10 @@ def _check_run_dir(run_dir: Path, resume: bool) -> None:
         read_run_config(run_dir)
     except RunDirError:
         shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
-        raise RunDirError(f"{run_dir} is not empty ({shown}) and not a locoman run: neither a new run nor --resume "
-                          "may use it; choose a new or empty --out") from None
+        raise RunDirError(
+            f"{run_dir} is not empty ({shown}) and not a locoman run: neither a new run nor --resume "
+            "may use it; choose a new or empty --out"
+        ) from None
     raise RunDirError(f"{run_dir} already holds a run: continue it with --resume, or choose another --out")
 
 
@@ -187,8 +200,13 @@ def open_run_dir(run_dir: Path, resume: bool) -> Iterator[Path]:
         os.close(descriptor)
         raise RunDirError(f"{run_dir} is in use by another run ({owner}); wait for it to end or stop it") from None
     os.ftruncate(descriptor, 0)
-    os.pwrite(descriptor, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}).encode(), 0)
+    os.pwrite(
+        descriptor,
+        json.dumps(
+            {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        ).encode(),
+        0,
+    )
     _held[key] = descriptor
     try:
         _check_run_dir(run_dir, resume)  # again under the lock: another run may have begun meanwhile
@@ -223,9 +241,17 @@ def _lock_owner(run_dir: Path) -> str | None:
 
 
 class Trainer:
-    def __init__(self, target: str, run_dir: Path, total_steps: int, spec: TrainingSpec, actors: int,
-                 resume: bool = False, report: Callable[[Progress], None] | None = None,
-                 warn: Callable[[str], None] | None = None):
+    def __init__(
+        self,
+        target: str,
+        run_dir: Path,
+        total_steps: int,
+        spec: TrainingSpec,
+        actors: int,
+        resume: bool = False,
+        report: Callable[[Progress], None] | None = None,
+        warn: Callable[[str], None] | None = None,
+    ):
         self.target, self.run_dir, self.total_steps, self.spec = target, Path(run_dir), total_steps, spec
         self.actors, self.report = actors, report
         self.warn = warn or (lambda message: None)
@@ -260,7 +286,9 @@ class Trainer:
     def _restore(self) -> int:
         skipped: list[Path] = []
         try:
-            payload, replay, info = checkpoint.load_latest(self.run_dir, with_replay=True, warn=self.warn, skipped=skipped)
+            payload, replay, info = checkpoint.load_latest(
+                self.run_dir, with_replay=True, warn=self.warn, skipped=skipped
+            )
         except checkpoint.CheckpointError:
             return self._start_over()
         try:
@@ -275,11 +303,15 @@ class Trainer:
             saved = list(counters["generations"]) + [0] * len(self.state.generations)
             torch.set_rng_state(payload["torch_rng"])
             if replay is not None:
-                self.replay.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in replay.items()})
+                self.replay.load_state_dict(
+                    {k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in replay.items()}
+                )
         except (KeyError, TypeError, ValueError, RuntimeError) as error:  # verified, but not this run's kind
             reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-            raise RunDirError(f"--resume: checkpoint {info['learner_step']} of {self.run_dir} does not fit this "
-                              f"run ({type(error).__name__}: {reason}); nothing was changed") from None
+            raise RunDirError(
+                f"--resume: checkpoint {info['learner_step']} of {self.run_dir} does not fit this "
+                f"run ({type(error).__name__}: {reason}); nothing was changed"
+            ) from None
         self.state.generations = [g + 1 for g in saved[: len(self.state.generations)]]  # fresh seeds
         if replay is None:
             self.warn("warning: the checkpoint has no replay table; learning resumes from an empty replay")
@@ -289,7 +321,9 @@ class Trainer:
             self.state.best_return = best
         for sidecar in skipped:  # the damaged newer ones: never loaded again, never counted as kept
             checkpoint.set_aside(sidecar)
-            self.warn(f"warning: set aside the damaged checkpoint {sidecar.stem} as {sidecar.stem}.*{checkpoint.DAMAGED}")
+            self.warn(
+                f"warning: set aside the damaged checkpoint {sidecar.stem} as {sidecar.stem}.*{checkpoint.DAMAGED}"
+            )
         return self.state.learner_steps
 
     def _start_over(self) -> int:
@@ -302,8 +336,10 @@ class Trainer:
             return 0
         held = []
         if records:
-            last = max((r["learner_step"] for r in records if isinstance(r, dict) and isinstance(r.get("learner_step"), int)),
-                       default=0)
+            last = max(
+                (r["learner_step"] for r in records if isinstance(r, dict) and isinstance(r.get("learner_step"), int)),
+                default=0,
+            )
             held.append(f"{len(records)} records up to learner step {last}")
         best = checkpoint.best_return(self.run_dir)
         if (folder / "best.pt").is_file():
@@ -312,8 +348,10 @@ class Trainer:
         if others or not held:
             held.append(f"{len(others or files)} file(s) in checkpoints/ (none a usable checkpoint)")
         listed = ", ".join(held[:-1]) + " and " + held[-1] if len(held) > 1 else held[0]
-        raise RunDirError(f"--resume: {self.run_dir} has no usable checkpoint but holds {listed}; starting over "
-                          "would replace them, so nothing was changed (start a new run with another --out)")
+        raise RunDirError(
+            f"--resume: {self.run_dir} has no usable checkpoint but holds {listed}; starting over "
+            "would replace them, so nothing was changed (start a new run with another --out)"
+        )
 
     def _payload(self) -> dict[str, Any]:
         return {
@@ -326,16 +364,22 @@ class Trainer:
         payload = self._payload()
         payload["learner"] = self.learner.state_dict()
         payload["counters"] = {
-            "learner_steps": state.learner_steps, "env_steps": state.env_steps, "episodes": state.episodes,
-            "best_return": state.best_return, "last_eval": state.last_eval, "elapsed": self._elapsed(),
+            "learner_steps": state.learner_steps,
+            "env_steps": state.env_steps,
+            "episodes": state.episodes,
+            "best_return": state.best_return,
+            "last_eval": state.last_eval,
+            "elapsed": self._elapsed(),
             "generations": list(state.generations),
         }
         payload["torch_rng"] = torch.get_rng_state()
         payload["spec"] = self.spec.model_dump_json()
         replay = None
         if self.spec.checkpoint_replay:
-            replay = {k: (torch.from_numpy(np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v)
-                      for k, v in self.replay.state_dict().items()}
+            replay = {
+                k: (torch.from_numpy(np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v)
+                for k, v in self.replay.state_dict().items()
+            }
         info = {"env_steps": state.env_steps, "eval_return": state.last_eval, "target": self.target}
         checkpoint.save(self.run_dir, state.learner_steps, payload, replay, info)
         self._saved_step = state.learner_steps
@@ -354,8 +398,13 @@ class Trainer:
         self.episode_returns.append(episode.episode_return)
         if episode.success is not None:
             self.episode_successes.append(episode.success)
-        self._record("episode", actor=episode.actor, episode_return=episode.episode_return,
-                     length=episode.length, success=episode.success)
+        self._record(
+            "episode",
+            actor=episode.actor,
+            episode_return=episode.episode_return,
+            length=episode.length,
+            success=episode.success,
+        )
 
     def _progress(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -370,12 +419,20 @@ class Trainer:
             session = now - self._session_start
             done = self.state.env_steps - self._session_env_start
             eta = (self.total_steps - self.state.env_steps) * session / done if done > 0 else None
-            self.report(Progress(
-                self.state.env_steps, self.total_steps, self.state.learner_steps, *self._rates,
-                float(np.mean(self.episode_returns)) if self.episode_returns else None,
-                float(np.mean(self.episode_successes)) if self.episode_successes else None,
-                self.state.last_eval, self._elapsed(), eta, self.state.last_eval_success,
-            ))
+            self.report(
+                Progress(
+                    self.state.env_steps,
+                    self.total_steps,
+                    self.state.learner_steps,
+                    *self._rates,
+                    float(np.mean(self.episode_returns)) if self.episode_returns else None,
+                    float(np.mean(self.episode_successes)) if self.episode_successes else None,
+                    self.state.last_eval,
+                    self._elapsed(),
+                    eta,
+                    self.state.last_eval_success,
+                )
+            )
 
     # -- learning ---------------------------------------------------------------------------------
     def _may_learn(self) -> bool:
@@ -386,13 +443,23 @@ class Trainer:
         self._normalization_fitted = True
         if not self.learner.net.policy.encoder.standardize and self.learner.net.aux_target is None:
             return
-        obs = {key[len("obs/"):]: torch.from_numpy(np.ascontiguousarray(array[: len(self.replay)])).float()
-               for key, array in self.replay.data.items() if key.startswith("obs/")}
+        obs = {
+            key[len("obs/") :]: torch.from_numpy(np.ascontiguousarray(array[: len(self.replay)])).float()
+            for key, array in self.replay.data.items()
+            if key.startswith("obs/")
+        }
         self.learner.fit_normalization(obs)
         encoder = self.learner.net.policy.encoder
-        self._record("normalization", **{key: {"mean": [round(v, 4) for v in module.mean.tolist()],
-                                               "std": [round(v, 4) for v in module.std.tolist()]}
-                                         for key, module in encoder.standardize.items()})
+        self._record(
+            "normalization",
+            **{
+                key: {
+                    "mean": [round(v, 4) for v in module.mean.tolist()],
+                    "std": [round(v, 4) for v in module.std.tolist()],
+                }
+                for key, module in encoder.standardize.items()
+            },
+        )
 
     def _learn_step(self, push: Callable[[], None]) -> None:
         spec = self.spec
@@ -434,10 +501,17 @@ class Trainer:
         self._record("eval", at_step=step, **result)
         if self.state.best_return is None or result["mean_return"] > self.state.best_return:
             self.state.best_return = result["mean_return"]
-            checkpoint.save_best(self.run_dir, payload,
-                                 {"learner_step": step, "env_steps": self.state.env_steps,
-                                  "eval_return": result["mean_return"], "success_rate": result["success_rate"],
-                                  "target": self.target})
+            checkpoint.save_best(
+                self.run_dir,
+                payload,
+                {
+                    "learner_step": step,
+                    "env_steps": self.state.env_steps,
+                    "eval_return": result["mean_return"],
+                    "success_rate": result["success_rate"],
+                    "target": self.target,
+                },
+            )
 
     def _learner_finished(self) -> bool:
         return self.state.env_steps >= self.total_steps and not self._may_learn()
@@ -455,9 +529,14 @@ class Trainer:
                 self.evaluate()  # the final policy, always
             self.save_checkpoint()
             self._progress(force=True)
-            summary = {"learner_steps": self.state.learner_steps, "env_steps": self.state.env_steps,
-                       "episodes": self.state.episodes, "final_eval_return": self.state.last_eval,
-                       "best_eval_return": self.state.best_return, "time_s": round(self._elapsed(), 1)}
+            summary = {
+                "learner_steps": self.state.learner_steps,
+                "env_steps": self.state.env_steps,
+                "episodes": self.state.episodes,
+                "final_eval_return": self.state.last_eval,
+                "best_eval_return": self.state.best_return,
+                "time_s": round(self._elapsed(), 1),
+            }
             self._record("end", **{k: v for k, v in summary.items() if k not in ("learner_steps", "env_steps")})
             return summary
         finally:
@@ -500,9 +579,12 @@ class Trainer:
         self._weights_lock = context.Lock()
         self._flat = torch.frombuffer(self._weights, dtype=torch.float32)
         self.counters = SharedCounters(
-            env_steps=context.Value("q", self.state.env_steps), learner_steps=context.RawValue("q", self.state.learner_steps),
-            weights_version=context.RawValue("q", 0), stop=context.Event(),
-            permits=context.RawArray("q", self.actors), weights_step=context.RawValue("q", self.state.learner_steps),
+            env_steps=context.Value("q", self.state.env_steps),
+            learner_steps=context.RawValue("q", self.state.learner_steps),
+            weights_version=context.RawValue("q", 0),
+            stop=context.Event(),
+            permits=context.RawArray("q", self.actors),
+            weights_step=context.RawValue("q", self.state.learner_steps),
         )
         self._context = context
         self._spec_json = self.spec.model_dump_json()
@@ -541,9 +623,19 @@ class Trainer:
     def _start_evaluator(self) -> None:
         receiver, sender = self._context.Pipe(duplex=False)
         process = self._context.Process(
-            target=evaluator_process, name="locoman-evaluator", daemon=True,
-            args=(self.target, self._spec_json, self.spec.seed + EVAL_SEED_OFFSET, max(0, self.state.last_eval_step),
-                  self.counters, self._weights, self._weights_lock, sender),
+            target=evaluator_process,
+            name="locoman-evaluator",
+            daemon=True,
+            args=(
+                self.target,
+                self._spec_json,
+                self.spec.seed + EVAL_SEED_OFFSET,
+                max(0, self.state.last_eval_step),
+                self.counters,
+                self._weights,
+                self._weights_lock,
+                sender,
+            ),
         )
         process.start()
         sender.close()
@@ -561,8 +653,12 @@ class Trainer:
                 _, step, result, vector = message
                 policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
                 torch.nn.utils.vector_to_parameters(torch.from_numpy(vector), policy.parameters())
-                payload = {"policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
-                           "policy": policy.state_dict()}
+                payload = {
+                    "policy_meta": policy_meta(
+                        self.layout, self.action_space, self.spec.network, self.target, self.aux_size
+                    ),
+                    "policy": policy.state_dict(),
+                }
                 self._evaluated(step, result, payload)
             elif message[0] == "error":
                 slot.last_error = message[1]
@@ -584,9 +680,21 @@ class Trainer:
         seed = self.spec.seed + 1 + index + 1000 * self.state.generations[index]
         self.state.generations[index] += 1
         process = self._context.Process(
-            target=actor_process, name=f"locoman-actor-{index}", daemon=True,
-            args=(self.target, self._spec_json, index, seed, self.actors, self.total_steps, self.counters,
-                  self._weights, self._weights_lock, sender),
+            target=actor_process,
+            name=f"locoman-actor-{index}",
+            daemon=True,
+            args=(
+                self.target,
+                self._spec_json,
+                index,
+                seed,
+                self.actors,
+                self.total_steps,
+                self.counters,
+                self._weights,
+                self._weights_lock,
+                sender,
+            ),
         )
         process.start()
         sender.close()  # the child holds the only write end: its death gives EOF here
@@ -633,8 +741,9 @@ class Trainer:
                 self.counters.permits[index] = 0
             slot.restarts += 1
             error = slot.last_error or f"exit code {slot.process.exitcode}"
-            self._record("actor_restart", actor=index, exitcode=slot.process.exitcode, error=error,
-                         restarts=slot.restarts)
+            self._record(
+                "actor_restart", actor=index, exitcode=slot.process.exitcode, error=error, restarts=slot.restarts
+            )
             self.warn(f"warning: actor {index} died ({error}); restarting it")
             if slot.restarts > MAX_RESTARTS:
                 raise TrainingError(f"actor {index} died {slot.restarts} times; last error: {error}")
@@ -667,8 +776,13 @@ class Trainer:
 
 
 def write_run_config(run_dir: Path, target: str, steps: int, actors: int, spec: TrainingSpec) -> None:
-    config = {"target": target, "steps": steps, "actors": actors, "locoman": __version__,
-              "training": spec.model_dump(mode="json")}
+    config = {
+        "target": target,
+        "steps": steps,
+        "actors": actors,
+        "locoman": __version__,
+        "training": spec.model_dump(mode="json"),
+    }
     path = Path(run_dir) / "config.json"
     temporary = path.with_name("config.json.tmp")
     temporary.write_text(json.dumps(config, indent=1))
@@ -695,9 +809,16 @@ def with_task_support(spec: TrainingSpec, target: str) -> TrainingSpec:
     return spec.model_copy(update={"v_min": round(low, 3), "v_max": round(high, 3)})
 
 
-def train(target: str, run_dir: Path, steps: int, spec: TrainingSpec, actors: int | None = None,
-          resume: bool = False, report: Callable[[Progress], None] | None = None,
-          warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+def train(
+    target: str,
+    run_dir: Path,
+    steps: int,
+    spec: TrainingSpec,
+    actors: int | None = None,
+    resume: bool = False,
+    report: Callable[[Progress], None] | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`."""
     spec = with_task_support(spec, target)
     actors = spec.actors if actors is None else actors

@@ -146,7 +146,8 @@ class RobotDescription(_Strict):
     model_sites: list[str]
     mass_below_site: dict[str, float] = Field(
         description="kg carried below each sensor site (the subtree of the site's body): a foot F/T "
-                    "sensor does not feel its sole plate's weight")
+        "sensor does not feel its sole plate's weight"
+    )
 
     @property
     def joint_names(self) -> list[str]:
@@ -229,8 +230,12 @@ def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], 
         joints.append((name, lo, hi))
     bodies = [b.get("name") for b in world.iter("body") if b.get("name")]
     sites = [s.get("name") for s in world.iter("site") if s.get("name")]
-    below = {site.get("name"): _subtree_mass(body) for body in world.iter("body")
-             for site in body.findall("site") if site.get("name")}
+    below = {
+        site.get("name"): _subtree_mass(body)
+        for body in world.iter("body")
+        for site in body.findall("site")
+        if site.get("name")
+    }
     return joints, bodies, sites, below
 
 
@@ -309,7 +314,24 @@ def load_robot_description(name_or_path: str | Path) -> RobotDescription:
     infos = []
     for name, lo, hi in joints:
         gain, limit = _first_match(spec.gains, name), _first_match(spec.limits, name)
-        infos.append(JointInfo(name=name, lower=lo, upper=hi, kp=gain.kp, kv=gain.kv,
-                               velocity_limit=limit.velocity, torque_limit=limit.torque))
-    return RobotDescription(name=spec.name, directory=yaml_path.parent.resolve(), model_path=model_path,
-                            spec=spec, joints=infos, model_bodies=bodies, model_sites=sites, mass_below_site=below)
+        infos.append(
+            JointInfo(
+                name=name,
+                lower=lo,
+                upper=hi,
+                kp=gain.kp,
+                kv=gain.kv,
+                velocity_limit=limit.velocity,
+                torque_limit=limit.torque,
+            )
+        )
+    return RobotDescription(
+        name=spec.name,
+        directory=yaml_path.parent.resolve(),
+        model_path=model_path,
+        spec=spec,
+        joints=infos,
+        model_bodies=bodies,
+        model_sites=sites,
+        mass_below_site=below,
+    )

@@ -76,17 +76,39 @@ def _add_palm_pad(spec: mujoco.MjSpec, site: mujoco.MjsSite, name: str, surface)
     hand.mass = m_hand - pad.mass
     body = hand.add_body(name=f"{name}_pad", pos=site.pos, quat=site.quat)
     for axis, tag in (((1, 0, 0), "x"), ((0, 1, 0), "y")):
-        body.add_joint(name=f"{name}_pad_{tag}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis,
-                       stiffness=pad.stiffness, damping=pad.damping, range=[-pad.range, pad.range],
-                       limited=mujoco.mjtLimited.mjLIMITED_TRUE, armature=1e-4)
+        body.add_joint(
+            name=f"{name}_pad_{tag}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=axis,
+            stiffness=pad.stiffness,
+            damping=pad.damping,
+            range=[-pad.range, pad.range],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=1e-4,
+        )
     half = [surface.size[0] / 2, surface.size[1] / 2, pad.thickness / 2]
-    body.add_geom(name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=half, pos=[0, 0, pad.thickness / 2],
-                  mass=pad.mass, friction=[surface.friction, 0.02, 0.001], condim=3,
-                  contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, rgba=[0.9, 0.45, 0.1, 1])
+    body.add_geom(
+        name=f"{name}_pad",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=half,
+        pos=[0, 0, pad.thickness / 2],
+        mass=pad.mass,
+        friction=[surface.friction, 0.02, 0.001],
+        condim=3,
+        contype=ROBOT_CONTYPE,
+        conaffinity=ROBOT_CONAFFINITY,
+        rgba=[0.9, 0.45, 0.1, 1],
+    )
 
 
-def build_mjspec(robot: RobotDescription | str, *, floor: bool = True, palm_pads: bool = True,
-                 timestep: float = 0.001, elliptic_cones: bool = True) -> mujoco.MjSpec:
+def build_mjspec(
+    robot: RobotDescription | str,
+    *,
+    floor: bool = True,
+    palm_pads: bool = True,
+    timestep: float = 0.001,
+    elliptic_cones: bool = True,
+) -> mujoco.MjSpec:
     """The robot as an `MjSpec` ready to compile, or to compose with props before compiling.
 
     Actuators: `<joint>` is a position servo (kp), `<joint>_vel` a velocity servo (kv) whose control
@@ -106,10 +128,16 @@ def build_mjspec(robot: RobotDescription | str, *, floor: bool = True, palm_pads
     trunk = spec.body("trunk")
     trunk.add_freejoint(name="root")
     if floor:
-        spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                                rgba=[0.55, 0.6, 0.65, 1], friction=[1.0, 0.02, 0.001])
-        spec.worldbody.add_light(name="sun", pos=[0, -1, 3], dir=[0, 0.3, -1],
-                                   type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+        spec.worldbody.add_geom(
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0, 0, 0.05],
+            rgba=[0.55, 0.6, 0.65, 1],
+            friction=[1.0, 0.02, 0.001],
+        )
+        spec.worldbody.add_light(
+            name="sun", pos=[0, -1, 3], dir=[0, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+        )
     for j in desc.joints:
         joint = spec.joint(j.name)
         joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -121,16 +149,27 @@ def build_mjspec(robot: RobotDescription | str, *, floor: bool = True, palm_pads
     site_type = mujoco.mjtObj.mjOBJ_SITE
     for name, sensor in desc.sensors.items():
         if sensor.type == "force_torque":
-            spec.add_sensor(name=f"{name}_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=site_type, objname=sensor.site)
-            spec.add_sensor(name=f"{name}_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=site_type, objname=sensor.site)
+            spec.add_sensor(
+                name=f"{name}_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=site_type, objname=sensor.site
+            )
+            spec.add_sensor(
+                name=f"{name}_torque", type=mujoco.mjtSensor.mjSENS_TORQUE, objtype=site_type, objname=sensor.site
+            )
         else:
-            spec.add_sensor(name=f"{name}_quat", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=site_type, objname=sensor.site)
-            spec.add_sensor(name=f"{name}_gyro", type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site_type, objname=sensor.site)
-            spec.add_sensor(name=f"{name}_acc", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER, objtype=site_type, objname=sensor.site)
+            spec.add_sensor(
+                name=f"{name}_quat", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=site_type, objname=sensor.site
+            )
+            spec.add_sensor(
+                name=f"{name}_gyro", type=mujoco.mjtSensor.mjSENS_GYRO, objtype=site_type, objname=sensor.site
+            )
+            spec.add_sensor(
+                name=f"{name}_acc", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER, objtype=site_type, objname=sensor.site
+            )
     cam = desc.camera
     cam_site = spec.site(cam.site)
-    cam_site.parent.add_camera(name=cam.name, pos=cam_site.pos, quat=cam_site.quat, fovy=cam.fovy_deg,
-                               resolution=[cam.width, cam.height])
+    cam_site.parent.add_camera(
+        name=cam.name, pos=cam_site.pos, quat=cam_site.quat, fovy=cam.fovy_deg, resolution=[cam.width, cam.height]
+    )
     if palm_pads:
         for name, surface in desc.spec.contact_surfaces.items():
             if surface.pad is not None:
@@ -211,7 +250,9 @@ class Agreement:
     samples: int
 
 
-def models_agree(robot: RobotDescription | str, *, samples: int = 5, seed: int = 0, tolerance: float = 1e-6) -> Agreement:
+def models_agree(
+    robot: RobotDescription | str, *, samples: int = 5, seed: int = 0, tolerance: float = 1e-6
+) -> Agreement:
     """Compare total mass, CoM and every declared frame's pose at random base poses and joint angles."""
     desc = _describe(robot)
     pl = load_placo(desc)

@@ -42,10 +42,22 @@ class DepthCamera:
     what `mujoco.Renderer` draws: the latch parts in group 3 are hidden from both).
     """
 
-    def __init__(self, model: mujoco.MjModel, camera: str = "head", *, width: int = 64, height: int = 64,
-                 fovy_deg: float | None = None, max_range: float = 2.0, min_range: float = 0.0, fill: float = 0.0,
-                 noise: DepthNoise | None = None, rng: np.random.Generator | None = None,
-                 robot: str = "bhr10", geomgroups: tuple[int, ...] = (0, 1, 2)):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        camera: str = "head",
+        *,
+        width: int = 64,
+        height: int = 64,
+        fovy_deg: float | None = None,
+        max_range: float = 2.0,
+        min_range: float = 0.0,
+        fill: float = 0.0,
+        noise: DepthNoise | None = None,
+        rng: np.random.Generator | None = None,
+        robot: str = "bhr10",
+        geomgroups: tuple[int, ...] = (0, 1, 2),
+    ):
         self.model = model
         self.width, self.height = int(width), int(height)
         self.max_range, self.min_range, self.fill = float(max_range), float(min_range), float(fill)
@@ -75,13 +87,23 @@ class DepthCamera:
         self._geom = np.empty(self.width * self.height, np.int32)
 
     @classmethod
-    def from_spec(cls, model: mujoco.MjModel, depth: Any, *, rng: np.random.Generator | None = None,
-                  robot: str = "bhr10") -> DepthCamera:
+    def from_spec(
+        cls, model: mujoco.MjModel, depth: Any, *, rng: np.random.Generator | None = None, robot: str = "bhr10"
+    ) -> DepthCamera:
         """From a task file's `observation.depth` (`locoman.spec.observation.Depth`; size is height, width)."""
         noise = DepthNoise(depth.noise.std, depth.noise.relative_std, depth.noise.dropout)
         height, width = depth.size
-        return cls(model, depth.camera, width=width, height=height, max_range=depth.max_range, fill=depth.fill,
-                   noise=noise, rng=rng, robot=robot)
+        return cls(
+            model,
+            depth.camera,
+            width=width,
+            height=height,
+            max_range=depth.max_range,
+            fill=depth.fill,
+            noise=noise,
+            rng=rng,
+            robot=robot,
+        )
 
     def pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """World position and rotation (columns: camera x right, y up, z backwards) of the camera."""
@@ -93,8 +115,20 @@ class DepthCamera:
         """Noise-free z-depth (m) of every pixel, -1 where a ray hit nothing within range."""
         origin, R = self.pose(data)
         np.matmul(self._dirs_cam, R.T, out=self._dirs_world)
-        mujoco.mj_multiRay(self.model, data, origin, self._dirs_world.ravel(), self._groups, 1, self.body,
-                           self._geom, self._dist, None, self._dirs_cam.shape[0], self._cutoff)
+        mujoco.mj_multiRay(
+            self.model,
+            data,
+            origin,
+            self._dirs_world.ravel(),
+            self._groups,
+            1,
+            self.body,
+            self._geom,
+            self._dist,
+            None,
+            self._dirs_cam.shape[0],
+            self._cutoff,
+        )
         return self._dist.reshape(self.height, self.width)
 
     def hit_geoms(self) -> np.ndarray:

@@ -22,8 +22,9 @@ Collision bits (MuJoCo collides two geoms when `contype` of one meets `conaffini
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -92,7 +93,7 @@ def _prop_names(model: mujoco.MjModel) -> dict[str, str]:
         key = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_TEXT, i) or ""
         if key.startswith(PROP_TEXT):
             adr, size = model.text_adr[i], model.text_size[i]
-            out[key[len(PROP_TEXT):]] = bytes(model.text_data[adr:adr + size - 1]).decode()
+            out[key[len(PROP_TEXT) :]] = bytes(model.text_data[adr : adr + size - 1]).decode()
     return out
 
 
@@ -114,8 +115,11 @@ def prop_site(model: mujoco.MjModel, ref: str) -> int:
 def prop_geoms(model: mujoco.MjModel, name: str) -> np.ndarray:
     """Ids of the geoms of prop `name` (named `name` or `name/...`), for contact tests."""
     prefix = name + "/"
-    ids = [i for i in range(model.ngeom)
-           if (g := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i)) == name or (g or "").startswith(prefix)]
+    ids = [
+        i
+        for i in range(model.ngeom)
+        if (g := mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i)) == name or (g or "").startswith(prefix)
+    ]
     return np.array(ids, dtype=int)
 
 
@@ -174,7 +178,7 @@ def _joint_qpos(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
 def _numeric(model: mujoco.MjModel, name: str) -> np.ndarray:
     i = _id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
     adr, size = model.numeric_adr[i], model.numeric_size[i]
-    return model.numeric_data[adr:adr + size]
+    return model.numeric_data[adr : adr + size]
 
 
 def _friction(mu: float) -> list[float]:
@@ -200,13 +204,24 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
     depth, width = table.size
     h, t = table.height, TABLE_TOP_THICKNESS
     wood = [0.62, 0.45, 0.3, 1]
-    body.add_geom(name=f"{name}/top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[depth / 2, width / 2, t / 2],
-                  pos=[0, 0, h - t / 2], friction=_friction(table.friction), rgba=wood)
+    body.add_geom(
+        name=f"{name}/top",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[depth / 2, width / 2, t / 2],
+        pos=[0, 0, h - t / 2],
+        friction=_friction(table.friction),
+        rgba=wood,
+    )
     leg_h = h - t
     dx, dy = depth / 2 - TABLE_LEG, width / 2 - TABLE_LEG
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-        body.add_geom(name=f"{name}/leg_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                      size=[TABLE_LEG / 2, TABLE_LEG / 2, leg_h / 2], pos=[sx * dx, sy * dy, leg_h / 2], rgba=wood)
+        body.add_geom(
+            name=f"{name}/leg_{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[TABLE_LEG / 2, TABLE_LEG / 2, leg_h / 2],
+            pos=[sx * dx, sy * dy, leg_h / 2],
+            rgba=wood,
+        )
     body.add_site(name=f"{name}/top", pos=[0, 0, h])
     body.add_site(name=f"{name}/center", pos=[0, 0, h])
 
@@ -222,19 +237,26 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str
         jid = _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/free")
         adr = int(model.jnt_qposadr[jid])
         gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-        where = known[("box", name)] = (adr, int(model.jnt_dofadr[jid]), gid, model.geom_size[gid],
-                                        float(model.qpos0[adr + 2]))
+        where = known[("box", name)] = (
+            adr,
+            int(model.jnt_dofadr[jid]),
+            gid,
+            model.geom_size[gid],
+            float(model.qpos0[adr + 2]),
+        )
     adr, dof, gid, size, z0 = where
-    pose = data.qpos[adr:adr + 7].tolist()
+    pose = data.qpos[adr : adr + 7].tolist()
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
     bottom = float(data.geom_xpos[gid, 2] - up @ size)
     w, x, y, z = pose[3:]
     return {
-        "position": pose[:3], "quat_wxyz": pose[3:],
+        "position": pose[:3],
+        "quat_wxyz": pose[3:],
         "yaw_deg": math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))),
         "tilt_deg": math.degrees(math.acos(min(1.0, float(up.max())))),  # nearest face to level
-        "velocity": data.qvel[dof:dof + 3].tolist(),
-        "height": pose[2], "bottom": bottom,
+        "velocity": data.qvel[dof : dof + 3].tolist(),
+        "height": pose[2],
+        "bottom": bottom,
         "rise": pose[2] - z0,
     }
 
@@ -243,12 +265,21 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str
 def build_box(spec: mujoco.MjSpec, name: str, box: Box, scene: Mapping[str, Prop]) -> None:
     """A free box held only by contact; it starts resting on `rests_on`'s top when that is set."""
     x, y = box.position[0], box.position[1]
-    body = spec.worldbody.add_body(name=name, pos=[x, y, box_center_z(scene, box)],
-                                   quat=_yaw_quat(math.radians(box.yaw_deg)))
+    body = spec.worldbody.add_body(
+        name=name, pos=[x, y, box_center_z(scene, box)], quat=_yaw_quat(math.radians(box.yaw_deg))
+    )
     body.add_freejoint(name=f"{name}/free")
-    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[s / 2 for s in box.size], mass=box.mass,
-                  friction=_friction(box.friction), condim=3, contype=BOX_CONTYPE, conaffinity=BOX_CONAFFINITY,
-                  rgba=[0.85, 0.65, 0.35, 1])
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[s / 2 for s in box.size],
+        mass=box.mass,
+        friction=_friction(box.friction),
+        condim=3,
+        contype=BOX_CONTYPE,
+        conaffinity=BOX_CONAFFINITY,
+        rgba=[0.85, 0.65, 0.35, 1],
+    )
     body.add_site(name=f"{name}/center")
 
 
@@ -288,7 +319,8 @@ def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[st
     bid = _id(model, mujoco.mjtObj.mjOBJ_BODY, name)
     R = data.xmat[bid].reshape(3, 3)
     return {
-        "angle_deg": angle, "handle_deg": handle,
+        "angle_deg": angle,
+        "handle_deg": handle,
         "latched": bool(has_latch and handle < release_deg and angle < catch_deg),
         "handle_position": data.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/handle")].tolist(),
         "plane_point": data.xpos[bid].tolist(),  # doorway centre on the floor
@@ -322,24 +354,48 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     # frame: two posts and a header, FRAME_DEPTH deep, centred on the door plane
     post_h = FLOOR_GAP + H + DOOR_GAP + HEADER
     for tag, s in (("post_hinge", side), ("post_latch", -side)):
-        body.add_geom(name=f"{name}/{tag}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                      size=[FRAME_DEPTH / 2, POST_WIDTH / 2, post_h / 2],
-                      pos=[0, s * (W / 2 + DOOR_GAP + POST_WIDTH / 2), post_h / 2], rgba=frame)
-    body.add_geom(name=f"{name}/header", type=mujoco.mjtGeom.mjGEOM_BOX,
-                  size=[FRAME_DEPTH / 2, W / 2 + DOOR_GAP + POST_WIDTH, HEADER / 2],
-                  pos=[0, 0, post_h - HEADER / 2], rgba=frame)
+        body.add_geom(
+            name=f"{name}/{tag}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[FRAME_DEPTH / 2, POST_WIDTH / 2, post_h / 2],
+            pos=[0, s * (W / 2 + DOOR_GAP + POST_WIDTH / 2), post_h / 2],
+            rgba=frame,
+        )
+    body.add_geom(
+        name=f"{name}/header",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[FRAME_DEPTH / 2, W / 2 + DOOR_GAP + POST_WIDTH, HEADER / 2],
+        pos=[0, 0, post_h - HEADER / 2],
+        rgba=frame,
+    )
 
     # leaf on the hinge: positive joint angle opens the door, whichever side and direction
     axis_point = n_open * t / 2 + side * np.array([0.0, W / 2 + DOOR_GAP, 0.0])
     leaf = body.add_body(name=f"{name}/leaf", pos=axis_point.tolist())
-    leaf.add_joint(name=f"{name}/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=_cross(u, n_open).tolist(),
-                   damping=hinge.damping, frictionloss=hinge.frictionloss, armature=0.1, solref_limit=STOP_SOLREF,
-                   range=[0.0, math.radians(hinge.max_angle_deg)], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    leaf.add_joint(
+        name=f"{name}/hinge",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=_cross(u, n_open).tolist(),
+        damping=hinge.damping,
+        frictionloss=hinge.frictionloss,
+        armature=0.1,
+        solref_limit=STOP_SOLREF,
+        range=[0.0, math.radians(hinge.max_angle_deg)],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+    )
     mid = -n_open * t / 2  # the leaf's mid-plane, from the axis
     leaf_center = mid + u * (DOOR_GAP + W / 2) + z * (FLOOR_GAP + H / 2)
-    leaf.add_geom(name=f"{name}/leaf", type=mujoco.mjtGeom.mjGEOM_BOX, size=[t / 2, W / 2, H / 2],
-                  pos=leaf_center.tolist(), mass=door.leaf.mass, contype=DOOR_CONTYPE,
-                  conaffinity=DOOR_CONAFFINITY, friction=_friction(0.6), rgba=[0.75, 0.62, 0.45, 1])
+    leaf.add_geom(
+        name=f"{name}/leaf",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[t / 2, W / 2, H / 2],
+        pos=leaf_center.tolist(),
+        mass=door.leaf.mass,
+        contype=DOOR_CONTYPE,
+        conaffinity=DOOR_CONAFFINITY,
+        friction=_friction(0.6),
+        rgba=[0.75, 0.62, 0.45, 1],
+    )
     robot_face = mid + np.array([-t / 2, 0.0, 0.0])  # the leaf face on the robot's side (-x)
     leaf.add_site(name=f"{name}/leaf", pos=(robot_face + u * (DOOR_GAP + W / 2) + z * (FLOOR_GAP + H / 2)).tolist())
 
@@ -351,17 +407,39 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     lever.ipos = [0.0, 0.0, 0.0]  # an unset ipos (NaN) is not the body origin
     lever.inertia = [1e-3, 1e-3, 1e-3]
     axis = _cross(u, z)  # +angle: the lever's end (towards the hinge) goes down, the tongue up
-    lever.add_joint(name=f"{name}/handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
-                    stiffness=handle.stiffness, springref=-math.radians(HANDLE_PRELOAD_DEG), damping=HANDLE_DAMPING,
-                    armature=1e-3, solref_limit=STOP_SOLREF, range=[0.0, math.radians(handle.max_deg)],
-                    limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    lever.add_joint(
+        name=f"{name}/handle",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=axis.tolist(),
+        stiffness=handle.stiffness,
+        springref=-math.radians(HANDLE_PRELOAD_DEG),
+        damping=HANDLE_DAMPING,
+        armature=1e-3,
+        solref_limit=STOP_SOLREF,
+        range=[0.0, math.radians(handle.max_deg)],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+    )
     out = np.array([-SPINDLE, 0.0, 0.0])  # the lever stands off the face, towards the robot
     metal = [0.78, 0.78, 0.8, 1]
-    lever.add_geom(name=f"{name}/spindle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.01, 0, 0],
-                   fromto=[0, 0, 0, *out], contype=DOOR_CONTYPE, conaffinity=DOOR_CONAFFINITY, rgba=metal)
-    lever.add_geom(name=f"{name}/handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[LEVER_RADIUS, 0, 0],
-                   fromto=[*out, *(out - u * handle.length)], contype=DOOR_CONTYPE,
-                   conaffinity=DOOR_CONAFFINITY, friction=_friction(1.0), rgba=metal)
+    lever.add_geom(
+        name=f"{name}/spindle",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[0.01, 0, 0],
+        fromto=[0, 0, 0, *out],
+        contype=DOOR_CONTYPE,
+        conaffinity=DOOR_CONAFFINITY,
+        rgba=metal,
+    )
+    lever.add_geom(
+        name=f"{name}/handle",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[LEVER_RADIUS, 0, 0],
+        fromto=[*out, *(out - u * handle.length)],
+        contype=DOOR_CONTYPE,
+        conaffinity=DOOR_CONAFFINITY,
+        friction=_friction(1.0),
+        rgba=metal,
+    )
     lever.add_site(name=f"{name}/handle", pos=(out - u * handle.length * 0.6).tolist())
 
     # latch: the tongue (on the handle) reaches past the leaf edge behind a strike in the latch post
@@ -374,22 +452,40 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
     catch_deg = math.degrees((2 * TONGUE_HALF[0] + STRIKE_PLAY + STRIKE_DEPTH) / (W + DOOR_GAP))
     spec.add_numeric(name=f"{name}/latch", data=[handle.release_deg, catch_deg, 1.0 if door.latch else 0.0])
     if door.latch:
-        lever.add_geom(name=f"{name}/tongue", type=mujoco.mjtGeom.mjGEOM_BOX,
-                       size=[TONGUE_HALF[0], (tongue_u1 - tongue_u0) / 2, TONGUE_HALF[1]],
-                       pos=(tongue_in + u * (tongue_u0 + tongue_u1) / 2).tolist(), condim=1,
-                       contype=TONGUE_CONTYPE, conaffinity=TONGUE_CONAFFINITY, group=HIDDEN_GROUP, rgba=metal)
+        lever.add_geom(
+            name=f"{name}/tongue",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[TONGUE_HALF[0], (tongue_u1 - tongue_u0) / 2, TONGUE_HALF[1]],
+            pos=(tongue_in + u * (tongue_u0 + tongue_u1) / 2).tolist(),
+            condim=1,
+            contype=TONGUE_CONTYPE,
+            conaffinity=TONGUE_CONAFFINITY,
+            group=HIDDEN_GROUP,
+            rgba=metal,
+        )
         top = strike_top(release, u_strike)
         bottom = -0.04
         # the strike, in the door body's frame: in front of the tongue in the opening direction
         strike_n = opens * (TONGUE_HALF[0] + STRIKE_PLAY + STRIKE_DEPTH / 2)
         pivot_door = axis_point + pivot + tongue_in  # tongue centre line at the pivot, door frame
         strike_c = pivot_door + np.array([strike_n, 0.0, 0.0]) + u * (u_strike + 0.015) + z * (top + bottom) / 2
-        body.add_geom(name=f"{name}/strike", type=mujoco.mjtGeom.mjGEOM_BOX,
-                      size=[STRIKE_DEPTH / 2, 0.015, (top - bottom) / 2], pos=strike_c.tolist(), condim=1,
-                      contype=STRIKE_CONTYPE, conaffinity=STRIKE_CONAFFINITY, group=HIDDEN_GROUP,
-                      rgba=[0.3, 0.3, 0.3, 1])
+        body.add_geom(
+            name=f"{name}/strike",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[STRIKE_DEPTH / 2, 0.015, (top - bottom) / 2],
+            pos=strike_c.tolist(),
+            condim=1,
+            contype=STRIKE_CONTYPE,
+            conaffinity=STRIKE_CONAFFINITY,
+            group=HIDDEN_GROUP,
+            rgba=[0.3, 0.3, 0.3, 1],
+        )
     body.add_site(name=f"{name}/hinge", pos=(axis_point + z * handle.height).tolist())
     body.add_site(name=f"{name}/center", pos=[0.0, 0.0, FLOOR_GAP + H / 2])  # the doorway's centre
     for joint in ("hinge", "handle"):
-        spec.add_sensor(name=f"{name}/{joint}_angle", type=mujoco.mjtSensor.mjSENS_JOINTPOS,
-                        objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{name}/{joint}")
+        spec.add_sensor(
+            name=f"{name}/{joint}_angle",
+            type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            objname=f"{name}/{joint}",
+        )

@@ -21,8 +21,20 @@ from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
 from locoman.sim.props import add_prop, prop_builders, prop_geoms, prop_names, prop_site, props_state
 from locoman.sim.simulation import Simulation
 
-__all__ = ["FOLLOW_CAMERA", "build_scene", "build_props_scene", "make_simulation", "robot_start", "scene_state",
-           "start_contacts", "box_support_gap", "look_at", "prop_geoms", "prop_site", "props_state"]
+__all__ = [
+    "FOLLOW_CAMERA",
+    "box_support_gap",
+    "build_props_scene",
+    "build_scene",
+    "look_at",
+    "make_simulation",
+    "prop_geoms",
+    "prop_site",
+    "props_state",
+    "robot_start",
+    "scene_state",
+    "start_contacts",
+]
 
 #: The camera `--video` renders from: it keeps its offset from the robot's CoM, not its turns.
 FOLLOW_CAMERA = "follow"
@@ -51,8 +63,9 @@ def build_scene(task: Any, *, timestep: float = 0.001) -> mujoco.MjSpec:
     spec.option.impratio = 10.0
     for name, prop in task.scene.items():
         add_prop(spec, name, prop, task.scene)
-    spec.body("trunk").add_camera(name=FOLLOW_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
-                                  pos=_FOLLOW_EYE, quat=_follow_quat(), fovy=45.0)
+    spec.body("trunk").add_camera(
+        name=FOLLOW_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, pos=_FOLLOW_EYE, quat=_follow_quat(), fovy=45.0
+    )
     return spec
 
 
@@ -85,8 +98,13 @@ def build_props_scene(scene: dict[str, Any], *, timestep: float = 0.001) -> mujo
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                            rgba=[0.55, 0.6, 0.65, 1], friction=[1.0, 0.02, 0.001])
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0, 0, 0.05],
+        rgba=[0.55, 0.6, 0.65, 1],
+        friction=[1.0, 0.02, 0.001],
+    )
     spec.worldbody.add_light(name="sun", pos=[0, -1, 3], dir=[0, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     for name, prop in scene.items():
         add_prop(spec, name, prop, scene)
@@ -125,7 +143,7 @@ def start_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, depth: float =
     robot = model.geom_contype == ROBOT_CONTYPE
     floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     bad = []
-    for c in data.contact[:data.ncon]:
+    for c in data.contact[: data.ncon]:
         g1, g2 = int(c.geom[0]), int(c.geom[1])
         pen = -float(c.dist)
         robot_floor = (robot[g1] and g2 == floor) or (robot[g2] and g1 == floor)
@@ -141,5 +159,7 @@ def box_support_gap(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> fl
     gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
     bid = model.geom_bodyid[gid]
     geomid = np.zeros(1, np.int32)
-    down = mujoco.mj_ray(model, data, np.asarray(state["position"]), np.array([0.0, 0.0, -1.0]), None, True, bid, geomid)
+    down = mujoco.mj_ray(
+        model, data, np.asarray(state["position"]), np.array([0.0, 0.0, -1.0]), None, True, bid, geomid
+    )
     return float(state["bottom"] - (state["position"][2] - down)) if down >= 0 else math.inf

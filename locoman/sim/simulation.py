@@ -66,11 +66,34 @@ class RobotState:
     loop, in plain floats: foot_force_total, foot_normal_force, sole_xy; hand_position.
     """
 
-    __slots__ = ("time", "com", "com_velocity", "_qpos", "_qvel", "_sensors", "_xpos", "_xmat", "_layout",
-                 "_q", "_qd", "_reaction", "_poses")
+    __slots__ = (
+        "_layout",
+        "_poses",
+        "_q",
+        "_qd",
+        "_qpos",
+        "_qvel",
+        "_reaction",
+        "_sensors",
+        "_xmat",
+        "_xpos",
+        "com",
+        "com_velocity",
+        "time",
+    )
 
-    def __init__(self, time: float, qpos: np.ndarray, qvel: np.ndarray, sensors: np.ndarray, site_xpos: np.ndarray,
-                 site_xmat: np.ndarray, com: np.ndarray, com_velocity: np.ndarray, layout: StateLayout):
+    def __init__(
+        self,
+        time: float,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        sensors: np.ndarray,
+        site_xpos: np.ndarray,
+        site_xmat: np.ndarray,
+        com: np.ndarray,
+        com_velocity: np.ndarray,
+        layout: StateLayout,
+    ):
         self.time, self.com, self.com_velocity = time, com, com_velocity
         self._qpos, self._qvel, self._sensors, self._xpos, self._xmat = qpos, qvel, sensors, site_xpos, site_xmat
         self._layout = layout
@@ -197,19 +220,33 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
 class Simulation:
     """One robot (optionally with props already in `spec`) in MuJoCo."""
 
-    def __init__(self, robot: RobotDescription | str = "bhr10", *, spec: mujoco.MjSpec | None = None,
-                 timestep: float = 0.001, elliptic_cones: bool = True):
+    def __init__(
+        self,
+        robot: RobotDescription | str = "bhr10",
+        *,
+        spec: mujoco.MjSpec | None = None,
+        timestep: float = 0.001,
+        elliptic_cones: bool = True,
+    ):
         self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
-        self.spec = spec if spec is not None else build_mjspec(self.description, timestep=timestep,
-                                                               elliptic_cones=elliptic_cones)
+        self.spec = (
+            spec
+            if spec is not None
+            else build_mjspec(self.description, timestep=timestep, elliptic_cones=elliptic_cones)
+        )
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.jmap = JointMap.build(self.description, self.model)  # MuJoCo side only: no PlaCo load
         self.trunk_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
         self.fault: str | None = None
         self._pushes: list[tuple[int, float, float, np.ndarray]] = []  # (body, t_start, t_end, force)
-        self._sensor = {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SENSOR, i): (self.model.sensor_adr[i], self.model.sensor_dim[i])
-                        for i in range(self.model.nsensor)}
+        self._sensor = {
+            mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SENSOR, i): (
+                self.model.sensor_adr[i],
+                self.model.sensor_dim[i],
+            )
+            for i in range(self.model.nsensor)
+        }
         # (side, sole site id, force sensor slice) for each foot with a force/torque sensor
         feet = []
         for side in ("left", "right"):
@@ -219,27 +256,53 @@ class Simulation:
                 site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor.site)
                 feet.append((side, site, adr))
         # sole and hand frames: left foot, right foot, left hand, right hand
-        limb_sites = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(group, side))
-                               for group in (self.description.feet, self.description.hands)
-                               for side in ("left", "right")])
+        limb_sites = np.array(
+            [
+                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, getattr(group, side))
+                for group in (self.description.feet, self.description.hands)
+                for side in ("left", "right")
+            ]
+        )
         ft_adr = np.array([[adr + k for k in range(3)] for _, _, adr in feet], dtype=int).reshape(-1, 3)
         ft_sites = np.array([site for _, site, _ in feet], dtype=int)
         force_rows, force_stride = _force_rows(ft_adr)
         self._layout = StateLayout(
-            qpos=self.jmap.mj_qpos, dof=self.jmap.mj_dof, ft_sides=tuple(side for side, _, _ in feet),
-            limb_sites=limb_sites, imu={k: slice(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")},
-            ft_site_rows=_as_slice(ft_sites) if len(ft_sites) else ft_sites, ft_force_rows=force_rows,
-            ft_force_stride=force_stride)
-        self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-                                      mujoco.mjtWarning.mjWARN_BADQVEL)]
+            qpos=self.jmap.mj_qpos,
+            dof=self.jmap.mj_dof,
+            ft_sides=tuple(side for side, _, _ in feet),
+            limb_sites=limb_sites,
+            imu={k: slice(a, a + d) for k, (a, d) in self._sensor.items() if k.startswith("imu_")},
+            ft_site_rows=_as_slice(ft_sites) if len(ft_sites) else ft_sites,
+            ft_force_rows=force_rows,
+            ft_force_stride=force_stride,
+        )
+        self._bad = [
+            int(w)
+            for w in (
+                mujoco.mjtWarning.mjWARN_BADQACC,
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+            )
+        ]
         self._dt = float(self.model.opt.timestep)
         self._pos_actuators = _as_slice(self.jmap.mj_pos_actuator)
         self._vel_actuators = _as_slice(self.jmap.mj_vel_actuator)
         # views of MjData's buffers, taken once: attribute access on MjData builds a new array
         # object each time, and state()/step() run every control tick
         d = self.data
-        self._v = {name: getattr(d, name) for name in ("qpos", "qvel", "sensordata", "site_xpos", "site_xmat",
-                                                       "subtree_com", "subtree_linvel", "ctrl")}
+        self._v = {
+            name: getattr(d, name)
+            for name in (
+                "qpos",
+                "qvel",
+                "sensordata",
+                "site_xpos",
+                "site_xmat",
+                "subtree_com",
+                "subtree_linvel",
+                "ctrl",
+            )
+        }
 
     @property
     def timestep(self) -> float:
@@ -261,8 +324,10 @@ class Simulation:
         self.data.qpos[3:7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
         self.data.qpos[2] = 1.0
         mujoco.mj_kinematics(self.model, self.data)
-        feet = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f)
-                for f in (self.description.feet.left, self.description.feet.right)]
+        feet = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f)
+            for f in (self.description.feet.left, self.description.feet.right)
+        ]
         self.data.qpos[2] -= min(self.data.site_xpos[f][2] for f in feet)
         self.set_command(q)
         mujoco.mj_forward(self.model, self.data)
@@ -321,13 +386,21 @@ class Simulation:
 
     def sensor(self, name: str) -> np.ndarray:
         adr, dim = self._sensor[name]
-        return self.data.sensordata[adr:adr + dim].copy()
+        return self.data.sensordata[adr : adr + dim].copy()
 
     def state(self) -> RobotState:
         """A snapshot of what the robot measures now: a few buffer copies (it runs every control tick)."""
         d, v = self.data, self._v
         mujoco.mj_subtreeVel(self.model, d)
         root = self.trunk_id  # the robot's subtree only: props in the scene are not part of its CoM
-        return RobotState(float(d.time), v["qpos"].copy(), v["qvel"].copy(), v["sensordata"].copy(),
-                          v["site_xpos"].copy(), v["site_xmat"].copy(), v["subtree_com"][root].copy(),
-                          v["subtree_linvel"][root].copy(), self._layout)
+        return RobotState(
+            float(d.time),
+            v["qpos"].copy(),
+            v["qvel"].copy(),
+            v["sensordata"].copy(),
+            v["site_xpos"].copy(),
+            v["site_xmat"].copy(),
+            v["subtree_com"][root].copy(),
+            v["subtree_linvel"][root].copy(),
+            self._layout,
+        )

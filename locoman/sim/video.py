@@ -32,9 +32,18 @@ class VideoRecorder:
     with software OpenGL that is ~10x cheaper per frame (docs/scenes.md).
     """
 
-    def __init__(self, path: Path, *, fps: int = 30, width: int = 640, height: int = 480,
-                 distance: float = 3.2, azimuth: float = 150.0, elevation: float = -15.0,
-                 pretty: bool = False) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        fps: int = 30,
+        width: int = 640,
+        height: int = 480,
+        distance: float = 3.2,
+        azimuth: float = 150.0,
+        elevation: float = -15.0,
+        pretty: bool = False,
+    ) -> None:
         self.path = Path(path)
         check_writable(self.path)
         self.fps = fps
@@ -144,8 +153,11 @@ def _video_renderer(model: Any, width: int, height: int, *, pretty: bool):
     finally:
         vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
     if not pretty:  # the shadow map (4096² by default) is most of a software-rendered frame
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                     mujoco.mjtRndFlag.mjRND_SKYBOX):
+        for flag in (
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+        ):
             renderer.scene.flags[flag] = 0
     return renderer
 
@@ -168,18 +180,45 @@ class _Ffmpeg:
         height, width = frame.shape[:2]
         if path.suffix.lower() == ".gif":
             # one palette per frame: streams (a palette of the whole video would hold every frame first)
-            encode = ["-vcodec", "gif", "-pix_fmt", "pal8",
-                      "-vf", "split[a][b];[a]palettegen=stats_mode=single[p];[b][p]paletteuse=new=1", "-loop", "0"]
+            encode = [
+                "-vcodec",
+                "gif",
+                "-pix_fmt",
+                "pal8",
+                "-vf",
+                "split[a][b];[a]palettegen=stats_mode=single[p];[b][p]paletteuse=new=1",
+                "-loop",
+                "0",
+            ]
         else:  # H.264 (even sizes: yuv420p); veryfast: ~2x cheaper than the default preset, as small here
             encode = ["-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-preset", "veryfast"]
             if width % 2 or height % 2:
                 encode += ["-vf", f"scale={width + width % 2}:{height + height % 2}"]
-        command = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo", "-vcodec", "rawvideo",
-                   "-s", f"{width}x{height}", "-pix_fmt", "gray" if frame.ndim == 2 else "rgb24",
-                   "-r", str(fps), "-i", "-", "-an", *encode, str(path)]
+        command = [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-y",
+            "-v",
+            "error",
+            "-f",
+            "rawvideo",
+            "-vcodec",
+            "rawvideo",
+            "-s",
+            f"{width}x{height}",
+            "-pix_fmt",
+            "gray" if frame.ndim == 2 else "rgb24",
+            "-r",
+            str(fps),
+            "-i",
+            "-",
+            "-an",
+            *encode,
+            str(path),
+        ]
         self._log = tempfile.TemporaryFile()  # not a pipe: nobody reads it while frames are written
-        self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                         stderr=self._log, start_new_session=True)
+        self._process = subprocess.Popen(
+            command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log, start_new_session=True
+        )
 
     def send(self, frame: np.ndarray) -> None:
         try:

@@ -14,15 +14,17 @@ The checks, in order:
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Iterable, Optional, Union, get_args, get_origin
+from typing import Annotated, Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from locoman.spec.base import VECTOR_COMPONENTS
 from locoman.spec.conditions import predicates
 from locoman.spec.observation import proprio_terms
+from locoman.spec.scene import prop_types, prop_union
 from locoman.spec.source import (
     MAX_FILE_BYTES,
     Position,
@@ -33,10 +35,9 @@ from locoman.spec.source import (
     printable,
 )
 from locoman.spec.stages import stage_types
-from locoman.spec.scene import prop_types, prop_union
 from locoman.spec.task import stage_union, task_model
 
-Path_ = tuple[Union[str, int], ...]
+Path_ = tuple[str | int, ...]
 
 
 @dataclass
@@ -74,7 +75,7 @@ class TaskFileError(ValueError):
         super().__init__(f"{printable(result.file)}: invalid task file\n{lines}")
 
 
-def load_task(path: Union[str, Path], *, robot_check: bool = True) -> Any:
+def load_task(path: str | Path, *, robot_check: bool = True) -> Any:
     """The validated TaskSpec of a file, or TaskFileError listing every problem."""
     result = check_file(path, robot_check=robot_check)
     if not result.ok:
@@ -82,7 +83,7 @@ def load_task(path: Union[str, Path], *, robot_check: bool = True) -> Any:
     return result.spec
 
 
-def check_file(path: Union[str, Path], *, robot_check: bool = True) -> CheckResult:
+def check_file(path: str | Path, *, robot_check: bool = True) -> CheckResult:
     path = Path(path)
     name = str(path)
     try:
@@ -120,7 +121,7 @@ def check_bytes(data: bytes, file: str, *, robot_check: bool = True) -> CheckRes
 # --- positions ---------------------------------------------------------------------------------
 
 
-def locate(raw: Any, path: Iterable[Union[str, int]], *, key: bool = False) -> Position:
+def locate(raw: Any, path: Iterable[str | int], *, key: bool = False) -> Position:
     """The position of the node at `path` in the raw YAML (its key's position when `key`).
 
     Path elements absent from the data (a union tag, a defaulted field) are skipped, so an error
@@ -144,7 +145,7 @@ def locate(raw: Any, path: Iterable[Union[str, int]], *, key: bool = False) -> P
     return position
 
 
-def dotted(path: Iterable[Union[str, int]]) -> str:
+def dotted(path: Iterable[str | int]) -> str:
     out = ""
     for element in path:
         if isinstance(element, int):
@@ -169,7 +170,7 @@ def did_you_mean(word: Any, choices: Iterable[str]) -> str:
 # --- pydantic errors -> problems ---------------------------------------------------------------
 
 
-def _model_fields_at(annotation: Any, loc: Path_) -> Optional[list[str]]:
+def _model_fields_at(annotation: Any, loc: Path_) -> list[str] | None:
     """The field names (aliases) of the model reached by following `loc` from `annotation`."""
     current = annotation
     for element in loc:
@@ -194,14 +195,19 @@ def _strip_optional(annotation: Any) -> Any:
     return annotation
 
 
-def _unwrap(annotation: Any, element: Union[str, int]) -> Any:
+def _unwrap(annotation: Any, element: str | int) -> Any:
     annotation = _strip_annotated(annotation)
     origin = get_origin(annotation)
     if origin is Union:
         members = [_strip_annotated(a) for a in get_args(annotation) if a is not type(None)]
-        tagged = [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)
-                  and "type" in m.model_fields
-                  and element in getattr(m.model_fields["type"].annotation, "__args__", ())]
+        tagged = [
+            m
+            for m in members
+            if isinstance(m, type)
+            and issubclass(m, BaseModel)
+            and "type" in m.model_fields
+            and element in getattr(m.model_fields["type"].annotation, "__args__", ())
+        ]
         if tagged:
             return tagged[0]  # a discriminated union's tag: the member it names
         for member in members:
@@ -244,12 +250,11 @@ def _describe_input(value: Any) -> str:
 def _data_path(raw: Any, loc: Path_) -> Path_:
     """Drop loc elements that are not in the data (union tags, shorthand parameter names)."""
     node = raw
-    kept: list[Union[str, int]] = []
+    kept: list[str | int] = []
     for element in loc:
-        if isinstance(node, dict) and element in node:
-            node = node[element]
-            kept.append(element)
-        elif isinstance(node, list) and isinstance(element, int) and 0 <= element < len(node):
+        if (isinstance(node, dict) and element in node) or (
+            isinstance(node, list) and isinstance(element, int) and 0 <= element < len(node)
+        ):
             node = node[element]
             kept.append(element)
     return tuple(kept)
@@ -266,12 +271,17 @@ def _tried_as_scalar(item: dict[str, Any], errors: list[dict[str, Any]], raw: An
         node = node[element]
     if isinstance(node, dict) and loc[-1] in node:
         return False  # a key the user wrote, not a union member's name
-    return any(len(other["loc"]) > len(loc) and tuple(other["loc"][: len(loc) - 1]) == loc[:-1]
-               and other["loc"][len(loc) - 1] != loc[-1] for other in errors)
+    return any(
+        len(other["loc"]) > len(loc)
+        and tuple(other["loc"][: len(loc) - 1]) == loc[:-1]
+        and other["loc"][len(loc) - 1] != loc[-1]
+        for other in errors
+    )
 
 
-def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_,
-                      annotation: Any, skip: Iterable[Path_] = ()) -> list[Problem]:
+def pydantic_problems(
+    file: str, raw: Any, error: ValidationError, prefix: Path_, annotation: Any, skip: Iterable[Path_] = ()
+) -> list[Problem]:
     """Turn a ValidationError for the data at `prefix` into positioned, hinted problems
     (none for data under a `skip` prefix: already reported another way)."""
     problems: list[Problem] = []
@@ -333,8 +343,11 @@ def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_
             if kind == "finite_number":
                 detail = "must be a finite number (NaN and infinity are not allowed)"
             got_text = ""
-            if kind not in ("value_error",) and "input" in item and not isinstance(
-                    item.get("input"), (SourceMap, dict)):
+            if (
+                kind not in ("value_error",)
+                and "input" in item
+                and not isinstance(item.get("input"), (SourceMap, dict))
+            ):
                 got_text = f", got {got}"
             text = f"{shown_path}: {detail}{got_text}"
             position = locate(raw, full)
@@ -345,8 +358,9 @@ def pydantic_problems(file: str, raw: Any, error: ValidationError, prefix: Path_
                     index, expectations = earlier
                     if expected not in expectations:
                         expectations.append(expected)
-                        problems[index] = Problem(file, position, f"{shown_path}: Input should be "
-                                                  f"{' or '.join(expectations)}{got_text}")
+                        problems[index] = Problem(
+                            file, position, f"{shown_path}: Input should be {' or '.join(expectations)}{got_text}"
+                        )
                     continue
                 alternatives[(position, shown_path, got_text)] = (len(problems), [expected])
         dedup = (position, text)
@@ -382,8 +396,9 @@ class _Checker:
         try:
             spec = model.model_validate(self.raw)
         except ValidationError as error:
-            self.problems += pydantic_problems(self.file, self.raw, error, (), model,
-                                               skip=[("stages", n) for n in self.broken_bases])
+            self.problems += pydantic_problems(
+                self.file, self.raw, error, (), model, skip=[("stages", n) for n in self.broken_bases]
+            )
         except RecursionError:
             self.error((), "the file is nested too deeply to check")
             return self._result(None)
@@ -425,8 +440,9 @@ class _Checker:
                 continue
             else:
                 default = info.get_default(call_default_factory=True)
-                values[key] = (TypeAdapter(info.annotation).validate_python(default)
-                               if info.validate_default else default)
+                values[key] = (
+                    TypeAdapter(info.annotation).validate_python(default) if info.validate_default else default
+                )
         for key in ("success", "failure", "randomize", "observation"):
             values.setdefault(key, None)
         return model.model_construct(**values)
@@ -495,9 +511,11 @@ class _Checker:
                     if transition.when is not None:
                         self._check_condition(transition.when, path + ("next", index, "when"), "stage")
                 if stage.next[-1].when is not None:
-                    self.error(path + ("next", len(stage.next) - 1),
-                               f"stage {name!r}: when no 'when' holds there is no way out; end the "
-                               "transition list with an entry without 'when' (the otherwise branch)")
+                    self.error(
+                        path + ("next", len(stage.next) - 1),
+                        f"stage {name!r}: when no 'when' holds there is no way out; end the "
+                        "transition list with an entry without 'when' (the otherwise branch)",
+                    )
             self._check_action(name, stage, path)
         for section in ("success", "failure"):
             if getattr(spec, section) is not None:
@@ -519,10 +537,21 @@ class _Checker:
             return None
         name = spec.robot.name
         if find_robot_dir(name) is None:
-            known = sorted({p.name for root in robot_search_path() if root.is_dir()
-                            for p in root.iterdir() if (p / "robot.yaml").is_file()})
-            self.error(("robot", "name"), f"unknown robot {name!r}" + did_you_mean(name, known)
-                       + (f" (available: {', '.join(known)})" if known else ""))
+            known = sorted(
+                {
+                    p.name
+                    for root in robot_search_path()
+                    if root.is_dir()
+                    for p in root.iterdir()
+                    if (p / "robot.yaml").is_file()
+                }
+            )
+            self.error(
+                ("robot", "name"),
+                f"unknown robot {name!r}"
+                + did_you_mean(name, known)
+                + (f" (available: {', '.join(known)})" if known else ""),
+            )
             return None
         try:
             return load_robot_description(name)
@@ -561,8 +590,11 @@ class _Checker:
             for index, frame in enumerate([value] if kind == "frame" else value):
                 where = path if kind == "frame" else path + (index,)
                 if self.robot is not None and frame not in self.robot.frame_names:
-                    self.error(where, f"robot {self.robot.name!r} has no frame {frame!r}"
-                               + did_you_mean(frame, self.robot.frame_names))
+                    self.error(
+                        where,
+                        f"robot {self.robot.name!r} has no frame {frame!r}"
+                        + did_you_mean(frame, self.robot.frame_names),
+                    )
         elif kind == "camera":
             camera = getattr(self.robot, "camera", None)
             cameras = [camera.name] if camera is not None else []
@@ -573,8 +605,12 @@ class _Checker:
                 return
             for joint in value:
                 if joint not in self.robot.joint_names:
-                    self.error(path + (joint,), f"robot {self.robot.name!r} has no joint {joint!r}"
-                               + did_you_mean(joint, self.robot.joint_names), key=True)
+                    self.error(
+                        path + (joint,),
+                        f"robot {self.robot.name!r} has no joint {joint!r}"
+                        + did_you_mean(joint, self.robot.joint_names),
+                        key=True,
+                    )
 
     def _check_prop_ref(self, value: str, path: Path_) -> None:
         prop_name, _, part = value.partition(".")
@@ -590,8 +626,12 @@ class _Checker:
         if part:
             parts = type(scene[prop_name]).parts
             if part not in parts:
-                self.error(path, f"{scene[prop_name].type} {prop_name!r} has no part {part!r}"
-                           + did_you_mean(part, parts) + (f" (parts: {', '.join(parts)})" if parts else ""))
+                self.error(
+                    path,
+                    f"{scene[prop_name].type} {prop_name!r} has no part {part!r}"
+                    + did_you_mean(part, parts)
+                    + (f" (parts: {', '.join(parts)})" if parts else ""),
+                )
 
     def _check_condition(self, condition: Any, path: Path_, scope: str) -> None:
         self._walk_condition(condition, path, scope)
@@ -611,9 +651,13 @@ class _Checker:
         if scope not in predicate.scopes:
             where = "a stage's 'done' or transitions" if scope == "stage" else "'success' or 'failure'"
             allowed = [n for n, p in predicates.items() if scope in p.scopes]
-            self.error(path + (key,), f"predicate {key!r} cannot be used in {where} "
-                       f"(it needs the {'stage' if 'stage' in predicate.scopes else 'whole episode'}); "
-                       f"allowed there: {', '.join(allowed)}", key=True)
+            self.error(
+                path + (key,),
+                f"predicate {key!r} cannot be used in {where} "
+                f"(it needs the {'stage' if 'stage' in predicate.scopes else 'whole episode'}); "
+                f"allowed there: {', '.join(allowed)}",
+                key=True,
+            )
         self._check_refs(value, path + (key,))
 
     def _check_action(self, name: str, stage: Any, path: Path_) -> None:
@@ -624,36 +668,54 @@ class _Checker:
             if key not in components:
                 fields, _, _ = key.partition(".")
                 if fields in stage.targets and getattr(stage, fields) is None:
-                    self.error(term_path, f"stage {name!r}: target {fields!r} has no default value, so "
-                               "the action cannot move it; give it a value", key=True)
+                    self.error(
+                        term_path,
+                        f"stage {name!r}: target {fields!r} has no default value, so "
+                        "the action cannot move it; give it a value",
+                        key=True,
+                    )
                     continue
                 choices = list(components)
-                self.error(term_path, f"stage {name!r} ({stage.type}) has no target component {key!r}"
-                           + did_you_mean(key, choices) + f" (targets: {', '.join(choices) or 'none'})",
-                           key=True)
+                self.error(
+                    term_path,
+                    f"stage {name!r} ({stage.type}) has no target component {key!r}"
+                    + did_you_mean(key, choices)
+                    + f" (targets: {', '.join(choices) or 'none'})",
+                    key=True,
+                )
                 continue
             width = components[key]
             dims = term.dim_list()
             if len(dims) != width:
-                self.error(term_path + ("dims",), f"{key!r} has {width} component(s) but 'dims' "
-                           f"lists {len(dims)} action index(es)")
+                self.error(
+                    term_path + ("dims",),
+                    f"{key!r} has {width} component(s) but 'dims' lists {len(dims)} action index(es)",
+                )
             if isinstance(term.scale, list) and len(term.scale) not in (1, width):
-                self.error(term_path + ("scale",), f"'scale' lists {len(term.scale)} values for "
-                           f"{width} component(s) of {key!r}")
+                self.error(
+                    term_path + ("scale",),
+                    f"'scale' lists {len(term.scale)} values for {width} component(s) of {key!r}",
+                )
             for index, dim in enumerate(dims):
                 if dim >= size:
                     where = term_path + ("dims",) + ((index,) if isinstance(term.dims, list) else ())
-                    self.error(where, f"action index {dim} is outside the action vector "
-                               f"(action_size: {size}, indices 0..{size - 1})" if size else
-                               f"action index {dim} is outside the action vector (action_size is 0: "
-                               "set 'action_size' at the top level)")
+                    self.error(
+                        where,
+                        f"action index {dim} is outside the action vector (action_size: {size}, indices 0..{size - 1})"
+                        if size
+                        else f"action index {dim} is outside the action vector (action_size is 0: "
+                        "set 'action_size' at the top level)",
+                    )
 
     def _check_observation(self, spec: Any) -> None:
         for index, term in enumerate(spec.observation.proprio):
             if term not in proprio_terms:
-                self.error(("observation", "proprio", index), f"unknown proprioceptive term {term!r}"
-                           + did_you_mean(term, proprio_terms.names())
-                           + f" (registered: {', '.join(proprio_terms.names())})")
+                self.error(
+                    ("observation", "proprio", index),
+                    f"unknown proprioceptive term {term!r}"
+                    + did_you_mean(term, proprio_terms.names())
+                    + f" (registered: {', '.join(proprio_terms.names())})",
+                )
         depth = spec.observation.depth
         if depth is not None:
             self._check_refs(depth, ("observation", "depth"))
@@ -668,17 +730,19 @@ class _Checker:
                 self.error(path, f"randomize {key!r}: {problem}", key=True)
                 continue
             width = len(target) if isinstance(target, list) else 1
-            if isinstance(target, list) and not all(_is_number(v) for v in target) or (
-                    not isinstance(target, list) and not _is_number(target)):
-                self.error(path, f"randomize {key!r}: the parameter is not a number or a vector of numbers",
-                           key=True)
+            if (isinstance(target, list) and not all(_is_number(v) for v in target)) or (
+                not isinstance(target, list) and not _is_number(target)
+            ):
+                self.error(path, f"randomize {key!r}: the parameter is not a number or a vector of numbers", key=True)
                 continue
             bounds = distribution.bounds
             ok = True
             for index, bound in enumerate(bounds):
                 if isinstance(bound, list) and len(bound) != width:
-                    self.error(path + (("uniform" if distribution.uniform else "offset"), index),
-                               f"randomize {key!r}: bound has {len(bound)} values, the parameter {width}")
+                    self.error(
+                        path + (("uniform" if distribution.uniform else "offset"), index),
+                        f"randomize {key!r}: bound has {len(bound)} values, the parameter {width}",
+                    )
                     ok = False
             if not ok:
                 continue
@@ -692,11 +756,10 @@ class _Checker:
                 value = [b + e for b, e in zip(base, extreme)] if distribution.offset is not None else extreme
                 message = self._revalidate(given, key, value if isinstance(target, list) else value[0])
                 if message:
-                    self.error(path, f"randomize {key!r}: its {label} end gives an invalid task: {message}",
-                               key=True)
+                    self.error(path, f"randomize {key!r}: its {label} end gives an invalid task: {message}", key=True)
                     break
 
-    def _revalidate(self, data: dict[str, Any], key: str, value: Any) -> Optional[str]:
+    def _revalidate(self, data: dict[str, Any], key: str, value: Any) -> str | None:
         import copy
 
         trial = copy.deepcopy(data)
@@ -722,39 +785,56 @@ class _Checker:
             return
         for name, stage in spec.stages.items():
             if stage.terminal and stage.next is not None:
-                self.error(("stages", name, "next"), f"stage {name!r} is terminal, so 'next' is never taken; "
-                           "remove one of them", key=True)
+                self.error(
+                    ("stages", name, "next"),
+                    f"stage {name!r} is terminal, so 'next' is never taken; remove one of them",
+                    key=True,
+                )
             for index, (target, _) in enumerate(spec.transitions(name)):
                 if target not in spec.stages:
                     where = ("stages", name, "next") + ((index, "to") if isinstance(stage.next, list) else ())
-                    self.error(where, f"stage {name!r}: next stage {target!r} does not exist" + did_you_mean(target, names))
+                    self.error(
+                        where, f"stage {name!r}: next stage {target!r} does not exist" + did_you_mean(target, names)
+                    )
         graph = spec.stage_graph()
         valid_names = set(names)
         graph.transitions = [t for t in graph.transitions if t.target in valid_names]
         for name in graph.dead_ends():
             stage = spec.stages[name]
-            self.error(("stages", name), f"stage {name!r} has no way out and is not terminal: "
-                       "add 'next' or 'terminal: true'", key=True)
+            self.error(
+                ("stages", name),
+                f"stage {name!r} has no way out and is not terminal: add 'next' or 'terminal: true'",
+                key=True,
+            )
         if not graph.terminal_stages:
             self.error(("stages",), "no stage is terminal ('terminal: true'): the FSM never ends", key=True)
         elif not any(t in graph.reachable() for t in graph.terminal_stages):
-            self.error(("stages", initial), f"no terminal stage can be reached from the initial stage {initial!r}",
-                       key=True)
+            self.error(
+                ("stages", initial), f"no terminal stage can be reached from the initial stage {initial!r}", key=True
+            )
         for name in graph.unreachable():
-            self.error(("stages", name), f"stage {name!r} can never be reached from the initial stage {initial!r}",
-                       key=True)
+            self.error(
+                ("stages", name), f"stage {name!r} can never be reached from the initial stage {initial!r}", key=True
+            )
         dead_ends = set(graph.dead_ends())
         for name in graph.stranded():
             if name not in dead_ends and spec.stages[name].terminal is False:
-                self.error(("stages", name), f"stage {name!r}: no terminal stage can be reached from it "
-                           "(it only leads into a loop)", key=True)
+                self.error(
+                    ("stages", name),
+                    f"stage {name!r}: no terminal stage can be reached from it (it only leads into a loop)",
+                    key=True,
+                )
         for name, stage in spec.stages.items():
             if not stage.midway_init:
                 continue
             where = ("stages", name, "midway_init")
             if not type(stage).midway_ok:
-                self.error(where, f"stage type {stage.type!r} does not start from a stable state, so it "
-                           "cannot be a mid-way init stage", key=True)
+                self.error(
+                    where,
+                    f"stage type {stage.type!r} does not start from a stable state, so it "
+                    "cannot be a mid-way init stage",
+                    key=True,
+                )
 
     def _check_graph_raw(self) -> None:
         """When the models fail, still report transitions to stages that do not exist."""
@@ -776,7 +856,9 @@ class _Checker:
                         targets.append((("stages", name, "next", index, "to"), entry["to"]))
             for path, value in targets:
                 if value not in stages:
-                    self.error(path, f"stage {name!r}: next stage {value!r} does not exist" + did_you_mean(value, names))
+                    self.error(
+                        path, f"stage {name!r}: next stage {value!r} does not exist" + did_you_mean(value, names)
+                    )
 
 
 def _annotated(info: Any) -> Any:

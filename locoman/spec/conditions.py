@@ -76,7 +76,7 @@ class Contact(SpecModel):
     """A robot frame's body touches a prop (or anything, without `prop`) with at least `min_force`."""
 
     effector: FrameRef
-    prop: Optional[PropRef] = Field(None, description="the prop touched; omitted: anything")
+    prop: PropRef | None = Field(None, description="the prop touched; omitted: anything")
     min_force: NonNegativeReal = Field(1.0, description="normal force, N")
 
 
@@ -86,8 +86,8 @@ class Force(SpecModel):
 
     effector: FrameRef
     axis: Literal["x", "y", "z", "norm"] = Field("norm", description="component, in the world frame")
-    min: Optional[Real] = Field(None, description="N")
-    max: Optional[Real] = Field(None, description="N")
+    min: Real | None = Field(None, description="N")
+    max: Real | None = Field(None, description="N")
 
     @model_validator(mode="after")
     def _bounded(self) -> Force:
@@ -125,8 +125,8 @@ class DoorAngle(SpecModel):
     """The door leaf's hinge angle (opening direction positive) is within bounds."""
 
     prop: PropRef = "door"
-    min_deg: Optional[Real] = None
-    max_deg: Optional[Real] = None
+    min_deg: Real | None = None
+    max_deg: Real | None = None
 
 
 @register_predicate("handle_angle", scopes=("stage", "task"))
@@ -166,8 +166,8 @@ class Distance(SpecModel):
     """The horizontal distance between the robot's trunk and a prop is within bounds."""
 
     prop: PropRef
-    min: Optional[NonNegativeReal] = Field(None, description="m")
-    max: Optional[NonNegativeReal] = Field(None, description="m")
+    min: NonNegativeReal | None = Field(None, description="m")
+    max: NonNegativeReal | None = Field(None, description="m")
 
 
 @register_predicate("past", scopes=("stage", "task"))
@@ -183,16 +183,16 @@ class Moved(SpecModel):
     """The trunk has moved along an axis of the episode's start frame by at least `min` (m)."""
 
     axis: Literal["x", "y"] = "x"
-    min: Optional[Real] = Field(None, description="m")
-    max: Optional[Real] = Field(None, description="m")
+    min: Real | None = Field(None, description="m")
+    max: Real | None = Field(None, description="m")
 
 
 @register_predicate("turned", scopes=("stage", "task"))
 class Turned(SpecModel):
     """The trunk's yaw has changed since the episode start by at least `min_deg` (signed: left +)."""
 
-    min_deg: Optional[Real] = None
-    max_deg: Optional[Real] = None
+    min_deg: Real | None = None
+    max_deg: Real | None = None
 
 
 @register_predicate("effector_at", scopes=("stage", "task"))
@@ -219,16 +219,16 @@ def _leaf_field(predicate: PredicateType) -> Any:
             return {predicate.shorthand: value}
         return value
 
-    from typing import Annotated, Union
+    from typing import Annotated
 
     from pydantic import BeforeValidator
 
     if predicate.shorthand is None:
-        return Annotated[Optional[params], BeforeValidator(normalise)]
+        return Annotated[params | None, BeforeValidator(normalise)]
     # The scalar member documents the shorthand in the JSON Schema; `normalise` has already
     # turned a scalar into the parameter mapping by the time the union is tried.
     scalar = params.model_fields[predicate.shorthand].annotation
-    return Annotated[Optional[Union[params, scalar]], BeforeValidator(normalise)]
+    return Annotated[params | scalar | None, BeforeValidator(normalise)]
 
 
 def _bare_names(value: Any) -> Any:
@@ -242,10 +242,14 @@ def _bare_names(value: Any) -> Any:
 def condition_model() -> type[SpecModel]:
     """The `Condition` model over the predicates registered now."""
     fields: dict[str, Any] = {
-        "all_": (Optional[list["Condition"]], Field(None, alias="all", min_length=1,
-                                                   description="every condition holds")),
-        "any_": (Optional[list["Condition"]], Field(None, alias="any", min_length=1,
-                                                   description="at least one condition holds")),
+        "all_": (
+            Optional[list["Condition"]],
+            Field(None, alias="all", min_length=1, description="every condition holds"),
+        ),
+        "any_": (
+            Optional[list["Condition"]],
+            Field(None, alias="any", min_length=1, description="at least one condition holds"),
+        ),
         "not_": (Optional["Condition"], Field(None, alias="not", description="the condition fails")),
     }
     for name, predicate in predicates.items():
@@ -271,8 +275,7 @@ def condition_model() -> type[SpecModel]:
         },
         **fields,
     )
-    model.__doc__ = ("A condition: exactly one of `all`, `any`, `not` or a predicate "
-                     f"({', '.join(predicates.names())}).")
+    model.__doc__ = f"A condition: exactly one of `all`, `any`, `not` or a predicate ({', '.join(predicates.names())})."
     model.model_rebuild(_types_namespace={"Condition": model})
     return model
 

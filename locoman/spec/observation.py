@@ -42,9 +42,18 @@ register_proprio_term("foot_contact", 2, "1", "left and right foot in contact (0
 
 #: The paper's 47-d proprioceptive state (Fig. 4), as used by the shipped tasks.
 PAPER_PROPRIO = (
-    "com_position", "com_velocity", "trunk_orientation", "trunk_angular_velocity",
-    "left_hand_pose", "right_hand_pose", "left_foot_pose", "right_foot_pose",
-    "left_foot_force", "right_foot_force", "hand_load", "foot_contact",
+    "com_position",
+    "com_velocity",
+    "trunk_orientation",
+    "trunk_angular_velocity",
+    "left_hand_pose",
+    "right_hand_pose",
+    "left_foot_pose",
+    "right_foot_pose",
+    "left_foot_force",
+    "right_foot_force",
+    "hand_load",
+    "foot_contact",
 )
 
 
@@ -53,7 +62,9 @@ class DepthNoise(SpecModel):
 
     std: NonNegativeReal = Field(0.0, description="Gaussian noise, m, per pixel")
     relative_std: NonNegativeReal = Field(0.0, description="Gaussian noise proportional to depth")
-    dropout: Annotated[float, Field(ge=0, le=1)] = Field(0.0, description="fraction of pixels lost (set to the fill value)")
+    dropout: Annotated[float, Field(ge=0, le=1)] = Field(
+        0.0, description="fraction of pixels lost (set to the fill value)"
+    )
 
 
 class Depth(SpecModel):
@@ -61,7 +72,8 @@ class Depth(SpecModel):
 
     camera: CameraRef = "head"
     size: Annotated[list[Annotated[int, Field(ge=8, le=512)]], Field(min_length=2, max_length=2)] = Field(
-        [64, 64], description="height, width in pixels")
+        [64, 64], description="height, width in pixels"
+    )
     max_range: PositiveReal = Field(2.0, description="m; farther pixels are masked (paper: 2.0 m)")
     fill: NonNegativeReal = Field(0.0, description="value of masked pixels, m")
     noise: DepthNoise = DepthNoise()
@@ -74,7 +86,7 @@ class Observation(SpecModel):
     clock: bool = Field(
         True,
         description="observe the episode clock: simulated time / episode.max_time and stages run / "
-                    "episode.max_stages (the limits end the episode, so the policy should see them)",
+        "episode.max_stages (the limits end the episode, so the policy should see them)",
     )
 
     @field_validator("proprio")

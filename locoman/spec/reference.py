@@ -67,7 +67,9 @@ def _fields_table(model: type[BaseModel], skip: tuple[str, ...] = ()) -> list[st
             continue
         key = info.alias or name
         description = (info.description or "").replace("|", "\\|")
-        rows.append(f"| `{key}` | {_type_name(info.annotation, tuple(info.metadata))} | {_default(info)} | {description} |")
+        rows.append(
+            f"| `{key}` | {_type_name(info.annotation, tuple(info.metadata))} | {_default(info)} | {description} |"
+        )
     return rows
 
 
@@ -85,11 +87,21 @@ def render_reference() -> str:
         "",
     ]
     for name, model in stage_types.items():
-        out += [f"### `{name}`", "", (model.__doc__ or "").strip(), "",
-                f"Targets the action may move: {', '.join(f'`{t}`' for t in model.targets) or 'none'}.", ""]
+        out += [
+            f"### `{name}`",
+            "",
+            (model.__doc__ or "").strip(),
+            "",
+            f"Targets the action may move: {', '.join(f'`{t}`' for t in model.targets) or 'none'}.",
+            "",
+        ]
         out += _fields_table(model, skip=("type",)) + [""]
-    out += ["## Predicates", "",
-            "Scopes: `stage` (a stage's `done` and transitions), `task` (`success`, `failure`).", ""]
+    out += [
+        "## Predicates",
+        "",
+        "Scopes: `stage` (a stage's `done` and transitions), `task` (`success`, `failure`).",
+        "",
+    ]
     for name, predicate in predicates.items():
         scopes = ", ".join(sorted(predicate.scopes))
         shorthand = f" Shorthand: `{name}: <{predicate.shorthand}>`." if predicate.shorthand else ""

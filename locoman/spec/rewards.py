@@ -49,7 +49,9 @@ def register_reward_term(name: str, *, unit: str, bounds: tuple[float, float] = 
         if not issubclass(params, RewardTerm):
             raise TypeError(f"reward term {name!r}: parameters must subclass RewardTerm")
         description = (params.__doc__ or name).strip().splitlines()[0]
-        reward_terms.add(name, RewardTermType(name, params, description, unit, (float(bounds[0]), float(bounds[1])), once))
+        reward_terms.add(
+            name, RewardTermType(name, params, description, unit, (float(bounds[0]), float(bounds[1])), once)
+        )
         return params
 
     return decorate
@@ -85,8 +87,9 @@ class StanceTo(RewardTerm):
 
     target: PropRef
     offset: Vec2 = Field([0.0, 0.0], description="m, along the scene's x and y axes, from the prop")
-    heading_deg: Optional[Real] = Field(
-        None, description="the heading wanted, degrees in the scene's frame (0: along +x); omitted: any heading")
+    heading_deg: Real | None = Field(
+        None, description="the heading wanted, degrees in the scene's frame (0: along +x); omitted: any heading"
+    )
     yaw_weight: NonNegativeReal = Field(0.5, description="m of distance per radian of heading error")
 
 
@@ -109,7 +112,7 @@ class Progress(RewardTerm):
     """Trunk displacement during the stage along an axis of the episode's start frame."""
 
     axis: Literal["x", "y"] = "x"
-    target: Optional[PropRef] = Field(None, description="measure away from this prop instead")
+    target: PropRef | None = Field(None, description="measure away from this prop instead")
 
 
 @register_reward_term("upright", unit="1", bounds=(-1.0, 1.0))

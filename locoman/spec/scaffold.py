@@ -15,8 +15,9 @@ class ScaffoldError(ValueError):
 def render_new_task(name: str) -> str:
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}", name):
         raise ScaffoldError(f"task name {name!r}: use letters, digits and '_' (not starting with a digit)")
-    env = Environment(loader=PackageLoader("locoman.spec", "templates"), undefined=StrictUndefined,
-                      keep_trailing_newline=True)
+    env = Environment(
+        loader=PackageLoader("locoman.spec", "templates"), undefined=StrictUndefined, keep_trailing_newline=True
+    )
     return env.get_template("new_task.yaml.j2").render(name=name)
 
 

@@ -6,7 +6,7 @@ angles are in degrees. `sim` builds the MuJoCo bodies from these models.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, Optional, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
 from pydantic import Field, model_validator
 
@@ -22,7 +22,7 @@ from locoman.spec.base import (
 )
 from locoman.spec.registry import Registry, add_by_type_literal, cached_on_registries
 
-prop_types: Registry[type["Prop"]] = Registry("prop type")
+prop_types: Registry[type[Prop]] = Registry("prop type")
 
 
 class Prop(SpecModel):
@@ -56,8 +56,11 @@ class Box(Prop):
 
     type: Literal["box"]
     position: Vec3 = Field([0.5, 0.0, 0.7], description="centre, m (paper: 0.5, 0, 0.7)")
-    rests_on: Optional[PropRef] = Field(None, description="rests on this prop's top: z is then the top's "
-                                  "height plus half the box's height, whatever `position` says")
+    rests_on: PropRef | None = Field(
+        None,
+        description="rests on this prop's top: z is then the top's "
+        "height plus half the box's height, whatever `position` says",
+    )
     yaw_deg: Real = 0.0
     size: PositiveVec3 = Field([0.2, 0.2, 0.2], description="x y z extent, m (paper: 0.2)")
     mass: PositiveReal = Field(3.0, description="kg (paper: 3)")
@@ -90,8 +93,10 @@ class Handle(SpecModel):
     @model_validator(mode="after")
     def _release_before_stop(self) -> Handle:
         if self.release_deg >= self.max_deg:
-            raise ValueError(f"release_deg ({self.release_deg}) must be below max_deg ({self.max_deg}): "
-                             "the latch could never release")
+            raise ValueError(
+                f"release_deg ({self.release_deg}) must be below max_deg ({self.max_deg}): "
+                "the latch could never release"
+            )
         return self
 
 
@@ -112,4 +117,4 @@ class Door(Prop):
 @cached_on_registries
 def prop_union() -> Any:
     models = tuple(model for _, model in prop_types.items())
-    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]
+    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]  # noqa: UP007 - a runtime tuple

@@ -13,8 +13,7 @@ SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
 def bare_predicate_names() -> list[str]:
     """Predicates whose parameters all have defaults, so they may be written bare (`fallen`)."""
-    return [name for name, p in predicates.items()
-            if not any(f.is_required() for f in p.params.model_fields.values())]
+    return [name for name, p in predicates.items() if not any(f.is_required() for f in p.params.model_fields.values())]
 
 
 def task_json_schema() -> dict[str, Any]:
@@ -46,10 +45,12 @@ def task_json_schema() -> dict[str, Any]:
             for pattern, stage_schema in list(targets):
                 # A stage with `base:` is completed by its base before validation, so on its own
                 # it may lack `type` and required targets.
-                derived = {"anyOf": [
-                    {"type": "object", "required": ["base"], "properties": {"base": {"type": "string"}}},
-                    stage_schema,
-                ]}
+                derived = {
+                    "anyOf": [
+                        {"type": "object", "required": ["base"], "properties": {"base": {"type": "string"}}},
+                        stage_schema,
+                    ]
+                }
                 if pattern is None:
                     stages[key] = derived
                 else:

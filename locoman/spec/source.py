@@ -148,8 +148,7 @@ _FLOAT = r"""[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)?
 _AMBIGUOUS = r"""[-+]?0[0-9_]+
     |[-+]?[1-9][0-9_]*(?::[0-5]?[0-9])+
     |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*"""
-_INT_RE, _FLOAT_RE, _AMBIGUOUS_RE = (re.compile(f"^(?:{pattern})$", re.X)
-                                     for pattern in (_INT, _FLOAT, _AMBIGUOUS))
+_INT_RE, _FLOAT_RE, _AMBIGUOUS_RE = (re.compile(f"^(?:{pattern})$", re.X) for pattern in (_INT, _FLOAT, _AMBIGUOUS))
 
 
 class _Resolver(BaseResolver):
@@ -174,14 +173,18 @@ def _ambiguity(text: str) -> str:
         value: float = 0
         for part in body.split(":"):
             value = value * 60 + (float(part) if "." in part else int(part))
-        return (f"{text!r} is a YAML 1.1 base-60 number (read as {sign}{value}); write "
-                f"{sign}{value} for the number, or '{text}' (quoted) for text")
+        return (
+            f"{text!r} is a YAML 1.1 base-60 number (read as {sign}{value}); write "
+            f"{sign}{value} for the number, or '{text}' (quoted) for text"
+        )
     decimal = f"{sign}{int(body)}"
     if set(body) <= set("01234567"):
         octal = f"{sign}{int(body, 8)}"
-        return (f"{text!r} has a leading zero: YAML 1.1 reads it as octal {octal}, YAML 1.2 as "
-                f"{decimal}; write {decimal} (or {sign}0o{body.lstrip('0') or '0'} for octal), "
-                f"or '{text}' (quoted) for text")
+        return (
+            f"{text!r} has a leading zero: YAML 1.1 reads it as octal {octal}, YAML 1.2 as "
+            f"{decimal}; write {decimal} (or {sign}0o{body.lstrip('0') or '0'} for octal), "
+            f"or '{text}' (quoted) for text"
+        )
     return f"{text!r} has a leading zero; write {decimal}, or '{text}' (quoted) for text"
 
 
@@ -226,8 +229,11 @@ class _Loader(Reader, Scanner, Parser, Composer, _Resolver):
         position = _position(self.peek_event().start_mark)
         self.nodes += 1
         if self.nodes > MAX_NODES:
-            raise YamlProblem(position, f"the file has more than {MAX_NODES} YAML nodes (values, "
-                              "lists and mappings); task files are far smaller")
+            raise YamlProblem(
+                position,
+                f"the file has more than {MAX_NODES} YAML nodes (values, "
+                "lists and mappings); task files are far smaller",
+            )
         if self.depth > MAX_DEPTH:
             raise YamlProblem(position, f"nesting deeper than {MAX_DEPTH} levels")
         self.depth += 1
@@ -248,8 +254,11 @@ class _Builder:
         self.nodes += 1
         if self.nodes > MAX_NODES:
             # The composer allows MAX_NODES nodes, so only aliases (`*name`) get here.
-            raise YamlProblem(position, f"aliases (*name) expand the document to more than {MAX_NODES} "
-                              "nodes (an alias bomb?); task files are far smaller")
+            raise YamlProblem(
+                position,
+                f"aliases (*name) expand the document to more than {MAX_NODES} "
+                "nodes (an alias bomb?); task files are far smaller",
+            )
         if depth > MAX_DEPTH:
             raise YamlProblem(position, f"nesting deeper than {MAX_DEPTH} levels")
         if id(node) in self._in_progress:
@@ -272,8 +281,10 @@ class _Builder:
             for key_node, value_node in node.value:
                 key_position = _position(key_node.start_mark)
                 if key_node.tag == _MERGE_TAG:
-                    raise YamlProblem(key_position, "YAML merge keys ('<<') are not supported; "
-                                      "use 'base:' to inherit a stage definition")
+                    raise YamlProblem(
+                        key_position,
+                        "YAML merge keys ('<<') are not supported; use 'base:' to inherit a stage definition",
+                    )
                 if not isinstance(key_node, yaml.ScalarNode):
                     raise YamlProblem(key_position, "mapping keys must be plain scalars")
                 self._check_tag(key_node, key_position)
@@ -282,8 +293,11 @@ class _Builder:
                 key = key_node.value
                 if key in mapping:
                     first = mapping.key_positions[key]
-                    raise YamlProblem(key_position, f"duplicate key {key!r} (first defined at line "
-                                      f"{first.line}); YAML keeps only one, so this is an error")
+                    raise YamlProblem(
+                        key_position,
+                        f"duplicate key {key!r} (first defined at line "
+                        f"{first.line}); YAML keeps only one, so this is an error",
+                    )
                 mapping[key] = self.build(value_node, depth + 1)
                 mapping.key_positions[key] = key_position
                 mapping.value_positions[key] = _position(value_node.start_mark)
@@ -293,8 +307,11 @@ class _Builder:
 
     def _check_tag(self, node: yaml.ScalarNode, position: Position) -> None:
         if node.tag not in _STANDARD_SCALAR_TAGS and node.tag != _AMBIGUOUS_TAG:
-            raise YamlProblem(position, f"tag {node.tag!r} is not allowed in a task file "
-                              "(task files hold data only; they never construct objects)")
+            raise YamlProblem(
+                position,
+                f"tag {node.tag!r} is not allowed in a task file "
+                "(task files hold data only; they never construct objects)",
+            )
 
     def _scalar(self, node: yaml.ScalarNode, position: Position) -> Any:
         self._check_tag(node, position)
@@ -320,15 +337,17 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
     """Parse one YAML document into SourceMap/SourceSeq/scalars, or report why not."""
     start = Position(1, 1)
     if len(data) > MAX_FILE_BYTES:
-        return None, [Problem(file, start, f"the file is larger than {MAX_FILE_BYTES} bytes, the "
-                              "limit for a task file")]
+        return None, [
+            Problem(file, start, f"the file is larger than {MAX_FILE_BYTES} bytes, the limit for a task file")
+        ]
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
         line = data[: error.start].count(b"\n") + 1
         column = error.start - (data.rfind(b"\n", 0, error.start) + 1) + 1
-        return None, [Problem(file, Position(line, column),
-                              f"not UTF-8 text: byte 0x{data[error.start]:02x} cannot be decoded")]
+        return None, [
+            Problem(file, Position(line, column), f"not UTF-8 text: byte 0x{data[error.start]:02x} cannot be decoded")
+        ]
     if text.startswith("\ufeff"):
         text = text[1:]
     documents = []
@@ -338,16 +357,26 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
             while loader.check_node() and not documents:
                 documents.append(loader.get_node())
             if documents and loader.check_node():
-                return None, [Problem(file, _position(loader.peek_event().start_mark),
-                                      "more than one YAML document ('---'); a task file holds one")]
+                return None, [
+                    Problem(
+                        file,
+                        _position(loader.peek_event().start_mark),
+                        "more than one YAML document ('---'); a task file holds one",
+                    )
+                ]
         finally:
             loader.dispose()
     except YamlProblem as problem:
         return None, [Problem(file, problem.position, problem.message)]
     except yaml.reader.ReaderError as error:  # raised before parsing: no mark, a character index
         code = error.character if isinstance(error.character, int) else ord(error.character)
-        return None, [Problem(file, _text_position(text, error.position),
-                              f"character {chr(code)!r} (U+{code:04X}) is not allowed in a YAML file")]
+        return None, [
+            Problem(
+                file,
+                _text_position(text, error.position),
+                f"character {chr(code)!r} (U+{code:04X}) is not allowed in a YAML file",
+            )
+        ]
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         position = _position(mark) if mark is not None else start
@@ -358,8 +387,11 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
     except RecursionError:
         return None, [Problem(file, start, "YAML nested too deeply to read")]
     if not documents:
-        return None, [Problem(file, start, "the file is empty; a task file is a mapping with at "
-                              "least 'task', 'robot' and 'stages'")]
+        return None, [
+            Problem(
+                file, start, "the file is empty; a task file is a mapping with at least 'task', 'robot' and 'stages'"
+            )
+        ]
     try:
         return _Builder().build(documents[0]), []
     except YamlProblem as problem:

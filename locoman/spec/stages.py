@@ -9,7 +9,7 @@ starts, x forward, z up; `world`: the scene frame. Angles are in degrees. The co
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal, Optional
+from typing import Any, ClassVar, Literal
 
 from pydantic import Field
 
@@ -24,7 +24,7 @@ from locoman.spec.base import (
 )
 from locoman.spec.registry import Registry, add_by_type_literal
 
-stage_types: Registry[type["StageType"]] = Registry("stage type")
+stage_types: Registry[type[StageType]] = Registry("stage type")
 
 
 class StageType(SpecModel):
@@ -47,8 +47,7 @@ def register_stage_type(model: type[StageType]) -> type[StageType]:
 
 
 def _duration(default: float) -> Any:
-    return Field(default, gt=0, allow_inf_nan=False,
-                 description="seconds for the minimum-jerk move to the targets")
+    return Field(default, gt=0, allow_inf_nan=False, description="seconds for the minimum-jerk move to the targets")
 
 
 @register_stage_type
@@ -79,7 +78,7 @@ class Reach(StageType):
     type: Literal["reach"]
     effector: FrameRef
     position: Vec3 = Field(description="m")
-    rpy_deg: Optional[Vec3] = Field(None, description="roll pitch yaw; omitted: keep the current orientation")
+    rpy_deg: Vec3 | None = Field(None, description="roll pitch yaw; omitted: keep the current orientation")
     duration: PositiveReal = _duration(1.0)
     targets: ClassVar[tuple[str, ...]] = ("position", "rpy_deg")
 
@@ -120,7 +119,9 @@ class Hold(StageType):
 class _Footsteps(StageType):
     carry: bool = Field(False, description="keep the hands fixed to the trunk (carrying a load)")
     step_duration: PositiveReal = Field(0.5, description="seconds per step (single + double support)")
-    double_support_ratio: float = Field(0.2, ge=0, lt=1, allow_inf_nan=False, description="fraction of each step in double support")
+    double_support_ratio: float = Field(
+        0.2, ge=0, lt=1, allow_inf_nan=False, description="fraction of each step in double support"
+    )
     step_height: PositiveReal = Field(0.05, description="foot clearance, m")
 
 

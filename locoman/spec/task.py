@@ -11,7 +11,8 @@ from typing import Annotated, Any, Optional, Union
 
 from pydantic import Field, create_model, field_validator, model_validator
 
-from locoman.fsm.graph import StageGraph, StageNode, Transition as GraphEdge
+from locoman.fsm.graph import StageGraph, StageNode
+from locoman.fsm.graph import Transition as GraphEdge
 from locoman.spec.base import (
     FrameRef,
     Identifier,
@@ -37,15 +38,17 @@ Bound = Union[Real, list[Real]]
 class ActionTerm(SpecModel):
     """How action components move one target component: `δw = clip(scale * a[dims], clip)`."""
 
-    dims: Union[Annotated[int, Field(ge=0)], Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)]] = Field(
-        description="index (or indices, one per component) into the action vector")
-    scale: Union[PositiveReal, Annotated[list[PositiveReal], Field(min_length=1)]] = Field(
-        description="target change at action +1 (per component or one for all), in the target's unit")
-    clip: Optional[Vec2] = Field(None, description="bounds of the target change [low, high]")
+    dims: Annotated[int, Field(ge=0)] | Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)] = Field(
+        description="index (or indices, one per component) into the action vector"
+    )
+    scale: PositiveReal | Annotated[list[PositiveReal], Field(min_length=1)] = Field(
+        description="target change at action +1 (per component or one for all), in the target's unit"
+    )
+    clip: Vec2 | None = Field(None, description="bounds of the target change [low, high]")
 
     @field_validator("clip")
     @classmethod
-    def _ordered(cls, clip: Optional[list[float]]) -> Optional[list[float]]:
+    def _ordered(cls, clip: list[float] | None) -> list[float] | None:
         if clip is not None and clip[0] > clip[1]:
             raise ValueError(f"clip low ({clip[0]}) is above high ({clip[1]})")
         return clip
@@ -60,8 +63,9 @@ class ActionTerm(SpecModel):
 class RobotStart(SpecModel):
     position: Vec2 = Field([0.0, 0.0], description="feet midpoint on the floor, x y, m")
     yaw_deg: Real = 0.0
-    posture: Union[Annotated[str, Field(pattern="^default$")], JointAngles] = Field(
-        "default", description="'default' (the robot's) or joint angles in degrees")
+    posture: Annotated[str, Field(pattern="^default$")] | JointAngles = Field(
+        "default", description="'default' (the robot's) or joint angles in degrees"
+    )
 
 
 class RobotSpec(SpecModel):
@@ -72,10 +76,12 @@ class RobotSpec(SpecModel):
 class Distribution(SpecModel):
     """Per-episode sampling of one parameter: exactly one of `uniform` (absolute) or `offset`."""
 
-    uniform: Optional[Annotated[list[Bound], Field(min_length=2, max_length=2)]] = Field(
-        None, description="[low, high], scalars or vectors: the value itself")
-    offset: Optional[Annotated[list[Bound], Field(min_length=2, max_length=2)]] = Field(
-        None, description="[low, high], scalars or vectors: added to the file's value")
+    uniform: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[low, high], scalars or vectors: the value itself"
+    )
+    offset: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[low, high], scalars or vectors: added to the file's value"
+    )
     shared: bool = Field(False, description="one draw for every component of a vector")
 
     @model_validator(mode="after")
@@ -117,13 +123,22 @@ def stage_model_map() -> dict[str, type[SpecModel]]:
     common: dict[str, Any] = {
         "base": (Optional[str], Field(None, description="inherit fields from a template or stage")),
         "description": (str, ""),
-        "action": (dict[str, ActionTerm], Field(default_factory=dict,
-                   description="target component (`position`, `position.z`) -> action term")),
-        "done": (Optional[Condition], Field(None, description=
-                 "completion condition; default: converged 0.01 or timeout (duration + 3 s)")),
-        "next": (Union[StageRef, Annotated[list[transition], Field(min_length=1)], None],
-                 Field(None, description="next stage, or transitions tried in order when the stage is "
-                       "done; omitted: the following stage in the file")),
+        "action": (
+            dict[str, ActionTerm],
+            Field(default_factory=dict, description="target component (`position`, `position.z`) -> action term"),
+        ),
+        "done": (
+            Optional[Condition],
+            Field(None, description="completion condition; default: converged 0.01 or timeout (duration + 3 s)"),
+        ),
+        "next": (
+            Union[StageRef, Annotated[list[transition], Field(min_length=1)], None],
+            Field(
+                None,
+                description="next stage, or transitions tried in order when the stage is "
+                "done; omitted: the following stage in the file",
+            ),
+        ),
         "terminal": (bool, Field(False, description="the FSM ends when this stage is done")),
         "reward": (Optional[Reward], Field(None, description="reward terms of this stage")),
         "midway_init": (bool, Field(False, description="a stable stage where episodes may start (§4.2)")),
@@ -139,7 +154,7 @@ def stage_model_map() -> dict[str, type[SpecModel]]:
 
 def stage_union() -> Any:
     models = tuple(stage_model_map().values())
-    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]
+    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]  # noqa: UP007 - a runtime tuple
 
 
 @cached_on_registries
@@ -151,18 +166,31 @@ def task_model() -> type[SpecModel]:
         "description": (str, ""),
         "robot": (RobotSpec, RobotSpec()),
         "scene": (dict[Identifier, prop_union()], Field(default_factory=dict, description="props by name")),
-        "randomize": (dict[str, Distribution], Field(default_factory=dict,
-                      description="dotted parameter path (`scene.box.mass`) -> distribution")),
+        "randomize": (
+            dict[str, Distribution],
+            Field(default_factory=dict, description="dotted parameter path (`scene.box.mass`) -> distribution"),
+        ),
         "observation": (Observation, Observation()),
-        "action_size": (Annotated[int, Field(ge=0, le=256)], Field(0, description="length of the policy's action vector")),
+        "action_size": (
+            Annotated[int, Field(ge=0, le=256)],
+            Field(0, description="length of the policy's action vector"),
+        ),
         "initial": (Optional[StageRef], Field(None, description="first stage; omitted: the first in the file")),
-        "templates": (dict[Identifier, dict[str, Any]], Field(default_factory=dict,
-                      description="partial stage definitions that stages inherit with `base:`")),
-        "stages": (Annotated[dict[Identifier, stage_union()], Field(min_length=1)],
-                   Field(description="the FSM's stages, in order")),
+        "templates": (
+            dict[Identifier, dict[str, Any]],
+            Field(default_factory=dict, description="partial stage definitions that stages inherit with `base:`"),
+        ),
+        "stages": (
+            Annotated[dict[Identifier, stage_union()], Field(min_length=1)],
+            Field(description="the FSM's stages, in order"),
+        ),
         "success": (Condition, Field(description="the task is done well (checked when the FSM ends)")),
-        "failure": (Condition, Field({"fallen": {}}, validate_default=True,
-                    description="the episode ends in failure as soon as this holds")),
+        "failure": (
+            Condition,
+            Field(
+                {"fallen": {}}, validate_default=True, description="the episode ends in failure as soon as this holds"
+            ),
+        ),
         "disturbances": (list[Disturbance], Field(default_factory=list, description="external pushes")),
         "episode": (Episode, Episode()),
         "training": (TrainingSpec, Field(default_factory=TrainingSpec)),
@@ -202,10 +230,17 @@ class TaskSpecBase(SpecModel):
         edges = []
         for name, stage in self.stages.items():  # type: ignore[attr-defined]
             dims = sorted({d for term in stage.action.values() for d in term.dim_list()})
-            nodes.append(StageNode(
-                name=name, task_type=stage.type, terminal=stage.terminal,
-                midway_init=stage.midway_init, action_dims=tuple(dims),
-                summary=summarise_targets(stage), done=describe_done(stage)))
+            nodes.append(
+                StageNode(
+                    name=name,
+                    task_type=stage.type,
+                    terminal=stage.terminal,
+                    midway_init=stage.midway_init,
+                    action_dims=tuple(dims),
+                    summary=summarise_targets(stage),
+                    done=describe_done(stage),
+                )
+            )
             for target, when in self.transitions(name):
                 edges.append(GraphEdge(name, target, describe(when) if when is not None else ""))
         return StageGraph(self.task, self.initial_stage(), nodes, edges)  # type: ignore[attr-defined]

@@ -74,13 +74,17 @@ class ReplaySpec(BaseModel):
     )
     alpha: float = Field(0.6, ge=0, le=1, description="'td' only: priority exponent (p = |delta|^alpha).")
     beta0: float = Field(
-        0.4, ge=0, le=1, description="'td' and 'fsm': initial importance-sampling exponent (Algorithm 1 line 8 with beta = 1)."
+        0.4,
+        ge=0,
+        le=1,
+        description="'td' and 'fsm': initial importance-sampling exponent (Algorithm 1 line 8 with beta = 1).",
     )
     beta_steps: int = Field(
         100_000, ge=1, description="Learner steps over which beta is annealed linearly from beta0 to 1."
     )
     importance_weights: bool = Field(
-        True, description="Weight the critic loss by (N * P(i))^-beta / max (Algorithm 1 line 8); ignored for 'uniform'."
+        True,
+        description="Weight the critic loss by (N * P(i))^-beta / max (Algorithm 1 line 8); ignored for 'uniform'.",
     )
     td_epsilon: float = Field(1e-6, gt=0, le=1, description="'td' only: added to |delta| so no item gets priority 0.")
     fsm: FsmPrioritySpec = Field(default_factory=FsmPrioritySpec, description="Parameters of the paper's eq. 6.")
@@ -176,7 +180,10 @@ class TrainingSpec(BaseModel):
     n_step: int = Field(5, ge=1, le=100, description="N of the N-step return (Algorithm 1 line 7).")
     batch_size: int = Field(256, ge=1, le=65536, description="Transitions per learner step (M).")
     policy_lr: float = Field(
-        3e-4, gt=0, le=1, description="Adam learning rate of the actor. Acme: 1e-4; 3e-4 learned faster on Pendulum (DESIGN.md §6)."
+        3e-4,
+        gt=0,
+        le=1,
+        description="Adam learning rate of the actor. Acme: 1e-4; 3e-4 learned faster on Pendulum (DESIGN.md §6).",
     )
     critic_lr: float = Field(
         3e-4,
@@ -184,7 +191,9 @@ class TrainingSpec(BaseModel):
         le=1,
         description="Adam learning rate of the critic and the shared depth encoder. Acme: 1e-4; 3e-4 measured faster.",
     )
-    grad_clip: float | None = Field(40.0, gt=0, description="Clip each loss's gradient norm (Acme clips at 40); null: no clipping.")
+    grad_clip: float | None = Field(
+        40.0, gt=0, description="Clip each loss's gradient norm (Acme clips at 40); null: no clipping."
+    )
     atoms: int = Field(51, ge=2, le=1001, description="Atoms of the categorical critic's support.")
     v_min: float | None = Field(
         None,
@@ -202,9 +211,13 @@ class TrainingSpec(BaseModel):
         ),
     )
     reward_scale: float = Field(
-        1.0, gt=0, description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6)."
+        1.0,
+        gt=0,
+        description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6).",
     )
-    sigma: float = Field(0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme).")
+    sigma: float = Field(
+        0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme)."
+    )
     twin_critic: bool = Field(
         False,
         description=(
@@ -299,14 +312,20 @@ class TrainingSpec(BaseModel):
             "an evaluation still running when the next is due is not queued. false: evaluate inside the learner."
         ),
     )
-    checkpoint_period: int = Field(1000, ge=1, description="Learner steps between checkpoints (also written at the end).")
+    checkpoint_period: int = Field(
+        1000, ge=1, description="Learner steps between checkpoints (also written at the end)."
+    )
     checkpoint_replay: bool = Field(
         True,
         description="Save the replay table with each checkpoint so --resume continues learning from the same data.",
     )
-    log_period: int = Field(100, ge=1, description="Learner steps between loss records in metrics.jsonl and TensorBoard.")
+    log_period: int = Field(
+        100, ge=1, description="Learner steps between loss records in metrics.jsonl and TensorBoard."
+    )
     replay: ReplaySpec = Field(default_factory=ReplaySpec, description="Replay capacity and priority mode.")
-    midway_init: MidwayInitSpec = Field(default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2).")
+    midway_init: MidwayInitSpec = Field(
+        default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2)."
+    )
     network: NetworkSpec = Field(default_factory=NetworkSpec, description="Network sizes (vector MLP and Fig. 4).")
 
     @model_validator(mode="after")
@@ -319,7 +338,9 @@ class TrainingSpec(BaseModel):
         if not low < high:
             raise ValueError(f"the critic support needs v_min < v_max, got [{low}, {high}]")
         if self.asymmetric_critic and self.aux_weight <= 0:
-            raise ValueError("asymmetric_critic needs aux_weight > 0 (the policy's estimate of the state the critic reads)")
+            raise ValueError(
+                "asymmetric_critic needs aux_weight > 0 (the policy's estimate of the state the critic reads)"
+            )
         if self.reward_bounds is not None and self.v_min is None and self.discount >= 1:
             raise ValueError("deriving the support from reward_bounds needs discount < 1; set v_min and v_max")
         return self

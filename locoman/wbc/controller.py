@@ -76,18 +76,32 @@ def pose(position, rotation=None) -> np.ndarray:
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll)."""
     cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 class WholeBodyController:
     """PlaCo whole-body controller for one robot, ticked at `dt` (default 250 Hz, as in the paper)."""
 
-    def __init__(self, robot: RobotDescription | str = "bhr10", *, solver: Literal["kinematics", "dynamics"] = "kinematics",
-                 dt: float = 0.004, walk: WalkParameters | None = None, stabiliser: DcmStabiliser | None = None,
-                 fall_height: float = 0.5, fall_tilt: float = 0.7, compensate_hand_loads: bool = True,
-                 planner: Literal["background", "inline"] = "background", planner_lead: float = DEFAULT_LEAD):
+    def __init__(
+        self,
+        robot: RobotDescription | str = "bhr10",
+        *,
+        solver: Literal["kinematics", "dynamics"] = "kinematics",
+        dt: float = 0.004,
+        walk: WalkParameters | None = None,
+        stabiliser: DcmStabiliser | None = None,
+        fall_height: float = 0.5,
+        fall_tilt: float = 0.7,
+        compensate_hand_loads: bool = True,
+        planner: Literal["background", "inline"] = "background",
+        planner_lead: float = DEFAULT_LEAD,
+    ):
         if solver not in ("kinematics", "dynamics"):
             raise ValueError(f"solver must be 'kinematics' or 'dynamics', not {solver!r}")
         self.description = robot if isinstance(robot, RobotDescription) else load_robot_description(robot)
@@ -101,12 +115,18 @@ class WholeBodyController:
             raise ValueError(f"planner must be 'background' or 'inline', not {planner!r}")
         #: plans walks: in a planner process, the walk starting `lead` s after it is asked for
         #: (the loop never waits on PlaCo), or inline, at once (docs/controller.md)
-        self.planner = (BackgroundPlanner(self.robot, str(self.description.model_path), planner_lead)
-                        if planner == "background" else InlinePlanner(self.robot))
+        self.planner = (
+            BackgroundPlanner(self.robot, str(self.description.model_path), planner_lead)
+            if planner == "background"
+            else InlinePlanner(self.robot)
+        )
         self.last_walk: WalkPlan | None = None
         self.mass = float(self.robot.total_mass())
-        below_sensors = sum(self.description.mass_below_site.get(x.site, 0.0)
-                            for x in self.description.sensors.values() if x.type == "force_torque")
+        below_sensors = sum(
+            self.description.mass_below_site.get(x.site, 0.0)
+            for x in self.description.sensors.values()
+            if x.type == "force_torque"
+        )
         self.observer = ExternalForceObserver(self.mass, sensed_mass=self.mass - below_sensors)
         self.compensate_hand_loads = compensate_hand_loads
         self.lean_time_constant = 1.0  # s
@@ -121,9 +141,14 @@ class WholeBodyController:
         arms = set(self.description.chains["left_arm"]) | set(self.description.chains["right_arm"])
         self._arm_index = np.array([i for i, n in enumerate(self.joint_names) if n in arms])
         # the model's sole poses; PlaCo's humanoid has direct getters for its 'left_foot'/'right_foot'
-        self._model_foot = {side: (getattr(self.robot, f"get_T_world_{side}") if frame == f"{side}_foot" else
-                                   (lambda frame=frame: self.robot.get_T_world_frame(frame)))
-                            for side, frame in (("left", self.description.feet.left), ("right", self.description.feet.right))}
+        self._model_foot = {
+            side: (
+                getattr(self.robot, f"get_T_world_{side}")
+                if frame == f"{side}_foot"
+                else (lambda frame=frame: self.robot.get_T_world_frame(frame))
+            )
+            for side, frame in (("left", self.description.feet.left), ("right", self.description.feet.right))
+        }
         foot = self.description.spec.contact_surfaces.get("left_foot")
         self.foot_size = tuple(foot.size) if foot else (0.22, 0.12)
         self.context = ""
@@ -179,7 +204,9 @@ class WholeBodyController:
             s.enable_velocity_limits(False)
             s.gravity_only = False
             for n in self.joint_names:
-                s.set_qdd_safe(n, 50.0)  # the default 1 rad/s² limit braking is infeasible on measured state (DESIGN 5b)
+                s.set_qdd_safe(
+                    n, 50.0
+                )  # the default 1 rad/s² limit braking is infeasible on measured state (DESIGN 5b)
         s.mask_fbase(False)
         s.enable_joint_limits(True)
         s.dt = self.dt
@@ -206,8 +233,12 @@ class WholeBodyController:
             self._contacts = {"left_foot": True, "right_foot": True}
         self._hands: dict[str, dict] = {}
         self._com_traj = MinJerkVector(r.com_world(), r.com_world(), self.time, 0.0)
-        self._trunk_traj = MinJerkPose(pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
-                                       pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]), self.time, 0.0)
+        self._trunk_traj = MinJerkPose(
+            pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
+            pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
+            self.time,
+            0.0,
+        )
         self._posture_traj: MinJerkVector | None = None
         self._posture_held: MinJerkVector | None = None  # a finished posture trajectory, already sent
 
@@ -241,8 +272,15 @@ class WholeBodyController:
         R = rpy_matrix(*R) if R.shape == (3,) else R
         self._trunk_traj = MinJerkPose(self._trunk_traj.sample(self.time), pose([0, 0, 0], R), self.time, duration)
 
-    def set_hand_target(self, side: Side, target, duration: float = 1.0, *, orientation: bool = True,
-                        frame: Literal["world", "trunk"] = "world") -> None:
+    def set_hand_target(
+        self,
+        side: Side,
+        target,
+        duration: float = 1.0,
+        *,
+        orientation: bool = True,
+        frame: Literal["world", "trunk"] = "world",
+    ) -> None:
         """Hand frame target: a 4x4 pose, or a position (orientation kept as it is now).
 
         `frame="trunk"` expresses the target in the trunk frame, so the hand moves with the body
@@ -372,12 +410,19 @@ class WholeBodyController:
         T_left = placo.flatten_on_floor(self.robot.get_T_world_left())
         T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
         params = self.walk_parameters
-        poses, sides = plan_footsteps(T_left, T_right, dx, dy, dtheta, steps, params.feet_spacing,
-                                      min_spacing=self.foot_size[1] + 0.02)
+        poses, sides = plan_footsteps(
+            T_left, T_right, dx, dy, dtheta, steps, params.feet_spacing, min_spacing=self.foot_size[1] + 0.02
+        )
         # start from the CoM reference, not the model's CoM (which carries the stabiliser's offset)
-        return WalkRequest(robot_model=str(self.description.model_path), params=dataclasses.replace(params),
-                           foot_size=self.foot_size, footsteps=tuple(poses), sides=tuple(sides),
-                           com_start=self._com_traj.sample(self.time)[0], sample_dt=self.dt)
+        return WalkRequest(
+            robot_model=str(self.description.model_path),
+            params=dataclasses.replace(params),
+            foot_size=self.foot_size,
+            footsteps=tuple(poses),
+            sides=tuple(sides),
+            com_start=self._com_traj.sample(self.time)[0],
+            sample_dt=self.dt,
+        )
 
     def _start_walk(self, ticket, start: float) -> None:
         if not ticket.ready():
@@ -405,8 +450,12 @@ class WholeBodyController:
     # ------------------------------------------------------------------ control
     def _fail(self, reason: str) -> TickResult:
         where = f" in {self.context}" if self.context else ""
-        return TickResult(q=self._q_prev.copy(), qd=np.zeros(len(self.joint_names)), ok=False,
-                          reason=f"{reason}{where} (t={self.time:.3f} s)")
+        return TickResult(
+            q=self._q_prev.copy(),
+            qd=np.zeros(len(self.joint_names)),
+            ok=False,
+            reason=f"{reason}{where} (t={self.time:.3f} s)",
+        )
 
     def fallen(self, state) -> str | None:
         """Why the measured state counts as fallen, or None."""
@@ -416,7 +465,9 @@ class WholeBodyController:
         if height < self.fall_height:
             return f"fall: CoM at {height:.2f} m"
         _, x, y, _ = state.base_quat_wxyz.tolist()
-        if 1.0 - 2.0 * (x * x + y * y) < math.cos(self.fall_tilt) + 1e-9 and state.tilt > self.fall_tilt:  # R[2, 2] first
+        if (
+            1.0 - 2.0 * (x * x + y * y) < math.cos(self.fall_tilt) + 1e-9 and state.tilt > self.fall_tilt
+        ):  # R[2, 2] first
             return f"fall: trunk tilted {np.degrees(state.tilt):.0f} deg"
         return None
 

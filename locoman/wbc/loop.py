@@ -36,8 +36,9 @@ class ControlLoop:
             return f"{fault}{where}"
         return None
 
-    def run(self, seconds: float | None = None, *, until_idle: bool = False, max_seconds: float = 60.0,
-            on_tick=None) -> LoopResult:
+    def run(
+        self, seconds: float | None = None, *, until_idle: bool = False, max_seconds: float = 60.0, on_tick=None
+    ) -> LoopResult:
         """Tick for `seconds`, or until the controller is no longer busy (then `seconds` is the settle time)."""
         start_sim, start_wall = self.sim.time, time.perf_counter()
         ticks, solves, reason = 0, [], None
@@ -63,4 +64,6 @@ class ControlLoop:
             solves.append(self.last.solve_time_s)
             if on_tick is not None:
                 on_tick(self)
-        return LoopResult(reason is None, reason, self.sim.time - start_sim, time.perf_counter() - start_wall, ticks, solves)
+        return LoopResult(
+            reason is None, reason, self.sim.time - start_sim, time.perf_counter() - start_wall, ticks, solves
+        )

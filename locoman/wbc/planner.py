@@ -105,14 +105,20 @@ def plan_walk(request: WalkRequest, robot: placo.HumanoidRobot, planned_by: str 
     n = int(np.ceil(duration / request.sample_dt)) + 1
     taus = [min(k * request.sample_dt, duration) for k in range(n)]
     table = WalkTable(
-        sample_dt=request.sample_dt, duration=duration, omega=omega,
+        sample_dt=request.sample_dt,
+        duration=duration,
+        omega=omega,
         com=np.array([trajectory.get_p_world_CoM(t) for t in taus]),
         com_velocity=np.array([trajectory.get_v_world_CoM(t) if t < duration else np.zeros(3) for t in taus]),
         T_left=np.array([trajectory.get_T_world_left(t) for t in taus]),
         T_right=np.array([trajectory.get_T_world_right(t) for t in taus]),
         R_trunk=np.array([trajectory.get_R_world_trunk(t) for t in taus]),
-        left_in_contact=np.ones(n, bool), right_in_contact=np.ones(n, bool),
-        footsteps=tuple(request.footsteps), plan_time_s=plan_time, planned_by=planned_by)
+        left_in_contact=np.ones(n, bool),
+        right_in_contact=np.ones(n, bool),
+        footsteps=tuple(request.footsteps),
+        plan_time_s=plan_time,
+        planned_by=planned_by,
+    )
     for k, t in enumerate(taus):
         if not trajectory.support_is_both(t):
             left = trajectory.support_side(t) == placo.HumanoidRobot_Side.left
@@ -187,9 +193,13 @@ class _Worker:
         self._robots: dict[str, placo.HumanoidRobot] = {}
         try:
             # unbuffered pipes: select() on the answers' pipe must see every byte not yet read
-            self._process = subprocess.Popen([sys.executable, "-c", "from locoman.wbc.planner import serve; serve()"],
-                                             stdin=subprocess.PIPE, bufsize=0,
-                                             stdout=subprocess.PIPE, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", "from locoman.wbc.planner import serve; serve()"],
+                stdin=subprocess.PIPE,
+                bufsize=0,
+                stdout=subprocess.PIPE,
+                env=os.environ | {"PYTHONUNBUFFERED": "1"},
+            )
             atexit.register(self.stop)
         except OSError as exc:
             self._give_up(f"cannot start the planner process ({exc})")
@@ -275,7 +285,7 @@ def _write(stream, obj) -> None:
     data = memoryview(struct.pack("<Q", len(payload)) + payload)
     while data:  # an unbuffered pipe may take part of it
         written = stream.write(data)
-        data = data[written if written is not None else len(data):]
+        data = data[written if written is not None else len(data) :]
     stream.flush()
 
 
@@ -329,4 +339,3 @@ def serve() -> None:
         except Exception as exc:  # noqa: BLE001 - any failure goes back as a message, the worker lives on
             answer = f"{type(exc).__name__}: {exc}"
         _write(stdout, (number, answer))
-

@@ -12,8 +12,9 @@ x forward along the feet's mean heading) or `world`. `StageContext.to_world` map
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -151,9 +152,12 @@ def reach(stage: Any, ctx: StageContext) -> StageProgram:
 
 def footsteps(dx: float, dy: float, dtheta: float, stage: Any) -> int:
     """How many steps a walk of (dx, dy, dθ) needs within the stage's per-step limits."""
-    return max(1, math.ceil(abs(dx) / stage.max_step_length - 1e-9),
-               math.ceil(abs(dy) / stage.max_step_width - 1e-9),
-               math.ceil(abs(math.degrees(dtheta)) / stage.max_step_turn_deg - 1e-9))
+    return max(
+        1,
+        math.ceil(abs(dx) / stage.max_step_length - 1e-9),
+        math.ceil(abs(dy) / stage.max_step_width - 1e-9),
+        math.ceil(abs(math.degrees(dtheta)) / stage.max_step_turn_deg - 1e-9),
+    )
 
 
 def _walk(ctx: StageContext, stage: Any, dx: float, dy: float, dtheta: float, steps: int) -> StageProgram:
@@ -226,8 +230,9 @@ def _palm_rotation(side: str, direction: np.ndarray) -> np.ndarray:
 
 def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], float]:
     hands = ctx.controller.description.hands
-    return lambda state: float(np.linalg.norm(
-        (ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center))
+    return lambda state: float(
+        np.linalg.norm((ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center)
+    )
 
 
 def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[str, np.ndarray]:
@@ -256,7 +261,9 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
         back = ctx.frame[:3, :3].T @ (now[:3, 3] - target[:3, 3])
         waypoint[:3, 3] = target[:3, 3] + ctx.frame[:3, :3] @ np.array([min(back[0], 0.0), back[1], 0.0])
         ctl.set_hand_target(side, waypoint, stage.duration / 2)
-        program.schedule.append((stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2)))
+        program.schedule.append(
+            (stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2))
+        )
     ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
     # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
     # by the squeeze depth plus the arm's compliance, more than a lever press may.

@@ -69,8 +69,16 @@ def _yaw(T: np.ndarray) -> float:
     return float(np.arctan2(T[1, 0], T[0, 0]))
 
 
-def plan_footsteps(T_left: np.ndarray, T_right: np.ndarray, dx: float, dy: float, dtheta: float, steps: int,
-                   feet_spacing: float, min_spacing: float) -> tuple[list, list[str]]:
+def plan_footsteps(
+    T_left: np.ndarray,
+    T_right: np.ndarray,
+    dx: float,
+    dy: float,
+    dtheta: float,
+    steps: int,
+    feet_spacing: float,
+    min_spacing: float,
+) -> tuple[list, list[str]]:
     """Footsteps that move the stance by exactly `steps` × (dx, dy, dθ), then close the feet.
 
     The stance frame (midway between the feet, x along their mean heading) advances by the

@@ -37,19 +37,28 @@ def one_line_error(result, code: int) -> str:
 
 # --- new, schema -o, graph -o: OS failures name the path and the reason -----------------------
 
+
 def test_new_into_a_folder_that_cannot_hold_files_is_one_line_naming_it():
-    assert one_line_error(invoke("new", "x", "--dir", "/proc"), 1) == \
-        "/proc/x.yaml: cannot write it (No such file or directory)"
-    assert one_line_error(invoke("new", "x", "--dir", "/proc/nope/deeper"), 1) == \
-        "/proc/nope/deeper/x.yaml: cannot write it (No such file or directory)"
+    assert (
+        one_line_error(invoke("new", "x", "--dir", "/proc"), 1)
+        == "/proc/x.yaml: cannot write it (No such file or directory)"
+    )
+    assert (
+        one_line_error(invoke("new", "x", "--dir", "/proc/nope/deeper"), 1)
+        == "/proc/nope/deeper/x.yaml: cannot write it (No such file or directory)"
+    )
 
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux's /dev/full (a full disk)")
 def test_schema_to_a_full_disk_or_nowhere_is_one_line_naming_it():
-    assert one_line_error(invoke("schema", "-o", "/dev/full"), 1) == \
-        "-o /dev/full: cannot write it (No space left on device)"
-    assert one_line_error(invoke("schema", "-o", "/proc/s.json"), 1) == \
-        "-o /proc/s.json: cannot write it (No such file or directory)"
+    assert (
+        one_line_error(invoke("schema", "-o", "/dev/full"), 1)
+        == "-o /dev/full: cannot write it (No space left on device)"
+    )
+    assert (
+        one_line_error(invoke("schema", "-o", "/proc/s.json"), 1)
+        == "-o /proc/s.json: cannot write it (No such file or directory)"
+    )
 
 
 def test_graph_to_an_unwritable_place_leaves_nothing_behind(tmp_path):
@@ -61,6 +70,7 @@ def test_graph_to_an_unwritable_place_leaves_nothing_behind(tmp_path):
 
 
 # --- nothing is written over an input, through a dangling symlink, or over a task without --force -
+
 
 def _task_and_link_to_it(tmp_path, link_name: str):
     """A copy of the stand task and an output-looking symlink that points at it."""
@@ -76,8 +86,10 @@ def test_graph_never_writes_over_its_task_file(tmp_path):
     named_svg.write_text(STAND.read_text())
     assert "an input of this command" in one_line_error(invoke("graph", named_svg, "-o", named_svg), 2)
     task, link = _task_and_link_to_it(tmp_path, "link.svg")
-    assert one_line_error(invoke("graph", task, "-o", link), 2) == \
-        f"-o {link}: that is {task}, an input of this command; write elsewhere"
+    assert (
+        one_line_error(invoke("graph", task, "-o", link), 2)
+        == f"-o {link}: that is {task}, an input of this command; write elsewhere"
+    )
     assert named_svg.read_text() == task.read_text() == STAND.read_text()
 
 
@@ -95,8 +107,7 @@ def test_graph_and_schema_rewrite_their_own_earlier_output(tmp_path):
 def test_new_asks_for_force_and_never_writes_through_a_dangling_symlink(tmp_path):
     task = tmp_path / "mine.yaml"
     task.write_text("# my edits\n")
-    assert one_line_error(invoke("new", "mine", "--dir", tmp_path), 2) == \
-        f"{task}: exists; use --force to overwrite it"
+    assert one_line_error(invoke("new", "mine", "--dir", tmp_path), 2) == f"{task}: exists; use --force to overwrite it"
     assert task.read_text() == "# my edits\n"
     assert invoke("new", "mine", "--dir", tmp_path, "--force").exit_code == 0
     assert "task: mine" in task.read_text()
@@ -127,14 +138,19 @@ def test_new_with_its_refusals_still_imports_neither_torch_nor_mujoco(tmp_path):
 
 # --- run --video ---------------------------------------------------------------------------------
 
+
 def test_a_video_never_writes_over_the_task_or_the_other_video(tmp_path):
     task, link = _task_and_link_to_it(tmp_path, "t.mp4")
-    assert one_line_error(invoke("run", task, "--video", link), 2) == \
-        f"--video {link}: that is {task}, an input of this command; write elsewhere"
+    assert (
+        one_line_error(invoke("run", task, "--video", link), 2)
+        == f"--video {link}: that is {task}, an input of this command; write elsewhere"
+    )
     assert task.read_text() == STAND.read_text()
     same = tmp_path / "v.mp4"
-    assert one_line_error(invoke("run", task, "--video", same, "--depth-video", same), 2) == \
-        f"--video and --depth-video are the same file, {same}"
+    assert (
+        one_line_error(invoke("run", task, "--video", same, "--depth-video", same), 2)
+        == f"--video and --depth-video are the same file, {same}"
+    )
 
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux's /dev/full (a full disk)")
@@ -147,8 +163,9 @@ def test_a_video_that_fails_while_recording_keeps_the_results_then_says_why(tmp_
     monkeypatch.setattr(VideoRecorder, "_render", lambda self, sim: np.zeros((120, 160, 3), np.uint8))
     video = tmp_path / "full.mp4"
     video.symlink_to("/dev/full")
-    result = CliRunner().invoke(main, ["run", str(STAND), "--no-randomize", "--jobs", "1", "--json",
-                                       "--video", str(video)])
+    result = CliRunner().invoke(
+        main, ["run", str(STAND), "--no-randomize", "--jobs", "1", "--json", "--video", str(video)]
+    )
     assert result.exit_code == 1, result.output
     assert json.loads(result.stdout)["episodes_detail"][0]["success"]  # the results, on stdout
     last = result.stderr.strip().splitlines()[-1]  # then the failure, last, in one line
@@ -159,9 +176,17 @@ def test_a_video_that_fails_while_recording_keeps_the_results_then_says_why(tmp_
 
 # --- run stopped by a signal ----------------------------------------------------------------------
 
+
 def _fake_episode(seed: int) -> dict:
-    return {"seed": seed, "success": True, "return": 1.0, "stages_completed": 1, "terminated_reason": "success",
-            "sim_time_s": 1.0, "wall_time_s": 0.1}
+    return {
+        "seed": seed,
+        "success": True,
+        "return": 1.0,
+        "stages_completed": 1,
+        "terminated_reason": "success",
+        "sim_time_s": 1.0,
+        "wall_time_s": 0.1,
+    }
 
 
 @pytest.mark.parametrize("how, code", [("SIGTERM", 143), ("SIGINT", 130)])
@@ -182,8 +207,7 @@ def test_a_signalled_run_reports_the_finished_episodes_then_exits_128_plus_the_s
     monkeypatch.setattr(run_commands, "run_episodes", two_then_signal)
     handler = signal.getsignal(signal.SIGTERM)
     for as_json in (False, True):
-        result = CliRunner().invoke(main, ["run", str(STAND), "--episodes", "5", "--seed", "7"]
-                                    + ["--json"] * as_json)
+        result = CliRunner().invoke(main, ["run", str(STAND), "--episodes", "5", "--seed", "7"] + ["--json"] * as_json)
         assert result.exit_code == code, result.output
         assert result.stderr.strip().splitlines()[-1] == f"stand: interrupted by {how} after 2 of 5 episode(s)"
         if as_json:
@@ -246,18 +270,38 @@ def _running(pid: int) -> bool:
     return "\nState:\tZ" not in status
 
 
-@pytest.mark.parametrize("jobs, how, target, code", [
-    ("1", "SIGTERM", "self", 143),
-    ("2", "SIGINT", "group", 130),  # Ctrl-C: the terminal signals the whole process group
-    ("2", "SIGTERM", "self", 143),
-])
+@pytest.mark.parametrize(
+    "jobs, how, target, code",
+    [
+        ("1", "SIGTERM", "self", 143),
+        ("2", "SIGINT", "group", 130),  # Ctrl-C: the terminal signals the whole process group
+        ("2", "SIGTERM", "self", 143),
+    ],
+)
 def test_an_interrupted_run_reports_what_finished_and_its_workers_are_gone(tmp_path, jobs, how, target, code):
     driver = tmp_path / "driver.py"
     driver.write_text(DRIVER)
     episodes = 12
-    run = subprocess.run([sys.executable, str(driver), how, target, "run", str(STAND), "--no-randomize",
-                          "--episodes", str(episodes), "--jobs", jobs, "--json"],
-                         capture_output=True, text=True, timeout=300, start_new_session=True)
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(driver),
+            how,
+            target,
+            "run",
+            str(STAND),
+            "--no-randomize",
+            "--episodes",
+            str(episodes),
+            "--jobs",
+            jobs,
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        start_new_session=True,
+    )
     assert run.returncode == code, run.stderr[-3000:]
     assert "Traceback" not in run.stderr, run.stderr[-3000:]
     report = json.loads(run.stdout)

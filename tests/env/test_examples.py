@@ -64,21 +64,29 @@ def test_reach_each_hand_within_two_centimetres(seed):
 
 
 def test_run_json_report_shape():
-    result = CliRunner().invoke(main, ["run", str(EXAMPLES / "reach.yaml"), "--episodes", "2", "--seed", "3",
-                                       "--json"])
+    result = CliRunner().invoke(main, ["run", str(EXAMPLES / "reach.yaml"), "--episodes", "2", "--seed", "3", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert report["task"] == "reach" and report["episodes"] == 2 and report["success_rate"] == 1.0
     assert report["fall_rate"] == 0.0
     detail = report["episodes_detail"][1]
     assert detail["seed"] == 4 and detail["success"] is True and detail["stages_completed"] == 2
-    assert set(detail) == {"seed", "success", "return", "stages_completed", "terminated_reason",
-                           "sim_time_s", "wall_time_s"}
+    assert set(detail) == {
+        "seed",
+        "success",
+        "return",
+        "stages_completed",
+        "terminated_reason",
+        "sim_time_s",
+        "wall_time_s",
+    }
 
 
 def test_a_fall_is_a_result_naming_the_stage(tmp_path):
     task = tmp_path / "shove.yaml"
-    task.write_text((EXAMPLES / "stand.yaml").read_text().replace("force: [0.0, 80.0, 0.0]", "force: [0.0, 2000.0, 0.0]"))
+    task.write_text(
+        (EXAMPLES / "stand.yaml").read_text().replace("force: [0.0, 80.0, 0.0]", "force: [0.0, 2000.0, 0.0]")
+    )
     runner = TaskRunner(load_task(task))
     result = runner.run_episode(0)
     assert not result.success

@@ -98,10 +98,15 @@ def test_midway_init_starts_where_asked_and_the_robot_stands_there():
 
 
 def test_rewards_and_distance_follow_the_task_file(tmp_path):
-    text = (TASKS / "examples" / "walk.yaml").read_text().replace(
-        "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n    next: settle",
-        "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n"
-        "    reward: {progress: {axis: x, weight: 2.0}, time: {weight: -0.5}}\n    next: settle")
+    text = (
+        (TASKS / "examples" / "walk.yaml")
+        .read_text()
+        .replace(
+            "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n    next: settle",
+            "    done: {any: [{converged: 0.05}, {timeout: 25.0}]}\n"
+            "    reward: {progress: {axis: x, weight: 2.0}, time: {weight: -0.5}}\n    next: settle",
+        )
+    )
     task = tmp_path / "walk.yaml"
     task.write_text(text)
     env = locoman.env.make_env(task, randomize=False)

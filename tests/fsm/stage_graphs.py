@@ -12,11 +12,15 @@ def linear3() -> StageGraph:
         task="lift_box",
         initial="reach",
         stages=[
-            StageNode("reach", "reach", action_dims=(0, 1, 2), summary="hands to box sides",
-                      done="converged < 0.01 m or timeout 2 s"),
+            StageNode(
+                "reach",
+                "reach",
+                action_dims=(0, 1, 2),
+                summary="hands to box sides",
+                done="converged < 0.01 m or timeout 2 s",
+            ),
             StageNode("grasp", "grasp", action_dims=(3,), done="contact force > 20 N"),
-            StageNode("lift", "lift", terminal=True, action_dims=(4, 5), midway_init=True,
-                      summary="box up 0.2 m"),
+            StageNode("lift", "lift", terminal=True, action_dims=(4, 5), midway_init=True, summary="box up 0.2 m"),
         ],
         transitions=[Transition("reach", "grasp", "converged"), Transition("grasp", "lift")],
     )
@@ -52,15 +56,22 @@ def branching() -> StageGraph:
 
 def long_chain(count: int = 30) -> StageGraph:
     """`count` stages in a line, every fifth a mid-way init stage, one back edge from the end."""
-    stages = [StageNode(f"stage_{i:02d}", "walk" if i % 2 else "push", action_dims=(i % 4,),
-                        midway_init=i % 5 == 4, terminal=i == count - 1) for i in range(count)]
+    stages = [
+        StageNode(
+            f"stage_{i:02d}",
+            "walk" if i % 2 else "push",
+            action_dims=(i % 4,),
+            midway_init=i % 5 == 4,
+            terminal=i == count - 1,
+        )
+        for i in range(count)
+    ]
     transitions = [Transition(f"stage_{i:02d}", f"stage_{i + 1:02d}") for i in range(count - 1)]
     transitions.append(Transition(f"stage_{count - 2:02d}", "stage_03", "lost balance"))
-    return StageGraph(task=f"chain_{count}", initial="stage_00", stages=stages,
-                      transitions=transitions)
+    return StageGraph(task=f"chain_{count}", initial="stage_00", stages=stages, transitions=transitions)
 
 
-NASTY = 'a<b & "c" \'d\' ]]> {x} #1; |pipe| \\back'
+NASTY = "a<b & \"c\" 'd' ]]> {x} #1; |pipe| \\back"
 
 
 def special_names() -> StageGraph:
@@ -69,8 +80,7 @@ def special_names() -> StageGraph:
         task='task <"&">',
         initial=NASTY,
         stages=[
-            StageNode(NASTY, "reach", action_dims=(0,), summary="<script>alert(1)</script>",
-                      done='x < 1 & y > "2"'),
+            StageNode(NASTY, "reach", action_dims=(0,), summary="<script>alert(1)</script>", done='x < 1 & y > "2"'),
             StageNode("end", "posture", terminal=True),
             StageNode("graph -> node; [x]", "walk", midway_init=True),
         ],
@@ -86,18 +96,31 @@ def door_opening() -> StageGraph:
     """A 20-stage door opening: reach and press the handle, pull, then push left and right
     alternately with walk steps in between, walk through; one failure branch, one retry."""
     names: list[StageNode] = [
-        StageNode("reach_handle", "reach", action_dims=(0, 1, 2), summary="right hand to lever",
-                  done="converged < 0.01 m or timeout 2 s"),
+        StageNode(
+            "reach_handle",
+            "reach",
+            action_dims=(0, 1, 2),
+            summary="right hand to lever",
+            done="converged < 0.01 m or timeout 2 s",
+        ),
         StageNode("press_handle", "turn_handle", action_dims=(3,), done="lever > 25 deg"),
         StageNode("pull_door", "pull", action_dims=(0, 1, 2), done="door > 10 deg"),
         StageNode("release_handle", "release", midway_init=True),
     ]
     for k in range(1, 7):
         side = "left" if k % 2 else "right"
-        names.append(StageNode(f"push_{side}_{(k + 1) // 2}", "push", action_dims=(0, 1, 2),
-                               summary=f"{side} hand on the leaf", midway_init=k == 1))
-        names.append(StageNode(f"step_forward_{k}", "walk", action_dims=(3, 4),
-                               midway_init=True, summary="one step of 0.15 m"))
+        names.append(
+            StageNode(
+                f"push_{side}_{(k + 1) // 2}",
+                "push",
+                action_dims=(0, 1, 2),
+                summary=f"{side} hand on the leaf",
+                midway_init=k == 1,
+            )
+        )
+        names.append(
+            StageNode(f"step_forward_{k}", "walk", action_dims=(3, 4), midway_init=True, summary="one step of 0.15 m")
+        )
     names += [
         StageNode("walk_through", "walk", action_dims=(3, 4), summary="3 steps"),
         StageNode("stand_still", "posture", terminal=True),
@@ -105,17 +128,20 @@ def door_opening() -> StageGraph:
         StageNode("door_stuck", "posture", terminal=True),
     ]
     order = [s.name for s in names]
-    chain = order[:order.index("stand_still") + 1]
-    conditions = {"reach_handle": "converged", "press_handle": "lever > 25°",
-                  "pull_door": "door > 10°", "walk_through": "past door"}
+    chain = order[: order.index("stand_still") + 1]
+    conditions = {
+        "reach_handle": "converged",
+        "press_handle": "lever > 25°",
+        "pull_door": "door > 10°",
+        "walk_through": "past door",
+    }
     transitions = [Transition(a, b, conditions.get(a, "")) for a, b in zip(chain, chain[1:])]
     transitions += [
         Transition("press_handle", "regrasp_handle", "hand slipped"),
         Transition("regrasp_handle", "reach_handle", "retry"),
         Transition("pull_door", "door_stuck", "door < 5° after 3 s"),
     ]
-    return StageGraph(task="door_opening", initial="reach_handle", stages=names,
-                      transitions=transitions)
+    return StageGraph(task="door_opening", initial="reach_handle", stages=names, transitions=transitions)
 
 
 def odd_cases() -> StageGraph:
@@ -151,9 +177,12 @@ def back_to_start() -> StageGraph:
     stages = [StageNode(f"s{i}", "walk") for i in range(12)]
     transitions = [Transition(f"s{i}", f"s{i + 1}") for i in range(11)]
     transitions += [Transition(f"s{i}", "s0", f"fall {i}") for i in (4, 8, 11)]
-    return StageGraph(task="back_to_start", initial="s0",
-                      stages=stages[:-1] + [StageNode("s11", "walk", terminal=True)],
-                      transitions=transitions)
+    return StageGraph(
+        task="back_to_start",
+        initial="s0",
+        stages=stages[:-1] + [StageNode("s11", "walk", terminal=True)],
+        transitions=transitions,
+    )
 
 
 def random_graph(seed: int) -> StageGraph:
@@ -162,15 +191,24 @@ def random_graph(seed: int) -> StageGraph:
     rng = random.Random(seed)
     count = rng.randint(2, 40)
     names = [f"st{i}_" + "x" * rng.randint(0, 20) for i in range(count)]
-    stages = [StageNode(name, rng.choice(["walk", "reach", "push"]),
-                        terminal=i == count - 1 or rng.random() < 0.05,
-                        midway_init=rng.random() < 0.3,
-                        action_dims=tuple(sorted(rng.sample(range(8), rng.randint(0, 3)))))
-              for i, name in enumerate(names)]
-    transitions = [Transition(a, b, rng.choice(["", "", "done", "converged < 1 cm"]))
-                   for a, b in zip(names, names[1:]) if rng.random() < 0.9]
+    stages = [
+        StageNode(
+            name,
+            rng.choice(["walk", "reach", "push"]),
+            terminal=i == count - 1 or rng.random() < 0.05,
+            midway_init=rng.random() < 0.3,
+            action_dims=tuple(sorted(rng.sample(range(8), rng.randint(0, 3)))),
+        )
+        for i, name in enumerate(names)
+    ]
+    transitions = [
+        Transition(a, b, rng.choice(["", "", "done", "converged < 1 cm"]))
+        for a, b in zip(names, names[1:])
+        if rng.random() < 0.9
+    ]
     for _ in range(rng.randint(0, count // 2)):
-        transitions.append(Transition(rng.choice(names), rng.choice(names),
-                                      rng.choice(["", "fail", "retry after 3 s", "slipped"])))
+        transitions.append(
+            Transition(rng.choice(names), rng.choice(names), rng.choice(["", "fail", "retry after 3 s", "slipped"]))
+        )
     initial = rng.choice(names) if rng.random() < 0.2 else names[0]
     return StageGraph(f"random_{seed}", initial, stages, transitions)

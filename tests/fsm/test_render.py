@@ -13,6 +13,17 @@ import sys
 import xml.etree.ElementTree as ET
 
 import pytest
+from stage_graphs import (
+    NASTY,
+    back_to_start,
+    branching,
+    door_opening,
+    linear3,
+    long_chain,
+    odd_cases,
+    random_graph,
+    special_names,
+)
 
 from locoman.fsm.graph import StageGraph, StageNode, Transition
 from locoman.fsm.render import (
@@ -27,17 +38,6 @@ from locoman.fsm.render import (
     write_diagram,
 )
 from locoman.paths import PROJECT_ROOT
-from stage_graphs import (
-    NASTY,
-    back_to_start,
-    branching,
-    door_opening,
-    linear3,
-    long_chain,
-    odd_cases,
-    random_graph,
-    special_names,
-)
 
 SVG = "{http://www.w3.org/2000/svg}"
 GRAPHS = {
@@ -71,14 +71,17 @@ def _node_text(group) -> list[str]:
 
 # ---- formats and files ---------------------------------------------------------------------
 
+
 def test_supported_formats_and_unknown_format():
     assert SUPPORTED_FORMATS == ("svg", "html", "mmd", "dot")
     with pytest.raises(ValueError, match="svg, html, mmd, dot"):
         render(linear3(), "png")
 
 
-@pytest.mark.parametrize("suffix, fmt", [(".svg", "svg"), (".html", "html"), (".mmd", "mmd"),
-                                         (".dot", "dot"), (".gv", "dot"), (".SVG", "svg")])
+@pytest.mark.parametrize(
+    "suffix, fmt",
+    [(".svg", "svg"), (".html", "html"), (".mmd", "mmd"), (".dot", "dot"), (".gv", "dot"), (".SVG", "svg")],
+)
 def test_write_diagram_picks_format_from_extension(tmp_path, suffix, fmt):
     path = tmp_path / f"fsm{suffix}"
     assert write_diagram(linear3(), path) == fmt
@@ -105,8 +108,15 @@ DEJAVU = pathlib.Path("/usr/share/fonts/truetype/dejavu")
 @pytest.mark.skipif(not (DEJAVU / "DejaVuSans.ttf").exists(), reason="DejaVu fonts not installed")
 def test_width_estimate_is_at_least_the_fonts():
     image_font = pytest.importorskip("PIL.ImageFont")
-    texts = [NASTY, "push_left_door_3", "WWWWW", "schön größe °C", "reach · a[0:3], a[5]",
-             "iiiilll", "converged < 0.01 m or timeout 2 s"]
+    texts = [
+        NASTY,
+        "push_left_door_3",
+        "WWWWW",
+        "schön größe °C",
+        "reach · a[0:3], a[5]",
+        "iiiilll",
+        "converged < 0.01 m or timeout 2 s",
+    ]
     for file, bold in (("DejaVuSans.ttf", False), ("DejaVuSans-Bold.ttf", True)):
         font = image_font.truetype(str(DEJAVU / file), 100)
         for text in texts:
@@ -123,6 +133,7 @@ def test_wrap_text_fits_width_and_keeps_every_character():
 
 # ---- SVG -----------------------------------------------------------------------------------
 
+
 def test_svg_draws_every_stage_with_name_type_and_action(graph):
     root = _svg_tree(graph)
     groups = _stage_groups(root)
@@ -137,11 +148,13 @@ def test_svg_draws_every_stage_with_name_type_and_action(graph):
 
 def test_svg_draws_every_transition_with_its_condition(graph):
     root = _svg_tree(graph)
-    drawn = [(g.get("data-source"), g.get("data-target")) for g in root.iter(f"{SVG}g")
-             if "transition" in g.get("class", "").split()]
+    drawn = [
+        (g.get("data-source"), g.get("data-target"))
+        for g in root.iter(f"{SVG}g")
+        if "transition" in g.get("class", "").split()
+    ]
     assert sorted(drawn) == sorted((t.source, t.target) for t in graph.transitions)
-    label_text = " ".join("".join(g.itertext()) for g in root.iter(f"{SVG}g")
-                          if "label" in g.get("class", "").split())
+    label_text = " ".join("".join(g.itertext()) for g in root.iter(f"{SVG}g") if "label" in g.get("class", "").split())
     for t in graph.transitions:
         for word in t.condition.split():
             assert word in label_text
@@ -166,7 +179,7 @@ def test_svg_marks_initial_terminal_and_midway_stages(graph):
 
 def test_svg_is_self_contained(graph):
     svg = render(graph, "svg")
-    for needle in ("<script", "<image", "<foreignObject", "@import", "url(", "href=\"http", "<style"):
+    for needle in ("<script", "<image", "<foreignObject", "@import", "url(", 'href="http', "<style"):
         assert needle not in svg
 
 
@@ -183,9 +196,12 @@ def test_svg_escapes_user_text():
 
 
 def test_control_characters_do_not_break_the_xml():
-    graph = StageGraph(task="t\x01", initial="bad\x01name\x7f", stages=[
-        StageNode("bad\x01name\x7f", "reach\x02", terminal=True, summary="\x00")],
-        transitions=[Transition("bad\x01name\x7f", "bad\x01name\x7f", "x\x1b[0m")])
+    graph = StageGraph(
+        task="t\x01",
+        initial="bad\x01name\x7f",
+        stages=[StageNode("bad\x01name\x7f", "reach\x02", terminal=True, summary="\x00")],
+        transitions=[Transition("bad\x01name\x7f", "bad\x01name\x7f", "x\x1b[0m")],
+    )
     root = ET.fromstring(render(graph, "svg"))
     assert list(_stage_groups(root)) == ["bad\ufffdname\ufffd"]
     for fmt in ("html", "mmd", "dot"):
@@ -193,14 +209,14 @@ def test_control_characters_do_not_break_the_xml():
 
 
 def test_transitions_to_unknown_stages_are_refused():
-    graph = StageGraph(task="t", initial="a", stages=[StageNode("a", "walk")],
-                       transitions=[Transition("a", "nowhere")])
+    graph = StageGraph(task="t", initial="a", stages=[StageNode("a", "walk")], transitions=[Transition("a", "nowhere")])
     for fmt in SUPPORTED_FORMATS:
         with pytest.raises(ValueError, match="nowhere"):
             render(graph, fmt)
 
 
 # ---- layout --------------------------------------------------------------------------------
+
 
 def test_layout_follows_file_order_in_rows(graph):
     layout = compute_layout(graph)
@@ -223,11 +239,11 @@ def test_layout_has_no_overlaps(graph):
     labels = [edge.label.box for edge in layout.edges if edge.label]
     for label in labels:
         assert not any(label.overlaps(box) for box in boxes)
-        assert 0 <= label.x and label.right <= layout.width and 0 <= label.y
+        assert label.x >= 0 and label.right <= layout.width and label.y >= 0
     for a, b in itertools.combinations(labels, 2):
         assert not a.overlaps(b)
     for box in boxes:
-        assert 0 < box.x and box.right < layout.width and 0 < box.y and box.bottom < layout.height
+        assert box.x > 0 and box.right < layout.width and box.y > 0 and box.bottom < layout.height
     title = text_width(layout.task, 15, bold=True) + 10 + text_width(layout.subtitle, 11)
     assert 16 + title <= layout.width
     for item in layout.legend:
@@ -305,8 +321,12 @@ def test_dense_random_graphs_keep_the_layout_rules(seed):
     test_edges_do_not_share_vertical_lines(graph)
     test_start_marker_enters_the_initial_stage_clear_of_edges(graph)
     layout = compute_layout(graph)
-    horizontals = [(i, y1, min(x1, x2), max(x1, x2)) for i, e in enumerate(layout.edges)
-                   for (x1, y1), (x2, y2) in e.segments() if y1 == y2]
+    horizontals = [
+        (i, y1, min(x1, x2), max(x1, x2))
+        for i, e in enumerate(layout.edges)
+        for (x1, y1), (x2, y2) in e.segments()
+        if y1 == y2
+    ]
     for (i, ya, a0, a1), (j, yb, b0, b1) in itertools.combinations(horizontals, 2):
         if i != j and abs(ya - yb) < 3:
             assert a1 <= b0 or b1 <= a0, (layout.edges[i].transition, layout.edges[j].transition)
@@ -329,8 +349,7 @@ def test_columns_can_be_chosen():
 
 
 def test_diagram_modules_import_nothing_heavy():
-    code = ("import sys, locoman.fsm.render; "
-            "print(sorted(m for m in ('torch', 'mujoco', 'placo') if m in sys.modules))")
+    code = "import sys, locoman.fsm.render; print(sorted(m for m in ('torch', 'mujoco', 'placo') if m in sys.modules))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.stdout.strip() == "[]", result.stderr
 
@@ -358,6 +377,7 @@ def test_thirty_stages_stay_a_landscape_picture():
 
 
 # ---- HTML ----------------------------------------------------------------------------------
+
 
 class _Tags(html.parser.HTMLParser):
     def __init__(self):
@@ -409,17 +429,23 @@ def test_html_embeds_svg_and_stage_table(graph):
 
 
 def test_narrow_pictures_widen_for_title_and_legend():
-    graph = StageGraph(task="a task with a long name, wider than its one box", initial="only",
-                       stages=[StageNode("only", "posture", terminal=True)])
+    graph = StageGraph(
+        task="a task with a long name, wider than its one box",
+        initial="only",
+        stages=[StageNode("only", "posture", terminal=True)],
+    )
     layout = compute_layout(graph)
     assert layout.subtitle == "1 stage · 0 transitions"
     test_layout_has_no_overlaps(graph)
 
 
 def test_html_row_ids_are_distinct_and_linked():
-    graph = StageGraph(task="ids", initial="a b", stages=[
-        StageNode("a b", "walk"), StageNode("a_20_b", "walk"), StageNode("a.20.b", "walk", terminal=True)],
-        transitions=[Transition("a b", "a_20_b"), Transition("a_20_b", "a.20.b")])
+    graph = StageGraph(
+        task="ids",
+        initial="a b",
+        stages=[StageNode("a b", "walk"), StageNode("a_20_b", "walk"), StageNode("a.20.b", "walk", terminal=True)],
+        transitions=[Transition("a b", "a_20_b"), Transition("a_20_b", "a.20.b")],
+    )
     page = render(graph, "html")
     ids = re.findall(r'<tr id="([^"]+)"', page)
     assert len(set(ids)) == 3
@@ -436,6 +462,7 @@ def test_html_escapes_user_text():
 
 
 # ---- Mermaid -------------------------------------------------------------------------------
+
 
 def _mermaid_decode(text: str) -> str:
     return re.sub(r"#(\d+);", lambda m: chr(int(m.group(1))), text)
@@ -455,17 +482,20 @@ def _check_mermaid(graph):
     ids = {m.group(2) for m in states}
     edges = [re.fullmatch(r"(\S+) --> (\S+)(?: : (.*))?", line) for line in lines]
     edges = [m for m in edges if m]
-    inner = [(m.group(1), m.group(2), _mermaid_decode(m.group(3) or "")) for m in edges
-             if "[*]" not in (m.group(1), m.group(2))]
+    inner = [
+        (m.group(1), m.group(2), _mermaid_decode(m.group(3) or ""))
+        for m in edges
+        if "[*]" not in (m.group(1), m.group(2))
+    ]
     assert len(inner) == len(graph.transitions)
     index = {name: f"s{i}" for i, name in enumerate(graph.names)}
-    assert sorted(inner) == sorted((index[t.source], index[t.target], t.condition)
-                                   for t in graph.transitions)
+    assert sorted(inner) == sorted((index[t.source], index[t.target], t.condition) for t in graph.transitions)
     assert ("[*]", index[graph.initial]) in [(m.group(1), m.group(2)) for m in edges]
     ends = {m.group(1) for m in edges if m.group(2) == "[*]"}
     assert ends == {index[n] for n in graph.terminal_stages}
-    assert all(src in ids | {"[*]"} and dst in ids | {"[*]"} for src, dst, *_ in
-               ((m.group(1), m.group(2)) for m in edges))
+    assert all(
+        src in ids | {"[*]"} and dst in ids | {"[*]"} for src, dst, *_ in ((m.group(1), m.group(2)) for m in edges)
+    )
     midway = [index[s.name] for s in graph.stages if s.midway_init]
     if midway:
         assert f"class {','.join(midway)} midway" in lines
@@ -475,6 +505,7 @@ def _check_mermaid(graph):
 
 
 # ---- DOT -----------------------------------------------------------------------------------
+
 
 def _dot_strings(text: str) -> list[str]:
     """The DOT strings in `text`, unescaped (backslash-n is a line break of a label)."""
@@ -500,8 +531,9 @@ def _check_dot(graph):
         assert ("peripheries=2" in node_line) == stage.terminal
         assert ("penwidth=2" in node_line) == stage.midway_init
     edges = re.findall(r"^\s*(\w+) -> (\w+)", body, flags=re.M)
-    assert sorted(edges) == sorted([("__start", index[graph.initial])]
-                                   + [(index[t.source], index[t.target]) for t in graph.transitions])
+    assert sorted(edges) == sorted(
+        [("__start", index[graph.initial])] + [(index[t.source], index[t.target]) for t in graph.transitions]
+    )
     for t in graph.transitions:
         if t.condition:
             assert " ".join(t.condition.split()) in strings
@@ -509,8 +541,7 @@ def _check_dot(graph):
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz is not installed")
 def test_dot_parses_with_graphviz(graph):
-    result = subprocess.run(["dot", "-Tsvg"], input=render(graph, "dot"), text=True,
-                            capture_output=True, timeout=60)
+    result = subprocess.run(["dot", "-Tsvg"], input=render(graph, "dot"), text=True, capture_output=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert "Warning" not in result.stderr and "Error" not in result.stderr
 

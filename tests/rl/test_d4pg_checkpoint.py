@@ -24,8 +24,14 @@ def test_latest_checkpoint_round_trip_and_only_the_newest_two_kept(tmp_path):
     assert torch.equal(replay["data/reward"], torch.arange(4.0))
     assert info["learner_step"] == 300 and info["env_steps"] == 600
     names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
-    assert names == ["step-000000200.json", "step-000000200.pt", "step-000000200.replay.pt",
-                     "step-000000300.json", "step-000000300.pt", "step-000000300.replay.pt"]
+    assert names == [
+        "step-000000200.json",
+        "step-000000200.pt",
+        "step-000000200.replay.pt",
+        "step-000000300.json",
+        "step-000000300.pt",
+        "step-000000300.replay.pt",
+    ]
 
 
 @pytest.mark.parametrize("damage", ["flip_a_byte", "truncate", "replay", "no_sidecar"])

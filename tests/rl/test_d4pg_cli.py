@@ -15,10 +15,26 @@ import pytest
 from locoman.rl.metrics import read_metrics
 
 SHORT = [
-    "--config", "min_replay=300", "--config", "eval_period=400", "--config", "eval_episodes=2",
-    "--config", "checkpoint_period=300", "--config", "log_period=100",
-    "--config", "reward_scale=0.1", "--config", "v_min=-170", "--config", "v_max=5",
-    "--config", "network.policy_layers=[256,256]", "--config", "network.critic_layers=[256,256]",
+    "--config",
+    "min_replay=300",
+    "--config",
+    "eval_period=400",
+    "--config",
+    "eval_episodes=2",
+    "--config",
+    "checkpoint_period=300",
+    "--config",
+    "log_period=100",
+    "--config",
+    "reward_scale=0.1",
+    "--config",
+    "v_min=-170",
+    "--config",
+    "v_max=5",
+    "--config",
+    "network.policy_layers=[256,256]",
+    "--config",
+    "network.critic_layers=[256,256]",
 ]
 
 
@@ -36,7 +52,9 @@ def _assert_one_line_error(result: subprocess.CompletedProcess, code: int, text:
 @pytest.mark.slow
 def test_train_eval_kill_and_resume_pendulum_with_two_actors(tmp_path):
     run = tmp_path / "run"
-    result = run_cli("train", "gym:Pendulum-v1", "--steps", "1400", "--actors", "2", "--seed", "1", "--out", str(run), *SHORT)
+    result = run_cli(
+        "train", "gym:Pendulum-v1", "--steps", "1400", "--actors", "2", "--seed", "1", "--out", str(run), *SHORT
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     # Samples per insert 256 at batch 256: one learner step per environment step after min_replay.
@@ -63,9 +81,25 @@ def test_train_eval_kill_and_resume_pendulum_with_two_actors(tmp_path):
     assert scores["mean_return"] == pytest.approx(best["eval_return"], abs=1e-3)
 
     # Continue to 2600 steps, kill -9 the learner after its first new checkpoint, corrupt that checkpoint.
-    process = subprocess.Popen([sys.executable, "-m", "locoman", "train", "gym:Pendulum-v1", "--steps", "2600",
-                                "--out", str(run), "--resume", *SHORT[:8]],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "locoman",
+            "train",
+            "gym:Pendulum-v1",
+            "--steps",
+            "2600",
+            "--out",
+            str(run),
+            "--resume",
+            *SHORT[:8],
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     sidecar = run / "checkpoints" / "step-000001500.json"
     deadline = time.monotonic() + 300
     while not sidecar.exists() and process.poll() is None and time.monotonic() < deadline:
@@ -74,7 +108,7 @@ def test_train_eval_kill_and_resume_pendulum_with_two_actors(tmp_path):
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     deadline = time.monotonic() + 15  # its actors notice the dead learner and exit
-    while (leftovers := subprocess.run(["pgrep", "-s", str(process.pid)], capture_output=True).stdout.split()):
+    while leftovers := subprocess.run(["pgrep", "-s", str(process.pid)], capture_output=True).stdout.split():
         assert time.monotonic() < deadline, "actor processes outlived their learner"
         time.sleep(0.2)
     newest = max((run / "checkpoints").glob("step-*.json")).with_suffix(".pt")
@@ -127,8 +161,9 @@ def test_usage_errors_are_one_line(tmp_path, args, code, text):
 
 
 def test_resume_refuses_to_change_the_networks(tmp_path):
-    (tmp_path / "config.json").write_text(json.dumps({"target": "gym:Pendulum-v1", "steps": 10, "actors": 1,
-                                                      "training": {}}))
+    (tmp_path / "config.json").write_text(
+        json.dumps({"target": "gym:Pendulum-v1", "steps": 10, "actors": 1, "training": {}})
+    )
     result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path), "--resume", "--config", "atoms=11")
     _assert_one_line_error(result, 2, "cannot change")
 
@@ -146,11 +181,13 @@ def test_a_dead_actor_is_restarted_and_training_goes_on(tmp_path, monkeypatch):
 
     monkeypatch.setenv("LOCOMAN_TEST_CRASH_DIR", str(tmp_path))
     monkeypatch.syspath_prepend(str(Path(__file__).parent))  # the spawned actors import crashing_env
-    spec = TrainingSpec(min_replay=200, eval_period=1000, eval_episodes=1,
-                        network={"policy_layers": [32], "critic_layers": [32]})
+    spec = TrainingSpec(
+        min_replay=200, eval_period=1000, eval_episodes=1, network={"policy_layers": [32], "critic_layers": [32]}
+    )
     warnings = []
-    summary = train("gym:crashing_env:CrashOncePendulum-v0", tmp_path / "run", 700, spec, actors=2,
-                    warn=warnings.append)
+    summary = train(
+        "gym:crashing_env:CrashOncePendulum-v0", tmp_path / "run", 700, spec, actors=2, warn=warnings.append
+    )
     assert (tmp_path / "crashed").exists()
     restarts = [r for r in read_metrics(tmp_path / "run") if r["kind"] == "actor_restart"]
     assert len(restarts) == 1 and restarts[0]["exitcode"] == 3
@@ -162,8 +199,9 @@ def test_in_process_actor_runs_are_reproducible_and_resume_without_a_checkpoint_
     from locoman.rl.train import train
     from locoman.spec.training import TrainingSpec
 
-    spec = TrainingSpec(min_replay=100, eval_period=150, eval_episodes=1, seed=5,
-                        network={"policy_layers": [32], "critic_layers": [32]})
+    spec = TrainingSpec(
+        min_replay=100, eval_period=150, eval_episodes=1, seed=5, network={"policy_layers": [32], "critic_layers": [32]}
+    )
     first = train("gym:Pendulum-v1", tmp_path / "a", 400, spec, actors=0)
     second = train("gym:Pendulum-v1", tmp_path / "b", 400, spec, actors=0)
     assert first["final_eval_return"] == second["final_eval_return"]
@@ -181,10 +219,31 @@ def test_in_process_actor_runs_are_reproducible_and_resume_without_a_checkpoint_
 def test_sigterm_checkpoints_and_exits_1_with_the_resume_command(tmp_path):
     run = tmp_path / "run"
     process = subprocess.Popen(
-        [sys.executable, "-m", "locoman", "train", "gym:Pendulum-v1", "--steps", "5000", "--actors", "1",
-         "--out", str(run), "--config", "min_replay=200", "--config", "checkpoint_period=100",
-         "--config", "network.policy_layers=[32]", "--config", "network.critic_layers=[32]"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "locoman",
+            "train",
+            "gym:Pendulum-v1",
+            "--steps",
+            "5000",
+            "--actors",
+            "1",
+            "--out",
+            str(run),
+            "--config",
+            "min_replay=200",
+            "--config",
+            "checkpoint_period=100",
+            "--config",
+            "network.policy_layers=[32]",
+            "--config",
+            "network.critic_layers=[32]",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 120
     while not (run / "checkpoints" / "step-000000100.json").exists() and time.monotonic() < deadline:
         assert process.poll() is None, process.stderr.read()
@@ -213,8 +272,15 @@ def test_a_task_file_trains_with_the_fig4_network_and_fsm_priorities(tmp_path):
     from locoman.spec.training import TrainingSpec
 
     task = str(PROJECT_ROOT / "tasks" / "door_opening.yaml")
-    spec = TrainingSpec(min_replay=4, batch_size=4, samples_per_insert=4, eval_period=1000, eval_episodes=1,
-                        network={"conv_stride": 4}, replay={"priority": "fsm"})
+    spec = TrainingSpec(
+        min_replay=4,
+        batch_size=4,
+        samples_per_insert=4,
+        eval_period=1000,
+        eval_episodes=1,
+        network={"conv_stride": 4},
+        replay={"priority": "fsm"},
+    )
     summary = train(task, tmp_path / "run", 10, spec, actors=0)
     assert summary["env_steps"] == 10 and summary["learner_steps"] == 10 - 4 + 1
     replay = torch.load(max((tmp_path / "run" / "checkpoints").glob("step-*.replay.pt")), weights_only=True)
@@ -239,8 +305,14 @@ def test_td_priorities_follow_the_learners_td_errors_in_a_run(tmp_path):
     from locoman.rl.train import train
     from locoman.spec.training import TrainingSpec
 
-    spec = TrainingSpec(min_replay=100, eval_period=1000, eval_episodes=1, checkpoint_period=1000,
-                        replay={"priority": "td"}, network={"policy_layers": [32], "critic_layers": [32]})
+    spec = TrainingSpec(
+        min_replay=100,
+        eval_period=1000,
+        eval_episodes=1,
+        checkpoint_period=1000,
+        replay={"priority": "td"},
+        network={"policy_layers": [32], "critic_layers": [32]},
+    )
     train("gym:Pendulum-v1", tmp_path / "run", 300, spec, actors=0)
     replay = torch.load(max((tmp_path / "run" / "checkpoints").glob("step-*.replay.pt")), weights_only=True)
     priorities = replay["priorities"].numpy()

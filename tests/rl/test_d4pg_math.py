@@ -91,8 +91,10 @@ def test_n_step_at_episode_end_termination_is_not_truncation(terminated):
 
 def _batch(rows: int, value: float, action: float, reward: float, discount: float) -> dict:
     fields = {
-        "obs/obs": np.full((rows, 1), value, np.float32), "next_obs/obs": np.full((rows, 1), value, np.float32),
-        "action": np.full((rows, 1), action, np.float32), "reward": np.full(rows, reward, np.float32),
+        "obs/obs": np.full((rows, 1), value, np.float32),
+        "next_obs/obs": np.full((rows, 1), value, np.float32),
+        "action": np.full((rows, 1), action, np.float32),
+        "reward": np.full(rows, reward, np.float32),
         "discount": np.full(rows, discount, np.float32),
     }
     return to_tensors(fields)
@@ -100,8 +102,14 @@ def _batch(rows: int, value: float, action: float, reward: float, discount: floa
 
 def test_learner_finds_the_best_action_of_a_one_step_bandit():
     """Reward -(a - 0.5)^2 / terminal: the critic learns it and the actor climbs to a = 0.5."""
-    spec = TrainingSpec(v_min=-3, v_max=1, policy_lr=1e-3, critic_lr=1e-3, seed=3,
-                        network={"policy_layers": [32], "critic_layers": [64, 64]})
+    spec = TrainingSpec(
+        v_min=-3,
+        v_max=1,
+        policy_lr=1e-3,
+        critic_lr=1e-3,
+        seed=3,
+        network={"policy_layers": [32], "critic_layers": [64, 64]},
+    )
     learner = D4PGLearner({"obs": (1,)}, 1, spec)
     rng = np.random.default_rng(0)
     for _ in range(600):
@@ -120,10 +128,16 @@ def test_both_losses_train_the_shared_depth_encoder_but_only_the_critic_loss_tra
     spec = TrainingSpec(network={"conv_stride": 4})
     learner = D4PGLearner(layout, 6, spec)
     rows = 8
-    fields = {f"{group}/{key}": np.random.default_rng(1).random((rows, *shape), dtype=np.float32)
-              for group in ("obs", "next_obs") for key, shape in layout.items()}
-    fields.update(action=np.zeros((rows, 6), np.float32), reward=np.ones(rows, np.float32),
-                  discount=np.full(rows, 0.9, np.float32))
+    fields = {
+        f"{group}/{key}": np.random.default_rng(1).random((rows, *shape), dtype=np.float32)
+        for group in ("obs", "next_obs")
+        for key, shape in layout.items()
+    }
+    fields.update(
+        action=np.zeros((rows, 6), np.float32),
+        reward=np.ones(rows, np.float32),
+        discount=np.full(rows, 0.9, np.float32),
+    )
     losses = learner.losses(to_tensors(fields), torch.ones(rows))
     encoder, policy, critic = (learner.groups[name] for name in ("encoder", "policy", "critic"))
 

@@ -22,8 +22,11 @@ FIG4 = {"depth": (64, 64), "proprio": (47,), "stage": (7,)}
 
 
 def _fig4_obs(rows: int) -> dict[str, torch.Tensor]:
-    return {"depth": torch.rand(rows, 64, 64), "proprio": torch.randn(rows, 47),
-            "stage": torch.nn.functional.one_hot(torch.arange(rows) % 7, 7).float()}
+    return {
+        "depth": torch.rand(rows, 64, 64),
+        "proprio": torch.randn(rows, 47),
+        "stage": torch.nn.functional.one_hot(torch.arange(rows) % 7, 7).float(),
+    }
 
 
 @pytest.mark.parametrize("stride, encoder_parameters", [(1, (1.55e6, 1.65e6)), (4, (0.09e6, 0.12e6))])
@@ -57,7 +60,14 @@ def test_vector_dict_observations_use_the_mlp():
 def test_defaults_are_acmes_d4pg_with_the_measured_exceptions():
     spec = TrainingSpec()
     assert (spec.algorithm, spec.discount, spec.n_step, spec.batch_size, spec.atoms, spec.sigma, spec.min_replay) == (
-        "d4pg", 0.99, 5, 256, 51, 0.3, 1000)
+        "d4pg",
+        0.99,
+        5,
+        256,
+        51,
+        0.3,
+        1000,
+    )
     assert spec.support() == (-150.0, 150.0)  # Acme's support
     assert spec.eval_period == 30  # the paper evaluates every 30 learner steps
     assert (spec.replay.alpha, spec.replay.beta0) == (0.6, 0.4)
@@ -91,8 +101,18 @@ def test_bad_overrides_are_one_line_errors(override, message):
 
 
 def test_overrides_set_nested_values_with_yaml_types():
-    spec = apply_overrides(TrainingSpec(), ["replay.priority=fsm", "replay.fsm.rate=1", "network.critic_layers=[64, 64]",
-                                            "actors=3", "v_min=-10", "v_max=10", "checkpoint_replay=false"])
+    spec = apply_overrides(
+        TrainingSpec(),
+        [
+            "replay.priority=fsm",
+            "replay.fsm.rate=1",
+            "network.critic_layers=[64, 64]",
+            "actors=3",
+            "v_min=-10",
+            "v_max=10",
+            "checkpoint_replay=false",
+        ],
+    )
     assert spec.replay.priority == "fsm" and spec.replay.fsm.rate == 1.0
     assert spec.network.critic_layers == [64, 64] and spec.actors == 3 and spec.checkpoint_replay is False
 

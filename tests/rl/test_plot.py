@@ -18,9 +18,17 @@ def write_run(run_dir, evaluations, success=True):
     run_dir.mkdir(parents=True)
     lines = [{"kind": "train", "learner_step": 1, "env_steps": 10, "time": 1.0, "critic_loss": 0.5}]
     for step, mean_return in evaluations:
-        lines.append({"kind": "eval", "learner_step": step, "env_steps": 10 * step, "time": float(step),
-                      "mean_return": mean_return, "success_rate": min(1.0, mean_return / 20) if success else None,
-                      "returns": [mean_return - 1, mean_return + 1]})
+        lines.append(
+            {
+                "kind": "eval",
+                "learner_step": step,
+                "env_steps": 10 * step,
+                "time": float(step),
+                "mean_return": mean_return,
+                "success_rate": min(1.0, mean_return / 20) if success else None,
+                "returns": [mean_return - 1, mean_return + 1],
+            }
+        )
     lines.append({"kind": "end", "learner_step": evaluations[-1][0], "env_steps": 0, "time": 0.0})
     (run_dir / "metrics.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines) + '{"kind": "ev')
     return run_dir
@@ -88,7 +96,9 @@ def test_baseline_syntax():
 def test_a_run_without_evaluations_is_a_one_line_error(tmp_path):
     run = tmp_path / "fresh"
     run.mkdir()
-    (run / "metrics.jsonl").write_text(json.dumps({"kind": "train", "learner_step": 1, "env_steps": 1, "time": 0}) + "\n")
+    (run / "metrics.jsonl").write_text(
+        json.dumps({"kind": "train", "learner_step": 1, "env_steps": 1, "time": 0}) + "\n"
+    )
     result = plot(run, "-o", tmp_path / "curve.png")
     assert result.exit_code == 2
     assert result.output.strip() == f"error: {run}: no evaluation records (kind 'eval') in metrics.jsonl"

@@ -23,14 +23,23 @@ from locoman.rl.train import RunDirError, open_run_dir, train
 from locoman.spec.training import TrainingSpec
 
 # One learner step per environment step, checkpoints at learner steps 50, 100, 150 and the final 151.
-TINY = TrainingSpec(min_replay=50, batch_size=16, samples_per_insert=16, eval_period=50, eval_episodes=1,
-                    checkpoint_period=50, log_period=50, network={"policy_layers": [16], "critic_layers": [16]})
+TINY = TrainingSpec(
+    min_replay=50,
+    batch_size=16,
+    samples_per_insert=16,
+    eval_period=50,
+    eval_episodes=1,
+    checkpoint_period=50,
+    log_period=50,
+    network={"policy_layers": [16], "critic_layers": [16]},
+)
 TASK = str(PROJECT_ROOT / "tasks" / "examples" / "approach_table.yaml")
 
 
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "locoman", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "locoman", *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def assert_one_line_error(result: subprocess.CompletedProcess, code: int, *texts: str) -> str:
@@ -64,8 +73,11 @@ def run(tiny_run, tmp_path) -> Path:
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {str(path.relative_to(folder)): path.read_bytes() for path in sorted(folder.rglob("*"))
-            if path.is_file() and path.name != "lock" and "tensorboard" not in path.parts}
+    return {
+        str(path.relative_to(folder)): path.read_bytes()
+        for path in sorted(folder.rglob("*"))
+        if path.is_file() and path.name != "lock" and "tensorboard" not in path.parts
+    }
 
 
 def _sidecars(run: Path) -> list[str]:
@@ -74,13 +86,15 @@ def _sidecars(run: Path) -> list[str]:
 
 # -- data loss ----------------------------------------------------------------------------------------------------
 
+
 def test_resume_without_a_usable_checkpoint_refuses_and_changes_nothing(run):
     for sidecar in (run / "checkpoints").glob("step-*.json"):
         sidecar.unlink()
     before = _snapshot(run)
     result = run_cli("train", "gym:Pendulum-v1", "--out", run, "--resume", "--steps", "300")
-    assert_one_line_error(result, 2, "no usable checkpoint", "records up to learner step 151", "best.pt (eval",
-                          "nothing was changed")
+    assert_one_line_error(
+        result, 2, "no usable checkpoint", "records up to learner step 151", "best.pt (eval", "nothing was changed"
+    )
     assert _snapshot(run) == before  # metrics.jsonl, best.pt and config.json as they were
 
 
@@ -95,8 +109,10 @@ def test_resume_when_every_checkpoint_is_damaged_refuses_too(run):
     assert _snapshot(run) == before
 
 
-@pytest.mark.parametrize("left, text", [(["best.pt", "best.json"], "holds best.pt (eval"),
-                                        (["best.json"], "holds 1 file(s) in checkpoints/")])
+@pytest.mark.parametrize(
+    "left, text",
+    [(["best.pt", "best.json"], "holds best.pt (eval"), (["best.json"], "holds 1 file(s) in checkpoints/")],
+)
 def test_resume_with_only_a_best_policy_left_refuses(run, left, text):
     (run / "metrics.jsonl").unlink()
     for path in (run / "checkpoints").iterdir():
@@ -158,12 +174,18 @@ def test_a_foreign_non_empty_out_is_refused_and_left_untouched(tmp_path):
     assert _snapshot(foreign) == before and not (foreign / "lock").exists()
 
 
-@pytest.mark.parametrize("config, text", [
-    ({"foo": 1}, "not a locoman run directory"),
-    ([], "not a locoman run directory"),
-    ({"target": 5, "steps": 10, "actors": 0, "training": {}}, "not a locoman run directory"),
-    ({"target": "gym:Pendulum-v1", "steps": 10, "actors": 0, "training": {"atoms": "many"}}, "invalid training settings"),
-])
+@pytest.mark.parametrize(
+    "config, text",
+    [
+        ({"foo": 1}, "not a locoman run directory"),
+        ([], "not a locoman run directory"),
+        ({"target": 5, "steps": 10, "actors": 0, "training": {}}, "not a locoman run directory"),
+        (
+            {"target": "gym:Pendulum-v1", "steps": 10, "actors": 0, "training": {"atoms": "many"}},
+            "invalid training settings",
+        ),
+    ],
+)
 def test_resume_of_a_foreign_config_json_is_one_line(tmp_path, config, text):
     (tmp_path / "config.json").write_text(json.dumps(config))
     assert_one_line_error(run_cli("train", "gym:Pendulum-v1", "--out", tmp_path, "--resume"), 2, text)
@@ -205,8 +227,13 @@ def test_a_resume_after_lost_work_does_not_replace_a_better_best_pt(run):
     folder = run / "checkpoints"
     payload, replay, info = checkpoint.load_latest(run)
     payload["counters"]["best_return"] = None
-    checkpoint.save(run, info["learner_step"], {k: v for k, v in payload.items() if k != "format"}, replay,
-                    {k: v for k, v in info.items() if k not in ("format", "learner_step", "sha256")})
+    checkpoint.save(
+        run,
+        info["learner_step"],
+        {k: v for k, v in payload.items() if k != "format"},
+        replay,
+        {k: v for k, v in info.items() if k not in ("format", "learner_step", "sha256")},
+    )
     best = folder / "best.json"
     info = json.loads(best.read_text())
     info["eval_return"] = 1e9
@@ -217,8 +244,17 @@ def test_a_resume_after_lost_work_does_not_replace_a_better_best_pt(run):
     assert json.loads(best.read_text())["eval_return"] == 1e9
 
 
-@pytest.mark.parametrize("sidecar", ['{"sha256": 5}', "[]", '{"sha256": {"pt": 3}, "learner_step": 151}',
-                                     '{"sha256": {"pt": "00"}}', '"text"', "\x00\xff binary"])
+@pytest.mark.parametrize(
+    "sidecar",
+    [
+        '{"sha256": 5}',
+        "[]",
+        '{"sha256": {"pt": 3}, "learner_step": 151}',
+        '{"sha256": {"pt": "00"}}',
+        '"text"',
+        "\x00\xff binary",
+    ],
+)
 def test_a_sidecar_of_the_wrong_shape_falls_back_to_the_checkpoint_before(run, sidecar):
     (run / "checkpoints" / "step-000000151.json").write_text(sidecar)
     warnings = []
@@ -240,13 +276,18 @@ def test_eval_falls_back_past_a_wrong_shaped_sidecar_and_a_wrong_shaped_best(run
 
 # -- one-line errors ----------------------------------------------------------------------------------------------
 
+
 class _Exploit:
     def __reduce__(self):
         return (os.system, ("true",))
 
 
 def _bad_policy_files(folder: Path, run: Path) -> dict[str, Path]:
-    files = {"garbage": os.urandom(3000), "truncated": (run / "checkpoints" / "best.pt").read_bytes()[:2000], "empty": b""}
+    files = {
+        "garbage": os.urandom(3000),
+        "truncated": (run / "checkpoints" / "best.pt").read_bytes()[:2000],
+        "empty": b"",
+    }
     paths = {}
     for name, data in files.items():
         paths[name] = folder / f"{name}.pt"
@@ -263,9 +304,14 @@ def _bad_policy_files(folder: Path, run: Path) -> dict[str, Path]:
 def test_a_damaged_or_foreign_policy_file_is_one_line_naming_it(run, tmp_path):
     from locoman.rl.policy import load_policy
 
-    reasons = {"garbage": "not a PyTorch checkpoint", "truncated": "truncated or damaged", "empty": "truncated",
-               "code": "other than tensors", "foreign": "not a locoman policy checkpoint",
-               "edited": "not a usable locoman policy checkpoint"}
+    reasons = {
+        "garbage": "not a PyTorch checkpoint",
+        "truncated": "truncated or damaged",
+        "empty": "truncated",
+        "code": "other than tensors",
+        "foreign": "not a locoman policy checkpoint",
+        "edited": "not a usable locoman policy checkpoint",
+    }
     for name, path in _bad_policy_files(tmp_path, run).items():
         with pytest.raises(checkpoint.CheckpointError) as error:
             load_policy(path)
@@ -276,10 +322,12 @@ def test_a_damaged_or_foreign_policy_file_is_one_line_naming_it(run, tmp_path):
 
 def test_eval_and_run_on_a_damaged_policy_file_are_one_line(run, tmp_path):
     paths = _bad_policy_files(tmp_path, run)
-    assert_one_line_error(run_cli("eval", "gym:Pendulum-v1", paths["garbage"]), 2, str(paths["garbage"]),
-                          "not a PyTorch checkpoint")
-    assert_one_line_error(run_cli("eval", "gym:Pendulum-v1", paths["truncated"]), 2, str(paths["truncated"]),
-                          "truncated or damaged")
+    assert_one_line_error(
+        run_cli("eval", "gym:Pendulum-v1", paths["garbage"]), 2, str(paths["garbage"]), "not a PyTorch checkpoint"
+    )
+    assert_one_line_error(
+        run_cli("eval", "gym:Pendulum-v1", paths["truncated"]), 2, str(paths["truncated"]), "truncated or damaged"
+    )
     damaged = run / "checkpoints" / "step-000000151.pt"
     damaged.write_bytes(damaged.read_bytes()[:-64])
     assert_one_line_error(run_cli("eval", "gym:Pendulum-v1", damaged), 2, str(damaged), "checksum mismatch")
@@ -317,17 +365,45 @@ def test_an_invalid_task_file_is_one_line_for_train_and_eval(tmp_path, tiny_run)
     assert not (tmp_path / "r").exists()
 
 
-_SHORT = ["--config", "min_replay=100", "--config", "eval_period=100", "--config", "eval_episodes=1",
-          "--config", "checkpoint_period=50", "--config", "network.policy_layers=[32]",
-          "--config", "network.critic_layers=[32]"]
+_SHORT = [
+    "--config",
+    "min_replay=100",
+    "--config",
+    "eval_period=100",
+    "--config",
+    "eval_episodes=1",
+    "--config",
+    "checkpoint_period=50",
+    "--config",
+    "network.policy_layers=[32]",
+    "--config",
+    "network.critic_layers=[32]",
+]
 
 
 @pytest.mark.parametrize("gap", [0.02, 0.6])
 def test_repeated_interrupts_exit_1_and_leave_a_resumable_run(tmp_path, gap):
     run = tmp_path / "run"
-    process = subprocess.Popen([sys.executable, "-m", "locoman", "train", "gym:Pendulum-v1", "--steps", "5000",
-                                "--actors", "1", "--out", str(run), *_SHORT],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "locoman",
+            "train",
+            "gym:Pendulum-v1",
+            "--steps",
+            "5000",
+            "--actors",
+            "1",
+            "--out",
+            str(run),
+            *_SHORT,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 120
     while not (run / "checkpoints" / "step-000000050.json").exists():
         assert process.poll() is None and time.monotonic() < deadline, process.stderr.read()

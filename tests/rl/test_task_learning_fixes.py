@@ -76,18 +76,24 @@ LAYOUT = {"depth": (16, 16), "proprio": (3,), "stage": (2,)}
 
 def _batch(rows: int = 32, seed: int = 0) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
-    obs = {"depth": rng.uniform(0, 2, (rows, 16, 16)).astype(np.float32),
-           "proprio": (rng.standard_normal((rows, 3)) * [300.0, 1.0, 0.01] + [600.0, 0.0, 0.1]).astype(np.float32),
-           "stage": np.eye(2, dtype=np.float32)[rng.integers(0, 2, rows)]}
+    obs = {
+        "depth": rng.uniform(0, 2, (rows, 16, 16)).astype(np.float32),
+        "proprio": (rng.standard_normal((rows, 3)) * [300.0, 1.0, 0.01] + [600.0, 0.0, 0.1]).astype(np.float32),
+        "stage": np.eye(2, dtype=np.float32)[rng.integers(0, 2, rows)],
+    }
     fields = {f"obs/{k}": v for k, v in obs.items()} | {f"next_obs/{k}": v for k, v in obs.items()}
-    fields |= {"action": rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
-               "reward": rng.standard_normal(rows).astype(np.float32), "discount": np.full(rows, 0.99, np.float32)}
+    fields |= {
+        "action": rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
+        "reward": rng.standard_normal(rows).astype(np.float32),
+        "discount": np.full(rows, 0.99, np.float32),
+    }
     return fields
 
 
 def _spec(**values) -> TrainingSpec:
-    return TrainingSpec(network={"conv_kernel": 4, "conv_stride": 2, "visual_layers": [16, 16]}, v_min=-5, v_max=5,
-                        **values)
+    return TrainingSpec(
+        network={"conv_kernel": 4, "conv_stride": 2, "visual_layers": [16, 16]}, v_min=-5, v_max=5, **values
+    )
 
 
 def test_standardisation_from_the_replay_is_kept_by_a_saved_policy(tmp_path):
@@ -97,13 +103,17 @@ def test_standardisation_from_the_replay_is_kept_by_a_saved_policy(tmp_path):
     encoder = learner.net.policy.encoder
     assert set(encoder.standardize) == {"proprio"}  # the stage one-hot stays as it is
     standardized = encoder.standardize["proprio"](batch["obs"]["proprio"])
-    assert standardized.mean(dim=0).abs().max() < 1e-4 and (standardized.std(dim=0, unbiased=False) - 1).abs().max() < 1e-3
+    assert (
+        standardized.mean(dim=0).abs().max() < 1e-4 and (standardized.std(dim=0, unbiased=False) - 1).abs().max() < 1e-3
+    )
     target = learner.target.policy.encoder.standardize["proprio"]
     assert torch.equal(target.mean, encoder.standardize["proprio"].mean)  # the target net sees the same inputs
 
     space = type("Box", (), {"low": np.full(2, -1.0), "high": np.full(2, 1.0)})
-    payload = {"policy_meta": policy_meta(LAYOUT, space, learner.spec.network, "test"),
-               "policy": learner.net.policy.state_dict()}
+    payload = {
+        "policy_meta": policy_meta(LAYOUT, space, learner.spec.network, "test"),
+        "policy": learner.net.policy.state_dict(),
+    }
     checkpoint.save_best(tmp_path, payload, {"learner_step": 1})
     loaded = load_policy(tmp_path)
     obs = {key: value[0].numpy() for key, value in batch["obs"].items()}
@@ -188,7 +198,7 @@ def test_the_state_estimator_learns_from_depth_and_travels_with_the_policy(tmp_p
     column = rng.integers(0, 12, rows)
     depth = np.full((rows, 16, 16), 2.0, np.float32)
     for row, c in enumerate(column):
-        depth[row, 6:10, c:c + 4] = 0.5
+        depth[row, 6:10, c : c + 4] = 0.5
     fields["obs/depth"] = fields["next_obs/depth"] = depth
     fields["obs/privileged"] = fields["next_obs/privileged"] = column[:, None].astype(np.float32) * 0.02
     learner = D4PGLearner(LAYOUT, 2, _spec(aux_weight=1.0, critic_lr=1e-3), aux_size=1)
@@ -201,8 +211,10 @@ def test_the_state_estimator_learns_from_depth_and_travels_with_the_policy(tmp_p
     assert learner.diagnostics()["aux_rmse"][0] < 0.5 * 0.02 * column.std()
 
     space = type("Box", (), {"low": np.full(2, -1.0), "high": np.full(2, 1.0)})
-    payload = {"policy_meta": policy_meta(LAYOUT, space, learner.spec.network, "test", aux_size=1),
-               "policy": learner.net.policy.state_dict()}
+    payload = {
+        "policy_meta": policy_meta(LAYOUT, space, learner.spec.network, "test", aux_size=1),
+        "policy": learner.net.policy.state_dict(),
+    }
     checkpoint.save_best(tmp_path, payload, {"learner_step": 1})
     loaded = load_policy(tmp_path)
     obs = {key: value[0].numpy() for key, value in batch["obs"].items() if key != "privileged"}

@@ -23,7 +23,12 @@ def test_bhr10_has_26_joints_in_four_chains():
     assert [len(d.chains[c]) for c in ("left_leg", "right_leg", "left_arm", "right_arm")] == [6, 6, 7, 7]
     assert sorted(sum(d.chains.values(), [])) == sorted(d.joint_names)
     assert {"trunk", "left_foot", "right_foot", "left_hand", "right_hand", "head_camera"} <= set(d.frame_names)
-    assert (d.hands.left, d.hands.right, d.feet.left, d.feet.right) == ("left_hand", "right_hand", "left_foot", "right_foot")
+    assert (d.hands.left, d.hands.right, d.feet.left, d.feet.right) == (
+        "left_hand",
+        "right_hand",
+        "left_foot",
+        "right_foot",
+    )
     assert d.joint("left_knee").kp == 3000 and d.joint("left_knee").lower == 0.0
     assert d.camera.intrinsics["cx"] == d.camera.width / 2
 

@@ -10,7 +10,15 @@ from click.testing import CliRunner
 
 from locoman.cli import main
 from locoman.robot.description import load_robot_description
-from locoman.robot.models import JointMap, build_mjspec, load_placo, models_agree, mujoco_frame_pose, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from locoman.robot.models import (
+    JointMap,
+    build_mjspec,
+    load_placo,
+    models_agree,
+    mujoco_frame_pose,
+    quat_wxyz_to_xyzw,
+    quat_xyzw_to_wxyz,
+)
 
 
 def test_models_agree_on_mass_com_and_frames():
@@ -22,7 +30,9 @@ def test_models_agree_on_mass_com_and_frames():
 def test_robot_is_62_kg_with_plausible_segments():
     model = build_mjspec("bhr10").compile()
     assert abs(model.body_subtreemass[0] - 62.0) < 1e-9
-    mass = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b): model.body_subtreemass[b] for b in range(model.nbody)}
+    mass = {
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b): model.body_subtreemass[b] for b in range(model.nbody)
+    }
     assert 12 < mass["left_hip_yaw_link"] < 15  # a leg: ~21 % of body mass, as in humans
     assert 3.5 < mass["left_shoulder_pitch_link"] < 5.5  # an arm: ~6 %
     assert (model.body_inertia[1:] > 0).all()

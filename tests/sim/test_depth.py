@@ -26,8 +26,12 @@ DOOR = load_task(PROJECT_ROOT / "tasks" / "door_opening.yaml")
 
 def box_in_front(distance: float = 0.4) -> tuple[mujoco.MjModel, mujoco.MjData]:
     """A 0.2 m box on a table, and a camera at the box's height looking at its near face."""
-    spec = build_props_scene({"table": Table(type="table", position=[0.65, 0.0], height=0.6),
-                              "box": Box(type="box", position=[0.5, 0.0, 0.0], rests_on="table")})
+    spec = build_props_scene(
+        {
+            "table": Table(type="table", position=[0.65, 0.0], height=0.6),
+            "box": Box(type="box", position=[0.5, 0.0, 0.0], rests_on="table"),
+        }
+    )
     eye = np.array([0.4 - distance, 0.0, 0.7])
     spec.worldbody.add_camera(name="eye", pos=eye.tolist(), quat=look_at(eye, eye + [1.0, 0, 0]).tolist(), fovy=58.0)
     spec.worldbody.add_camera(name="sky", pos=eye.tolist(), quat=[0, 1, 0, 0], fovy=58.0)  # looking straight up

@@ -29,8 +29,15 @@ def test_every_prop_type_of_the_language_has_a_builder():
     assert set(prop_types.names()) >= {"table", "box", "door"}
 
 
-@pytest.mark.parametrize("size, mass, yaw", [((0.2, 0.2, 0.2), 3.0, 0.0), ((0.1, 0.1, 0.1), 1.0, 17.0),
-                                             ((0.3, 0.3, 0.3), 5.0, -17.0), ((0.3, 0.12, 0.25), 4.0, 8.0)])
+@pytest.mark.parametrize(
+    "size, mass, yaw",
+    [
+        ((0.2, 0.2, 0.2), 3.0, 0.0),
+        ((0.1, 0.1, 0.1), 1.0, 17.0),
+        ((0.3, 0.3, 0.3), 5.0, -17.0),
+        ((0.3, 0.12, 0.25), 4.0, 8.0),
+    ],
+)
 def test_box_rests_on_the_table_without_sinking_or_sliding(size, mass, yaw):
     table = Table(type="table", position=[0.65, 0.0], height=0.6)
     box = Box(type="box", position=[0.5, 0.02, 0.0], rests_on="table", size=list(size), mass=mass, yaw_deg=yaw)
@@ -65,8 +72,9 @@ def leaf_push(model, data, force_world, point) -> None:
     """Apply a world force at a world point of the leaf (replaces earlier applied forces)."""
     leaf = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "door/leaf")
     data.qfrc_applied[:] = 0.0
-    mujoco.mj_applyFT(model, data, np.asarray(force_world, float), np.zeros(3), np.asarray(point, float), leaf,
-                      data.qfrc_applied)
+    mujoco.mj_applyFT(
+        model, data, np.asarray(force_world, float), np.zeros(3), np.asarray(point, float), leaf, data.qfrc_applied
+    )
 
 
 def door_frame(model, data):
@@ -75,8 +83,10 @@ def door_frame(model, data):
     return data.xpos[bid].copy(), data.xmat[bid].reshape(3, 3).copy()
 
 
-@pytest.mark.parametrize("side, opens, yaw", [("left", "push", 0.0), ("right", "push", 30.0),
-                                              ("left", "pull", -20.0), ("right", "pull", 0.0)])
+@pytest.mark.parametrize(
+    "side, opens, yaw",
+    [("left", "push", 0.0), ("right", "push", 30.0), ("left", "pull", -20.0), ("right", "pull", 0.0)],
+)
 def test_latched_door_holds_a_50_N_push_and_opens_after_the_handle_turns(side, opens, yaw):
     door = Door(type="door", position=[0.8, 0.1], yaw_deg=yaw, hinge={"side": side, "opens": opens})
     model, data = compiled({"door": door})
@@ -152,8 +162,13 @@ def test_without_hinge_friction_a_pushed_door_runs_ahead_of_the_palm():
 
 
 def test_prop_geoms_and_parts_are_named_by_prop():
-    model, data = compiled({"table": Table(type="table"), "box": Box(type="box", rests_on="table"),
-                            "door": Door(type="door", position=[2.0, 0.0])})
+    model, data = compiled(
+        {
+            "table": Table(type="table"),
+            "box": Box(type="box", rests_on="table"),
+            "door": Door(type="door", position=[2.0, 0.0]),
+        }
+    )
     names = lambda ids: {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(i)) for i in ids}  # noqa: E731
     assert names(prop_geoms(model, "box")) == {"box"}
     assert {"door/leaf", "door/handle", "door/tongue", "door/strike"} <= names(prop_geoms(model, "door"))
@@ -162,11 +177,16 @@ def test_prop_geoms_and_parts_are_named_by_prop():
         for ref in [name] + [f"{name}.{part}" for part in model_type.parts]:
             assert prop_site(model, ref) >= 0
     assert data.site_xpos[prop_site(model, "box")] == pytest.approx(props_state(model, data, "box")["position"])
-    assert data.site_xpos[prop_site(model, "door.handle")] == pytest.approx(props_state(model, data, "door")["handle_position"])
+    assert data.site_xpos[prop_site(model, "door.handle")] == pytest.approx(
+        props_state(model, data, "door")["handle_position"]
+    )
     # the door stands on the floor: no part below it, the leaf clear of it
     door_geoms = prop_geoms(model, "door")
-    lowest = min(data.geom_xpos[g][2] - np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ model.geom_size[g]
-                 for g in door_geoms if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX)
+    lowest = min(
+        data.geom_xpos[g][2] - np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ model.geom_size[g]
+        for g in door_geoms
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+    )
     assert lowest >= -1e-9
     with pytest.raises(KeyError, match="no prop 'cupboard'"):
         props_state(model, data, "cupboard")
@@ -193,14 +213,28 @@ def test_latch_holds_and_releases_for_varied_doors():
     rng = np.random.default_rng(0)
     for i in range(6):
         mass = float(rng.uniform(10, 40))
-        door = Door(type="door", position=[float(rng.uniform(0.6, 1.0)), float(rng.uniform(-0.2, 0.2))],
-                    yaw_deg=float(rng.uniform(-30, 30)),
-                    leaf={"width": float(rng.uniform(0.7, 1.1)), "height": float(rng.uniform(1.9, 2.2)),
-                          "thickness": float(rng.uniform(0.03, 0.06)), "mass": mass},
-                    hinge={"side": ["left", "right"][i % 2], "opens": ["push", "pull"][(i // 2) % 2],
-                           "frictionloss": 0.5 * mass, "damping": mass},
-                    handle={"height": float(rng.uniform(0.9, 1.1)), "inset": float(rng.uniform(0.05, 0.1)),
-                            "release_deg": float(rng.uniform(15, 35))})
+        door = Door(
+            type="door",
+            position=[float(rng.uniform(0.6, 1.0)), float(rng.uniform(-0.2, 0.2))],
+            yaw_deg=float(rng.uniform(-30, 30)),
+            leaf={
+                "width": float(rng.uniform(0.7, 1.1)),
+                "height": float(rng.uniform(1.9, 2.2)),
+                "thickness": float(rng.uniform(0.03, 0.06)),
+                "mass": mass,
+            },
+            hinge={
+                "side": ["left", "right"][i % 2],
+                "opens": ["push", "pull"][(i // 2) % 2],
+                "frictionloss": 0.5 * mass,
+                "damping": mass,
+            },
+            handle={
+                "height": float(rng.uniform(0.9, 1.1)),
+                "inset": float(rng.uniform(0.05, 0.1)),
+                "release_deg": float(rng.uniform(15, 35)),
+            },
+        )
         model, data = compiled({"door": door})
         origin, R = door_frame(model, data)
         direction = R[:, 0] * (1.0 if door.hinge.opens == "push" else -1.0)

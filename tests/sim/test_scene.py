@@ -11,8 +11,15 @@ import numpy as np
 import pytest
 
 from locoman.paths import PROJECT_ROOT
-from locoman.sim.scene import (FOLLOW_CAMERA, box_support_gap, build_scene, make_simulation, robot_start, scene_state,
-                               start_contacts)
+from locoman.sim.scene import (
+    FOLLOW_CAMERA,
+    box_support_gap,
+    build_scene,
+    make_simulation,
+    robot_start,
+    scene_state,
+    start_contacts,
+)
 from locoman.spec.check import load_task
 from locoman.spec.sampling import sample_task, with_parameters
 
@@ -57,8 +64,13 @@ def test_every_randomised_scene_is_valid(task, seed):
     for i in range(12):
         sampled = sample_task(task, rng)
         if "door" in sampled.scene:  # the file randomises the robot only: move the door too
-            sampled = with_parameters(sampled, {"scene.door.position": [rng.uniform(0.65, 0.9), rng.uniform(-0.1, 0.1)],
-                                                "scene.door.yaw_deg": rng.uniform(-10, 10)})
+            sampled = with_parameters(
+                sampled,
+                {
+                    "scene.door.position": [rng.uniform(0.65, 0.9), rng.uniform(-0.1, 0.1)],
+                    "scene.door.yaw_deg": rng.uniform(-10, 10),
+                },
+            )
         sim = make_simulation(sampled)
         m, d = sim.model, sim.data
         assert start_contacts(m, d) == [], f"draw {i}: overlapping at the start"

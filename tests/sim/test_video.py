@@ -62,8 +62,13 @@ def _record(tmp_path):
     for backend in ("egl", "osmesa"):
         video = tmp_path / f"{backend}.mp4"
         env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-        run = subprocess.run([sys.executable, "-c", RECORD, str(APPROACH), str(video)], env=env,
-                             capture_output=True, text=True, timeout=300)
+        run = subprocess.run(
+            [sys.executable, "-c", RECORD, str(APPROACH), str(video)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         if run.returncode == 0:
             return json.loads(run.stdout.strip().splitlines()[-1]), video
         assert run.returncode == 3, f"MUJOCO_GL={backend}: {run.stderr[-2000:]}"
@@ -118,8 +123,9 @@ def test_a_failing_recording_does_not_cost_the_results(monkeypatch, tmp_path):
 
     monkeypatch.setattr(VideoRecorder, "capture", broken)
     video = tmp_path / "out.mp4"
-    result = CliRunner().invoke(main, ["run", str(APPROACH), "--no-randomize", "--jobs", "1", "--json",
-                                       "--video", str(video)])
+    result = CliRunner().invoke(
+        main, ["run", str(APPROACH), "--no-randomize", "--jobs", "1", "--json", "--video", str(video)]
+    )
     assert result.exit_code == 1, result.output  # the results first, then the failure
     assert json.loads(result.stdout)["episodes_detail"][0]["success"]
     last = result.stderr.strip().splitlines()[-1]

@@ -76,16 +76,23 @@ def test_missing_required_target():
 
 
 def test_reference_to_missing_stage():
-    text = MINIMAL.replace("    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
-                           "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n    next: wlk\n")
+    text = MINIMAL.replace(
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n    next: wlk\n",
+    )
     found = problems_of(text)
-    assert (line_of(text, "next: wlk"), 11,
-            "stage 'reach': next stage 'wlk' does not exist; did you mean 'walk'?") in found
+    assert (
+        line_of(text, "next: wlk"),
+        11,
+        "stage 'reach': next stage 'wlk' does not exist; did you mean 'walk'?",
+    ) in found
 
 
 def test_reference_to_missing_prop_and_part():
-    text = MINIMAL.replace("success: {lifted: {prop: box}}",
-                           "success: {all: [{lifted: {prop: bx}}, {door_angle: {prop: door.handel, min_deg: 5}}]}")
+    text = MINIMAL.replace(
+        "success: {lifted: {prop: box}}",
+        "success: {all: [{lifted: {prop: bx}}, {door_angle: {prop: door.handel, min_deg: 5}}]}",
+    )
     messages = [m for _, _, m in problems_of(text)]
     assert any("unknown prop 'bx'; did you mean 'box'?" in m for m in messages)
     assert any("no part 'handel'; did you mean 'handle'?" in m for m in messages)
@@ -96,8 +103,9 @@ def test_reference_to_missing_robot_frame_and_joint():
     line, _, message = only(text)
     assert line == line_of(text, "right_hnd")
     assert "no frame 'right_hnd'" in message and "did you mean 'right_hand'?" in message
-    text = MINIMAL.replace("  walk:\n    type: walk\n    dx: 0.2\n",
-                           "  walk:\n    type: posture\n    joints_deg: {left_elbw: -30}\n")
+    text = MINIMAL.replace(
+        "  walk:\n    type: walk\n    dx: 0.2\n", "  walk:\n    type: posture\n    joints_deg: {left_elbw: -30}\n"
+    )
     line, _, message = only(text)
     assert "no joint 'left_elbw'" in message and "did you mean 'left_elbow'?" in message
 
@@ -147,10 +155,10 @@ def test_no_terminal_stage_reachable():
 
 
 def test_loop_without_exit_is_reported():
-    text = MINIMAL.replace("    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
-                           "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n"
-                           "    next: [{to: walk, when: fallen}, {to: loop}]\n") .replace(
-        "success:", "  loop:\n    type: walk\n    next: reach\nsuccess:")
+    text = MINIMAL.replace(
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n    next: [{to: walk, when: fallen}, {to: loop}]\n",
+    ).replace("success:", "  loop:\n    type: walk\n    next: reach\nsuccess:")
     assert problems_of(text) == []  # reach -> walk (terminal) is possible: the loop has an exit
     text = text.replace("{to: walk, when: fallen}, ", "")
     messages = [m for _, _, m in problems_of(text)]
@@ -158,9 +166,10 @@ def test_loop_without_exit_is_reported():
 
 
 def test_transition_list_needs_an_otherwise_branch():
-    text = MINIMAL.replace("    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
-                           "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n"
-                           "    next: [{to: walk, when: {timeout: 1}}]\n")
+    text = MINIMAL.replace(
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n    next: [{to: walk, when: {timeout: 1}}]\n",
+    )
     _, _, message = only(text)
     assert "no way out" in message and "without 'when'" in message
 
@@ -189,7 +198,8 @@ def test_randomize_checks_paths_and_ranges():
 
 def test_base_inheritance_merges_and_reports_missing_base():
     text = MINIMAL.replace("success:", "templates:\n  far: {type: walk, dx: 1.0}\nsuccess:").replace(
-        "  walk:\n    type: walk\n    dx: 0.2\n", "  walk:\n    base: far\n")
+        "  walk:\n    type: walk\n    dx: 0.2\n", "  walk:\n    base: far\n"
+    )
     assert problems_of(text) == []
     broken = text.replace("base: far", "base: fra")
     _, _, message = only(broken)
@@ -198,7 +208,8 @@ def test_base_inheritance_merges_and_reports_missing_base():
 
 def test_base_cycle_is_reported():
     text = MINIMAL.replace("success:", "templates:\n  a: {base: b}\n  b: {base: a}\nsuccess:").replace(
-        "  walk:\n    type: walk\n", "  walk:\n    base: a\n    type: walk\n")
+        "  walk:\n    type: walk\n", "  walk:\n    base: a\n    type: walk\n"
+    )
     messages = [m for _, _, m in problems_of(text)]
     assert any("inheritance cycle" in m for m in messages)
 

@@ -120,8 +120,7 @@ def test_task_commands_do_not_import_torch_mujoco_or_placo():
 
 
 def test_python_dash_m_locoman():
-    output = subprocess.run([sys.executable, "-m", "locoman", "validate", str(DOOR)],
-                            capture_output=True, text=True)
+    output = subprocess.run([sys.executable, "-m", "locoman", "validate", str(DOOR)], capture_output=True, text=True)
     assert output.returncode == 0 and "ok" in output.stdout
 
 

@@ -14,7 +14,8 @@ def test_reference_is_up_to_date():
     committed = (DOCS / "task-language-reference.md").read_text()
     assert committed == render_reference(), (
         "docs/task-language-reference.md is stale: run "
-        "`python -m locoman.spec.reference > docs/task-language-reference.md`")
+        "`python -m locoman.spec.reference > docs/task-language-reference.md`"
+    )
 
 
 def test_every_registered_name_is_documented():

@@ -15,9 +15,13 @@ SOURCES = {path.name: path.read_bytes() for path in SHIPPED}
 DATA = {name: yaml.safe_load(text) for name, text in SOURCES.items()}
 
 junk = st.one_of(
-    st.none(), st.booleans(), st.integers(-10**6, 10**6),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=12),
-    st.lists(st.integers(-3, 3), max_size=4), st.dictionaries(st.text(max_size=6), st.integers(), max_size=3),
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=12),
+    st.lists(st.integers(-3, 3), max_size=4),
+    st.dictionaries(st.text(max_size=6), st.integers(), max_size=3),
 )
 
 
@@ -56,8 +60,13 @@ def assert_no_crash(data: bytes) -> None:
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(name=st.sampled_from(sorted(DATA)), seed=st.integers(0, 10**9),
-       operation=st.sampled_from(["replace", "delete", "rename"]), value=junk, text=st.text(max_size=3))
+@given(
+    name=st.sampled_from(sorted(DATA)),
+    seed=st.integers(0, 10**9),
+    operation=st.sampled_from(["replace", "delete", "rename"]),
+    value=junk,
+    text=st.text(max_size=3),
+)
 def test_structural_mutations_never_crash(name, seed, operation, value, text):
     data = copy.deepcopy(DATA[name])
     paths = list(_paths(data))
@@ -67,9 +76,13 @@ def test_structural_mutations_never_crash(name, seed, operation, value, text):
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(name=st.sampled_from(sorted(SOURCES)), position=st.integers(0, 10**9),
-       insert=st.binary(max_size=8), delete=st.integers(0, 8))
+@given(
+    name=st.sampled_from(sorted(SOURCES)),
+    position=st.integers(0, 10**9),
+    insert=st.binary(max_size=8),
+    delete=st.integers(0, 8),
+)
 def test_byte_mutations_never_crash(name, position, insert, delete):
     source = SOURCES[name]
     at = position % len(source)
-    assert_no_crash(source[:at] + insert + source[at + delete:])
+    assert_no_crash(source[:at] + insert + source[at + delete :])

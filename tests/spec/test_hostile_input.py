@@ -7,10 +7,10 @@ import os
 
 import pytest
 
+from locoman.paths import PROJECT_ROOT
 from locoman.spec.check import TaskFileError, check_bytes, check_file
 from locoman.spec.source import MAX_FILE_BYTES, MAX_NODES, load_yaml
 from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides
-from locoman.paths import PROJECT_ROOT
 from tests.spec.conftest import MINIMAL, line_of, problems_of
 
 
@@ -54,9 +54,22 @@ def test_a_large_exponent_is_a_number_and_reported_as_one():
 
 @pytest.mark.parametrize(
     "written, value",
-    [("2e-2", 0.02), ("1e308", 1e308), ("1.0e5", 1e5), ("-3E+2", -300.0), (".5", 0.5),
-     ("1_000", 1000), ("0x1f", 31), ("0o17", 15), ("0", 0), ("'1:30'", "1:30"), ("'010'", "010"),
-     ("0:30", "0:30"), ("0b101", "0b101"), ("=", "=")],
+    [
+        ("2e-2", 0.02),
+        ("1e308", 1e308),
+        ("1.0e5", 1e5),
+        ("-3E+2", -300.0),
+        (".5", 0.5),
+        ("1_000", 1000),
+        ("0x1f", 31),
+        ("0o17", 15),
+        ("0", 0),
+        ("'1:30'", "1:30"),
+        ("'010'", "010"),
+        ("0:30", "0:30"),
+        ("0b101", "0b101"),
+        ("=", "="),
+    ],
 )
 def test_scalars_read_as_yaml_1_2_reads_them(written, value):
     data, problems = load_yaml(f"a: {written}\n".encode(), "t.yaml")
@@ -173,7 +186,6 @@ def test_a_nul_byte_is_one_line_at_its_line_and_column():
     assert (problem.position.line, problem.position.column) == (3, 10)
     assert "\\x00" in problem.message and "U+0000" in problem.message
     assert "\n" not in str(problem)
-
 
 
 def test_validate_escapes_the_file_name_in_its_summary_lines(tmp_path):

@@ -7,11 +7,10 @@ from typing import Literal
 import pytest
 from pydantic import Field
 
-from locoman.spec.base import FrameRef, PositiveReal, Vec3
+from locoman.spec.base import FrameRef, PositiveReal, SpecModel, Vec3
 from locoman.spec.conditions import predicates, register_predicate
 from locoman.spec.schema import task_json_schema
 from locoman.spec.stages import StageType, register_stage_type, stage_types
-from locoman.spec.base import SpecModel
 from tests.spec.conftest import MINIMAL, problems_of
 
 
@@ -39,8 +38,10 @@ def wave_type():
 
 
 def test_registered_stage_type_validates_and_is_checked(wave_type):
-    text = MINIMAL.replace("type: walk\n    dx: 0.2", "type: wave\n    effector: left_hand\n"
-                           "    action: {center.z: {dims: 0, scale: 0.1}}\n    done: {waved: 2}")
+    text = MINIMAL.replace(
+        "type: walk\n    dx: 0.2",
+        "type: wave\n    effector: left_hand\n    action: {center.z: {dims: 0, scale: 0.1}}\n    done: {waved: 2}",
+    )
     assert problems_of(text) == []
     broken = text.replace("center.z", "centre.z").replace("left_hand", "left_hnd")
     messages = [m for _, _, m in problems_of(broken)]

@@ -72,7 +72,6 @@ def test_a_dead_planner_process_falls_back_to_planning_inline():
     assert not _Worker.shared().dead  # the next controller gets a fresh planner process
 
 
-
 def test_a_walk_still_being_planned_is_replaced_by_the_next_one():
     loop = _standing("background")
     wbc = loop.controller
