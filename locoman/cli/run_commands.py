@@ -94,7 +94,11 @@ def run(
     143 SIGTERM, after reporting the episodes that finished.
     """
     from locoman.cli.task_commands import Refused, checked_task
+    from locoman.paths import resolve_policy, resolve_task
 
+    task = resolve_task(task)  # a shipped task's name stands for its file
+    if policy != "zero":
+        policy = str(resolve_policy(policy))  # and a shipped policy's name for its folder
     if video is not None or depth_video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before the check below imports MuJoCo (locoman.sim)
     if video is not None and depth_video is not None and video.resolve() == depth_video.resolve():
@@ -360,7 +364,9 @@ def _policy(policy: str):
         return None
     path = Path(policy)
     if not path.exists():
-        raise click.UsageError(f"--policy {policy!r}: not 'zero' and no such run directory or checkpoint")
+        raise click.UsageError(
+            f"--policy {policy!r}: not 'zero', a shipped policy (`locoman tasks`) or a run directory or checkpoint"
+        )
     try:
         from locoman.rl.policy import load_policy
 

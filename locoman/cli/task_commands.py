@@ -19,12 +19,14 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
     A folder stands for every *.yaml file below it. Exit status: 0 when every file is valid,
     1 when any is invalid, 2 for usage errors.
     """
+    from locoman.paths import resolve_task
     from locoman.spec.check import check_file
     from locoman.spec.source import printable
 
+    paths = tuple(resolve_task(p) for p in paths)  # a shipped task's name stands for its file
     missing = [p for p in paths if not p.exists()]
     if missing:
-        raise click.UsageError(f"no such file: {printable(str(missing[0]))}")
+        raise click.UsageError(f"no such file or shipped task: {printable(str(missing[0]))} (see `locoman tasks`)")
     files: list[Path] = []
     for path in paths:
         found = sorted(path.rglob("*.yaml")) if path.is_dir() else [path]
@@ -61,11 +63,13 @@ def validate(paths: tuple[Path, ...], as_json: bool, no_robot_check: bool) -> No
 
 def checked_task(task: Path, consequence: str):
     """The validated spec of TASK, or every problem on stderr and exit 1 (2: no such file)."""
+    from locoman.paths import resolve_task
     from locoman.spec.check import check_file
     from locoman.spec.source import printable
 
+    task = resolve_task(task)
     if not task.exists():
-        raise click.UsageError(f"no such file: {printable(str(task))}")
+        raise click.UsageError(f"no such file or shipped task: {printable(str(task))} (see `locoman tasks`)")
     result = check_file(task)
     if not result.ok:
         for problem in result.problems:
@@ -152,7 +156,9 @@ def schema(output: Path | None) -> None:
 def graph(task: Path, output: Path, columns: int | None) -> None:
     """Draw a task's state machine; the format follows the output's extension."""
     from locoman.fsm.render import EXTENSIONS, render
+    from locoman.paths import resolve_task
 
+    task = resolve_task(task)
     fmt = EXTENSIONS.get(output.suffix.lower())
     if fmt is None:  # refused before anything is checked
         raise click.UsageError(
@@ -197,4 +203,47 @@ def new(name: str, directory: Path, force: bool) -> None:
     )
 
 
-COMMANDS = [validate, schema, graph, new]
+@click.command()
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object for machines.")
+def tasks(as_json: bool) -> None:
+    """List the shipped tasks and policies; any command taking a TASK (or --policy) accepts their names."""
+    from locoman.paths import shipped_dir, shipped_policies, shipped_tasks
+
+    found = shipped_tasks()
+    policies = shipped_policies()
+    rows = [
+        {
+            "name": name,
+            "file": str(path),
+            "description": _description(path),
+            "policy": str(policies[name]) if name in policies else None,
+        }
+        for name, path in found.items()
+    ]
+    if as_json:
+        click.echo(json.dumps({"tasks_folder": str(shipped_dir("tasks")), "tasks": rows}, indent=2))
+        return
+    click.echo(f"shipped tasks ({shipped_dir('tasks')}):")
+    width = max((len(row["name"]) for row in rows), default=0)
+    for row in rows:
+        trained = "  [trained policy: --policy " + row["name"] + "]" if row["policy"] else ""
+        click.echo(f"  {row['name']:<{width}}  {row['description']}{trained}")
+    click.echo("e.g. `locoman validate door_opening`, `locoman run examples/reach --episodes 3`")
+
+
+def _description(path: Path, width: int = 72) -> str:
+    """The first sentence of a task file's `description:`, else of its first comment (shortened to
+    `width`), or ''."""
+    from locoman.spec.source import load_yaml, printable
+
+    raw = path.read_bytes()
+    data, _ = load_yaml(raw, str(path))
+    text = data.get("description") if isinstance(data, dict) else None
+    if not isinstance(text, str):
+        first = raw.decode("utf-8", "replace").splitlines()[:1]
+        text = first[0].lstrip("# ") if first and first[0].startswith("#") else ""
+    line = " ".join(text.split()).split(". ")[0].rstrip(".")
+    return printable(line if len(line) <= width else line[: width - 1] + "…")
+
+
+COMMANDS = [validate, schema, graph, new, tasks]

@@ -19,12 +19,13 @@ def make_env(task: Any, **overrides: Any):
 def _register() -> None:
     import gymnasium
 
-    from locoman.paths import PROJECT_ROOT
+    from locoman.paths import shipped_dir
 
     entry = "locoman.env.gym_env:TaskEnv"
+    tasks = shipped_dir("tasks")
     ids = {
-        "locoman/DoorOpening-v0": {"task": str(PROJECT_ROOT / "tasks" / "door_opening.yaml")},
-        "locoman/LoadCarrying-v0": {"task": str(PROJECT_ROOT / "tasks" / "load_carrying.yaml")},
+        "locoman/DoorOpening-v0": {"task": str(tasks / "door_opening.yaml")},
+        "locoman/LoadCarrying-v0": {"task": str(tasks / "load_carrying.yaml")},
         "locoman/Task-v0": {},
     }
     for env_id, kwargs in ids.items():

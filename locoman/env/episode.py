@@ -113,8 +113,11 @@ class TaskRunner:
         control_dt: float = 0.004,
         on_tick: Callable[[TaskRunner], None] | None = None,
     ) -> None:
-        missing = unsupported(task)
+        from locoman.plugins import load
         from locoman.wbc.stages import stage_programs
+
+        load("execution")  # installed plugins bind their stage programs, props, predicates, rewards
+        missing = unsupported(task)
 
         missing += [f"stage type {s.type!r}" for s in task.stages.values() if s.type not in stage_programs]
         if missing:

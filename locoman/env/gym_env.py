@@ -64,7 +64,10 @@ class TaskEnv(gym.Env):
         solver: str = "kinematics",
         render_mode: str | None = None,
     ) -> None:
+        from locoman.plugins import load
+
         self.spec_task = _load(task)
+        load("execution")  # before asking which terms can be computed
         missing = missing_terms(self.spec_task.observation.proprio)
         if missing:
             raise TaskNotExecutable(f"proprioceptive term(s) {', '.join(missing)} cannot be computed yet")

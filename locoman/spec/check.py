@@ -13,6 +13,7 @@ The checks, in order:
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -20,6 +21,8 @@ from pathlib import Path
 from typing import Annotated, Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
+from pydantic.fields import FieldInfo
+from pydantic_core import ErrorDetails
 
 from locoman.spec.base import VECTOR_COMPONENTS
 from locoman.spec.conditions import predicates
@@ -84,7 +87,10 @@ def load_task(path: str | Path, *, robot_check: bool = True) -> Any:
 
 
 def check_file(path: str | Path, *, robot_check: bool = True) -> CheckResult:
-    path = Path(path)
+    """Check a task file; a path that does not exist may name a shipped task (`door_opening`)."""
+    from locoman.paths import resolve_task
+
+    path = resolve_task(path)
     name = str(path)
     try:
         with path.open("rb") as stream:
@@ -252,15 +258,15 @@ def _data_path(raw: Any, loc: Path_) -> Path_:
     node = raw
     kept: list[str | int] = []
     for element in loc:
-        if (isinstance(node, dict) and element in node) or (
-            isinstance(node, list) and isinstance(element, int) and 0 <= element < len(node)
-        ):
+        in_mapping = isinstance(node, dict) and element in node
+        in_list = isinstance(node, list) and isinstance(element, int) and 0 <= element < len(node)
+        if in_mapping or in_list:
             node = node[element]
             kept.append(element)
     return tuple(kept)
 
 
-def _tried_as_scalar(item: dict[str, Any], errors: list[dict[str, Any]], raw: Any, prefix: Path_) -> bool:
+def _tried_as_scalar(item: ErrorDetails, errors: list[ErrorDetails], raw: Any, prefix: Path_) -> bool:
     """Whether `item` is a union's scalar member rejecting a mapping that another member (a model)
     reports on in detail: `timeout: x` is read as `{seconds: x}`, which also fails as a number."""
     loc = tuple(item["loc"])
@@ -423,10 +429,8 @@ class _Checker:
                 if isinstance(node, SourceMap):
                     adapter = TypeAdapter(items[key])
                     for name, value in node.items():
-                        try:
+                        with contextlib.suppress(ValidationError, RecursionError):  # invalid: left out
                             valid[name] = adapter.validate_python(value)
-                        except (ValidationError, RecursionError):
-                            pass
                 values[key] = valid
                 continue
             if key in self.raw:
@@ -441,7 +445,7 @@ class _Checker:
             else:
                 default = info.get_default(call_default_factory=True)
                 values[key] = (
-                    TypeAdapter(info.annotation).validate_python(default) if info.validate_default else default
+                    TypeAdapter(_annotated(info)).validate_python(default) if info.validate_default else default
                 )
         for key in ("success", "failure", "randomize", "observation"):
             values.setdefault(key, None)
@@ -572,7 +576,8 @@ class _Checker:
             value = getattr(model, name)
             field_path = path + (info.alias or name,)
             extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
-            kind = extra.get("x-locoman-ref")
+            ref = extra.get("x-locoman-ref")
+            kind = ref if isinstance(ref, str) else None
             if kind is None and name == "effectors":
                 kind = "frame-list"
             if kind is not None and value is not None:
@@ -861,7 +866,7 @@ class _Checker:
                     )
 
 
-def _annotated(info: Any) -> Any:
+def _annotated(info: FieldInfo) -> Any:
     return Annotated[info.annotation, *info.metadata] if info.metadata else info.annotation
 
 

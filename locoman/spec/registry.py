@@ -5,6 +5,7 @@ proprioceptive observation terms and scene props are each registered by name wit
 parameter model. The JSON Schema, the checker and the error messages all come from these models,
 so a newly registered entry appears everywhere with no extra work. Execution layers (wbc, sim,
 env) bind their implementations to the same names; the task language never imports them.
+Other installed packages add entries through entry points (`locoman.plugins`).
 """
 
 from __future__ import annotations
@@ -77,6 +78,9 @@ def cached_on_registries(build: Callable[[], Any]) -> Callable[[], Any]:
     cache: dict[int, Any] = {}
 
     def wrapper() -> Any:
+        from locoman.plugins import load
+
+        load("language")  # installed plugins register their names before the first model is built
         key = generation()
         if key not in cache:
             cache.clear()
