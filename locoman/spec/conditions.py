@@ -9,8 +9,9 @@ conditions (success, failure) see the whole episode.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, Literal, Optional
+from typing import Any, ForwardRef, Literal, Self, TypeVar
 
 from pydantic import Field, create_model, model_validator
 
@@ -42,10 +43,15 @@ class PredicateType:
 predicates: Registry[PredicateType] = Registry("predicate")
 
 
-def register_predicate(name: str, *, scopes: tuple[Scope, ...], shorthand: str | None = None):
+Params = TypeVar("Params", bound=SpecModel)
+
+
+def register_predicate(
+    name: str, *, scopes: tuple[Scope, ...], shorthand: str | None = None
+) -> Callable[[type[Params]], type[Params]]:
     """Register a predicate's parameter model under `name` (use as a class decorator)."""
 
-    def decorate(params: type[SpecModel]) -> type[SpecModel]:
+    def decorate(params: type[Params]) -> type[Params]:
         description = (params.__doc__ or name).strip().splitlines()[0]
         predicates.add(name, PredicateType(name, params, frozenset(scopes), shorthand, description))
         return params
@@ -238,25 +244,17 @@ def _bare_names(value: Any) -> Any:
     return value
 
 
-@cached_on_registries
-def condition_model() -> type[SpecModel]:
-    """The `Condition` model over the predicates registered now."""
-    fields: dict[str, Any] = {
-        "all_": (
-            Optional[list["Condition"]],
-            Field(None, alias="all", min_length=1, description="every condition holds"),
-        ),
-        "any_": (
-            Optional[list["Condition"]],
-            Field(None, alias="any", min_length=1, description="at least one condition holds"),
-        ),
-        "not_": (Optional["Condition"], Field(None, alias="not", description="the condition fails")),
-    }
-    for name, predicate in predicates.items():
-        fields[name] = (_leaf_field(predicate), Field(None, description=predicate.description))
+class _ConditionBase(SpecModel):
+    """The checks of the `Condition` model (its fields come from the predicate registry)."""
 
-    def exactly_one(self: Any) -> Any:
-        given = [name for name in self.model_fields_set]
+    @model_validator(mode="before")
+    @classmethod
+    def _bare(cls, value: Any) -> Any:
+        return _bare_names(value)
+
+    @model_validator(mode="after")
+    def _one(self) -> Self:
+        given = list(self.model_fields_set)
         if len(given) != 1:
             keys = ", ".join(sorted(type(self).model_fields[n].alias or n for n in given)) or "none"
             raise ValueError(f"a condition has exactly one key (all, any, not or a predicate); got {keys}")
@@ -266,15 +264,27 @@ def condition_model() -> type[SpecModel]:
             raise ValueError(f"'{key}' needs {'a condition' if key == 'not' else 'a list of conditions'}, got null")
         return self
 
-    model = create_model(
-        "Condition",
-        __base__=SpecModel,
-        __validators__={
-            "_bare": model_validator(mode="before")(classmethod(lambda cls, v: _bare_names(v))),
-            "_one": model_validator(mode="after")(exactly_one),
-        },
-        **fields,
-    )
+
+@cached_on_registries
+def condition_model() -> type[SpecModel]:
+    """The `Condition` model over the predicates registered now."""
+    # The model is recursive: its logic keys hold conditions, a reference resolved by `model_rebuild`.
+    condition: Any = ForwardRef("Condition")
+    fields: dict[str, Any] = {
+        "all_": (
+            list[condition] | None,
+            Field(None, alias="all", min_length=1, description="every condition holds"),
+        ),
+        "any_": (
+            list[condition] | None,
+            Field(None, alias="any", min_length=1, description="at least one condition holds"),
+        ),
+        "not_": (condition | None, Field(None, alias="not", description="the condition fails")),
+    }
+    for name, predicate in predicates.items():
+        fields[name] = (_leaf_field(predicate), Field(None, description=predicate.description))
+
+    model = create_model("Condition", __base__=_ConditionBase, **fields)
     model.__doc__ = f"A condition: exactly one of `all`, `any`, `not` or a predicate ({', '.join(predicates.names())})."
     model.model_rebuild(_types_namespace={"Condition": model})
     return model
@@ -291,7 +301,7 @@ def condition_value(condition: Any) -> Any:
     return getattr(condition, name)
 
 
-def iter_predicates(condition: Any):
+def iter_predicates(condition: Any) -> Iterator[tuple[str, Any]]:
     """Yield (predicate name, params) for every leaf of a validated condition."""
     key = condition_key(condition)
     value = condition_value(condition)

@@ -115,13 +115,13 @@ def render_reference() -> str:
         if extra:
             out += _fields_table(term.params, skip=tuple(RewardTerm.model_fields)) + [""]
     out += ["## Proprioceptive terms", "", "| term | size | unit | meaning |", "| --- | --- | --- | --- |"]
-    for name, term in proprio_terms.items():
-        out.append(f"| `{name}` | {term.size} | {term.unit} | {term.description} |")
+    for name, proprio in proprio_terms.items():
+        out.append(f"| `{name}` | {proprio.size} | {proprio.unit} | {proprio.description} |")
     out += ["", "## Scene props", ""]
-    for name, model in prop_types.items():
-        parts = f" Parts: {', '.join(f'`{p}`' for p in model.parts)}." if model.parts else ""
-        out += [f"### `{name}`", "", (model.__doc__ or "").strip() + parts, ""]
-        out += _fields_table(model, skip=("type",)) + [""]
+    for name, prop in prop_types.items():
+        parts = f" Parts: {', '.join(f'`{p}`' for p in prop.parts)}." if prop.parts else ""
+        out += [f"### `{name}`", "", (prop.__doc__ or "").strip() + parts, ""]
+        out += _fields_table(prop, skip=("type",)) + [""]
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -7,8 +7,9 @@ the stage ends (paper §3.2: each stage has its own reward function).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, Literal, Optional
+from typing import Any, Literal, TypeVar
 
 from pydantic import Field, create_model
 
@@ -37,7 +38,12 @@ class RewardTermType:
 reward_terms: Registry[RewardTermType] = Registry("reward term")
 
 
-def register_reward_term(name: str, *, unit: str, bounds: tuple[float, float] = (-1.0, 1.0), once: bool = False):
+Params = TypeVar("Params", bound=RewardTerm)
+
+
+def register_reward_term(
+    name: str, *, unit: str, bounds: tuple[float, float] = (-1.0, 1.0), once: bool = False
+) -> Callable[[type[Params]], type[Params]]:
     """Register a reward term's parameter model (a subclass of RewardTerm) under `name`.
 
     `bounds`: the range of the term's value per stage (before the weight) that episodes reach in
@@ -45,7 +51,7 @@ def register_reward_term(name: str, *, unit: str, bounds: tuple[float, float] = 
     the range of a task's returns (`return_bounds`), from which training derives its critic support.
     """
 
-    def decorate(params: type[RewardTerm]) -> type[RewardTerm]:
+    def decorate(params: type[Params]) -> type[Params]:
         if not issubclass(params, RewardTerm):
             raise TypeError(f"reward term {name!r}: parameters must subclass RewardTerm")
         description = (params.__doc__ or name).strip().splitlines()[0]
@@ -136,7 +142,7 @@ class ComMargin(RewardTerm):
 def reward_model() -> type[SpecModel]:
     """The `Reward` model: one optional field per registered term."""
     fields: dict[str, Any] = {
-        name: (Optional[term.params], Field(None, description=f"{term.description} [{term.unit}]"))
+        name: (term.params | None, Field(None, description=f"{term.description} [{term.unit}]"))
         for name, term in reward_terms.items()
     }
     model = create_model("Reward", __base__=SpecModel, **fields)
@@ -144,7 +150,7 @@ def reward_model() -> type[SpecModel]:
     return model
 
 
-def iter_terms(reward: Any):
+def iter_terms(reward: Any) -> Iterator[tuple[str, RewardTerm]]:
     """Yield (term name, params) for the terms a validated Reward sets, in registry order (a stage's
     reward is then summed in the same order in every process, whatever PYTHONHASHSEED is)."""
     for name in type(reward).model_fields:

@@ -117,4 +117,4 @@ class Door(Prop):
 @cached_on_registries
 def prop_union() -> Any:
     models = tuple(model for _, model in prop_types.items())
-    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]  # noqa: UP007 - a runtime tuple
+    return Annotated[Union[models], Field(discriminator="type")]  # noqa: UP007 - a runtime tuple

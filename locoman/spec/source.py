@@ -350,13 +350,12 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
         ]
     if text.startswith("\ufeff"):
         text = text[1:]
-    documents = []
+    document: yaml.Node | None = None
     try:
         loader = _Loader(text)
         try:
-            while loader.check_node() and not documents:
-                documents.append(loader.get_node())
-            if documents and loader.check_node():
+            document = loader.get_node() if loader.check_node() else None
+            if document is not None and loader.check_node():
                 return None, [
                     Problem(
                         file,
@@ -386,14 +385,14 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
         return None, [Problem(file, start, f"YAML error: {error}")]
     except RecursionError:
         return None, [Problem(file, start, "YAML nested too deeply to read")]
-    if not documents:
+    if document is None:
         return None, [
             Problem(
                 file, start, "the file is empty; a task file is a mapping with at least 'task', 'robot' and 'stages'"
             )
         ]
     try:
-        return _Builder().build(documents[0]), []
+        return _Builder().build(document), []
     except YamlProblem as problem:
         return None, [Problem(file, problem.position, problem.message)]
     except RecursionError:

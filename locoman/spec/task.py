@@ -7,7 +7,7 @@ validation and in `locoman schema` with no extra work.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Optional, Union
+from typing import Annotated, Any, Union
 
 from pydantic import Field, create_model, field_validator, model_validator
 
@@ -32,7 +32,7 @@ from locoman.spec.scene import prop_union
 from locoman.spec.stages import StageType, stage_types
 from locoman.spec.training import TrainingSpec
 
-Bound = Union[Real, list[Real]]
+Bound = Real | list[Real]
 
 
 class ActionTerm(SpecModel):
@@ -118,21 +118,21 @@ def stage_model_map() -> dict[str, type[SpecModel]]:
         "Transition",
         __base__=SpecModel,
         to=(StageRef, Field(description="the next stage")),
-        when=(Optional[Condition], Field(None, description="taken when this holds; omitted: always")),
+        when=(Condition | None, Field(None, description="taken when this holds; omitted: always")),
     )
     common: dict[str, Any] = {
-        "base": (Optional[str], Field(None, description="inherit fields from a template or stage")),
+        "base": (str | None, Field(None, description="inherit fields from a template or stage")),
         "description": (str, ""),
         "action": (
             dict[str, ActionTerm],
             Field(default_factory=dict, description="target component (`position`, `position.z`) -> action term"),
         ),
         "done": (
-            Optional[Condition],
+            Condition | None,
             Field(None, description="completion condition; default: converged 0.01 or timeout (duration + 3 s)"),
         ),
         "next": (
-            Union[StageRef, Annotated[list[transition], Field(min_length=1)], None],
+            StageRef | Annotated[list[transition], Field(min_length=1)] | None,
             Field(
                 None,
                 description="next stage, or transitions tried in order when the stage is "
@@ -140,32 +140,34 @@ def stage_model_map() -> dict[str, type[SpecModel]]:
             ),
         ),
         "terminal": (bool, Field(False, description="the FSM ends when this stage is done")),
-        "reward": (Optional[Reward], Field(None, description="reward terms of this stage")),
+        "reward": (Reward | None, Field(None, description="reward terms of this stage")),
         "midway_init": (bool, Field(False, description="a stable stage where episodes may start (§4.2)")),
     }
     models: dict[str, type[SpecModel]] = {}
     for name, stage_type in stage_types.items():
         title = "".join(part.title() for part in name.split("_")) + "Stage"
-        model = create_model(title, __base__=stage_type, **common)
-        model.__doc__ = stage_type.__doc__
-        models[name] = model
+        models[name] = create_model(title, __base__=stage_type, **common)
+        models[name].__doc__ = stage_type.__doc__
     return models
 
 
 def stage_union() -> Any:
     models = tuple(stage_model_map().values())
-    return Annotated[Union[models], Field(discriminator="type")]  # type: ignore[valid-type]  # noqa: UP007 - a runtime tuple
+    return Annotated[Union[models], Field(discriminator="type")]  # noqa: UP007 - a runtime tuple
 
 
 @cached_on_registries
 def task_model() -> type[SpecModel]:
     """The `TaskSpec` model over the registries as they are now."""
     Condition = condition_model()
+    # the registries' unions, as runtime types (mypy sees only `Any`)
+    prop: Any = prop_union()
+    stage: Any = stage_union()
     fields: dict[str, Any] = {
         "task": (Identifier, Field(description="task name")),
         "description": (str, ""),
         "robot": (RobotSpec, RobotSpec()),
-        "scene": (dict[Identifier, prop_union()], Field(default_factory=dict, description="props by name")),
+        "scene": (dict[Identifier, prop], Field(default_factory=dict, description="props by name")),
         "randomize": (
             dict[str, Distribution],
             Field(default_factory=dict, description="dotted parameter path (`scene.box.mass`) -> distribution"),
@@ -175,13 +177,13 @@ def task_model() -> type[SpecModel]:
             Annotated[int, Field(ge=0, le=256)],
             Field(0, description="length of the policy's action vector"),
         ),
-        "initial": (Optional[StageRef], Field(None, description="first stage; omitted: the first in the file")),
+        "initial": (StageRef | None, Field(None, description="first stage; omitted: the first in the file")),
         "templates": (
             dict[Identifier, dict[str, Any]],
             Field(default_factory=dict, description="partial stage definitions that stages inherit with `base:`"),
         ),
         "stages": (
-            Annotated[dict[Identifier, stage_union()], Field(min_length=1)],
+            Annotated[dict[Identifier, stage], Field(min_length=1)],
             Field(description="the FSM's stages, in order"),
         ),
         "success": (Condition, Field(description="the task is done well (checked when the FSM ends)")),
