@@ -11,7 +11,24 @@ import click
 from locoman import __version__
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Main(click.Group):
+    """The command group; a plugin that cannot be loaded is one line and exit 2, whichever command
+    first needs it."""
+
+    def invoke(self, ctx: click.Context) -> object:
+        from locoman.plugins import PluginError
+
+        try:
+            return super().invoke(ctx)
+        except PluginError as error:
+            raise _PluginFailure(str(error)) from None
+
+
+class _PluginFailure(click.ClickException):
+    exit_code = 2
+
+
+@click.group(cls=_Main, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="locoman")
 def main() -> None:
     """Humanoid loco-manipulation tasks as YAML state machines: validate, draw, run, train."""
