@@ -32,4 +32,5 @@ class BuildWithShippedFiles(build_py):
             shutil.copytree(source, target, ignore=IGNORED)
 
 
-setup(cmdclass={"build_py": BuildWithShippedFiles})
+if __name__ == "__main__":  # how setuptools runs it; an editable install puts this folder on sys.path
+    setup(cmdclass={"build_py": BuildWithShippedFiles})
