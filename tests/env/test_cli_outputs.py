@@ -257,6 +257,9 @@ def signalled(*args, **kwargs):
 
 
 if __name__ == "__main__":  # spawned workers import this file too
+    # Ctrl-C as in a terminal, also when the suite itself runs with SIGINT ignored (nohup, `&`),
+    # which a Python started that way inherits and keeps.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     run_commands.run_episodes = signalled
     main(sys.argv[3:], prog_name="locoman")
 '''
