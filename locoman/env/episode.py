@@ -14,13 +14,17 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from locoman.env.signals import Signals, compile_condition, holds, reward_of, unsupported
+from locoman.env.signals import Signals, StageEnd, compile_condition, holds, reward_of, unsupported
 from locoman.spec.actions import adjust_targets
+from locoman.spec.base import Side
 from locoman.spec.sampling import sample_task
+
+if TYPE_CHECKING:
+    from locoman.sim.simulation import RobotState
 
 
 class TaskNotExecutable(ValueError):
@@ -75,6 +79,8 @@ class _CachedSignals(Signals):
     """
 
     _time: float = -1.0  # simulated time of the readouts below
+    _state: RobotState | None
+    _props: dict[str, dict[str, Any]]
 
     def _at(self, now: float) -> None:
         self._time, self._state, self._props = now, None, {}
@@ -203,7 +209,7 @@ class TaskRunner:
         feet = ctl.description.feet
         frame = stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right)) if stage.frame == "robot" else np.eye(4)
         context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose, memory=self.memory)
-        outcome_info: dict[str, Any] = {
+        outcome_info: StageEnd = {
             "stage_start_position": s.in_start_frame(s.state().base_position),
             "stage_start_props": {p: s.prop(p) for p in task.scene} if task.scene else {},
         }
@@ -258,12 +264,12 @@ class TaskRunner:
                 return "fell" if key == "fallen" else key
         return "failure"
 
-    def _transition(self, stage: Any, name: str, done_by: str, info: dict[str, Any]) -> StageOutcome:
+    def _transition(self, stage: Any, name: str, done_by: str, info: StageEnd) -> StageOutcome:
         task = self.episode_task
         self.stages_run += 1
         if stage.terminal:
             success = holds(task.success, self.signals)
-            info.update(done_by=done_by, success=success)
+            info.update({"done_by": done_by, "success": success})
             reward, terms = reward_of(stage.reward, self.signals, info)
             self.stage_name = None
             return StageOutcome(
@@ -279,7 +285,7 @@ class TaskRunner:
         target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)), None)
         if target is None:  # the checker rules this out for task files; a hand-built spec may not
             return self._end(stage, name, "failure", f"no transition out of stage {name!r} applies", info)
-        info.update(done_by=done_by)
+        info.update({"done_by": done_by})
         reward, terms = reward_of(stage.reward, self.signals, info)
         if self.stages_run >= task.episode.max_stages:
             self.stage_name = None
@@ -296,9 +302,9 @@ class TaskRunner:
         self.stage_name = target
         return StageOutcome(name, target, reward, terms, done_by, None, None, self.sim.time)
 
-    def _end(self, stage: Any, name: str, done_by: str, reason: str, info: dict[str, Any]) -> StageOutcome:
+    def _end(self, stage: Any, name: str, done_by: str, reason: str, info: StageEnd) -> StageOutcome:
         self.stages_run += 1
-        info.update(done_by=done_by, fallen=reason.startswith("fell") or reason.startswith("fall"))
+        info.update({"done_by": done_by, "fallen": reason.startswith(("fell", "fall"))})
         reward, terms = reward_of(stage.reward, self.signals, info)
         self.stage_name = None
         if not reason.startswith(f"{self.episode_task.task}/"):
@@ -380,11 +386,11 @@ class TaskRunner:
             centre = (left[:3, 3] + right[:3, 3]) / 2
             lateral = (left[:3, 3] - right[:3, 3]) / np.linalg.norm(left[:3, 3] - right[:3, 3])
             half = self.memory["grasp"]["half"]
-            for side, T, sign in (("left", left, 1.0), ("right", right, -1.0)):
+            hand_poses: tuple[tuple[Side, np.ndarray, float], ...] = (("left", left, 1.0), ("right", right, -1.0))
+            for side, T, sign in hand_poses:
                 target = T.copy()
                 target[:3, 3] = centre + sign * half * lateral
                 self.controller.set_hand_target(side, target, 0.2)
-        self.signals._cache = (-1.0, None)
         self.signals.episode_start = self.sim.time - record["elapsed"]
         self.signals.stages_started = set(record["started"])
         self.stage_name = stage

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -35,6 +35,9 @@ from gymnasium import spaces
 
 from locoman.env.episode import StageOutcome, TaskNotExecutable, TaskRunner
 from locoman.env.proprio import missing_terms, proprioception
+
+if TYPE_CHECKING:
+    from locoman.sim.depth import DepthCamera
 
 #: Values per prop in `info["privileged"]`, by prop type.
 PRIVILEGED_SIZES = {"box": 8, "door": 5, "table": 3}
@@ -54,14 +57,16 @@ def _load(task: Any) -> Any:
 class TaskEnv(gym.Env):
     """A locoman task file as a Gymnasium environment."""
 
-    metadata = {"render_modes": ["depth_array"], "render_fps": 1}
+    metadata = {"render_modes": ["depth_array"], "render_fps": 1}  # noqa: RUF012 - gymnasium.Env declares it an instance attribute
+    observation_space: spaces.Dict
+    action_space: spaces.Box
 
     def __init__(
         self,
         task: str | Path | Any,
         *,
         randomize: bool = True,
-        solver: str = "kinematics",
+        solver: Literal["kinematics", "dynamics"] = "kinematics",
         render_mode: str | None = None,
     ) -> None:
         from locoman.plugins import load
@@ -90,7 +95,7 @@ class TaskEnv(gym.Env):
         # A task without action components still takes a one-element action (ignored).
         self.action_space = spaces.Box(-1.0, 1.0, (max(1, self.spec_task.action_size),), np.float32)
         self.render_mode = render_mode
-        self._camera = None
+        self._camera: DepthCamera | None = None
         self._last_depth: np.ndarray | None = None
         self._start_stage: str | None = None
         self._midway: dict[str, dict[str, Any]] | None = None

@@ -10,21 +10,62 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict, TypeVar, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from locoman.spec.conditions import condition_key, condition_value, predicates
+from locoman.spec.base import SpecModel
+from locoman.spec.conditions import (
+    Contact,
+    Converged,
+    Distance,
+    DoorAngle,
+    Dropped,
+    EffectorAt,
+    Elapsed,
+    Fallen,
+    Force,
+    HandleAngle,
+    Held,
+    Lifted,
+    Moved,
+    Past,
+    StageReached,
+    Timeout,
+    Turned,
+    condition_key,
+    condition_value,
+    predicates,
+)
 from locoman.spec.registry import implementation_binder
-from locoman.spec.rewards import reward_terms
+from locoman.spec.rewards import (
+    ComMargin,
+    DoorOpening,
+    Fall,
+    HandTo,
+    Progress,
+    PropHeight,
+    RewardTerm,
+    StageDone,
+    StanceTo,
+    Success,
+    Time,
+    Upright,
+    reward_terms,
+)
+
+if TYPE_CHECKING:
+    from locoman.sim.simulation import RobotState, Simulation
+    from locoman.wbc.controller import WholeBodyController
 
 
 @dataclass
 class Signals:
     """Measurements of the running episode (world frame unless said otherwise)."""
 
-    sim: Any
-    controller: Any
+    sim: Simulation
+    controller: WholeBodyController
     #: 4x4 pose of the episode's start frame (the robot frame at t = 0).
     start_frame: np.ndarray
     episode_start: float
@@ -43,7 +84,7 @@ class Signals:
     def time(self) -> float:
         return float(self.sim.time)
 
-    def state(self) -> Any:
+    def state(self) -> RobotState:
         return self.sim.state()
 
     def frame_pose(self, frame: str) -> np.ndarray:
@@ -51,7 +92,7 @@ class Signals:
 
         return mujoco_frame_pose(self.sim.model, self.sim.data, frame)
 
-    def in_start_frame(self, point) -> np.ndarray:
+    def in_start_frame(self, point: ArrayLike) -> np.ndarray:
         return (np.linalg.inv(self.start_frame) @ np.r_[np.asarray(point, float)[:3], 1.0])[:3]
 
     def prop(self, name: str) -> dict[str, Any]:
@@ -60,15 +101,42 @@ class Signals:
         return self.props(name)
 
 
-Predicate = Callable[[Any, Signals], bool]
-RewardFunction = Callable[[Any, Signals, dict[str, Any]], float]
-predicate_functions: dict[str, Predicate] = {}
-reward_functions: dict[str, RewardFunction] = {}
+class StageEnd(TypedDict, total=False):
+    """How a stage ended, and where it started from: what reward terms read besides the signals."""
+
+    #: trunk position in the episode's start frame when the stage started
+    stage_start_position: np.ndarray
+    #: prop readouts (`Signals.prop`) when the stage started, by prop name
+    stage_start_props: dict[str, dict[str, Any]]
+    done_by: str  # as `StageOutcome.done_by`
+    success: bool  # the task's success condition, checked when the FSM ends
+    fallen: bool
 
 
-#: `@predicate(name)` / `@reward(name)`: the implementation of a language predicate / reward term.
-predicate = implementation_binder(predicates, predicate_functions)
-reward = implementation_binder(reward_terms, reward_functions)
+Params = TypeVar("Params", bound=SpecModel)
+Term = TypeVar("Term", bound=RewardTerm)
+#: A predicate's implementation: its validated parameters (the model registered under its name)
+#: and the signals in, whether it holds out.
+Predicate = Callable[[Params, Signals], bool]
+#: A reward term's implementation: its parameters, the signals and how the stage ended in; the
+#: term's value (before its weight) out.
+RewardFunction = Callable[[Term, Signals, StageEnd], float]
+# By name; each entry takes the parameter model registered under its name, which the tables
+# cannot say per entry: `Any` here is what the name lookup guarantees.
+predicate_functions: dict[str, Predicate[Any]] = {}
+reward_functions: dict[str, RewardFunction[Any]] = {}
+_bind_predicate = implementation_binder(predicates, predicate_functions)
+_bind_reward = implementation_binder(reward_terms, reward_functions)
+
+
+def predicate(name: str) -> Callable[[Predicate[Params]], Predicate[Params]]:
+    """`@predicate(name)`: the implementation of the language predicate `name`."""
+    return _bind_predicate(name)
+
+
+def reward(name: str) -> Callable[[RewardFunction[Term]], RewardFunction[Term]]:
+    """`@reward(name)`: the implementation of the language reward term `name`."""
+    return _bind_reward(name)
 
 
 Check = Callable[[Signals], bool]
@@ -86,21 +154,8 @@ def compile_condition(condition: Any) -> Check:
     if key in ("all", "any"):
         children = tuple(compile_condition(c) for c in value)
         if key == "all":
-
-            def check(s: Signals) -> bool:
-                for child in children:
-                    if not child(s):
-                        return False
-                return True
-        else:
-
-            def check(s: Signals) -> bool:
-                for child in children:
-                    if child(s):
-                        return True
-                return False
-
-        return check
+            return lambda s: all(child(s) for child in children)
+        return lambda s: any(child(s) for child in children)
     if key == "not":
         inner = compile_condition(value)
         return lambda s: not inner(s)
@@ -125,17 +180,17 @@ def _yaw(R: np.ndarray) -> float:
 
 
 @predicate("timeout")
-def _timeout(p: Any, s: Signals) -> bool:
+def _timeout(p: Timeout, s: Signals) -> bool:
     return s.time - s.stage_start >= p.seconds - 1e-9
 
 
 @predicate("elapsed")
-def _elapsed(p: Any, s: Signals) -> bool:
+def _elapsed(p: Elapsed, s: Signals) -> bool:
     return s.time - s.episode_start >= p.seconds - 1e-9
 
 
 @predicate("converged")
-def _converged(p: Any, s: Signals) -> bool:
+def _converged(p: Converged, s: Signals) -> bool:
     if s.targets_moving() or s.tracking_error() > p.tolerance:
         s.settled_since.pop(p.tolerance, None)
         return False
@@ -144,36 +199,36 @@ def _converged(p: Any, s: Signals) -> bool:
 
 
 @predicate("fallen")
-def _fallen(p: Any, s: Signals) -> bool:
+def _fallen(p: Fallen, s: Signals) -> bool:
     state = s.state()
     return bool(state.base_position[2] < p.min_height or math.degrees(state.tilt) > p.max_tilt_deg)
 
 
 @predicate("stage_reached")
-def _stage_reached(p: Any, s: Signals) -> bool:
+def _stage_reached(p: StageReached, s: Signals) -> bool:
     return p.stage in s.stages_started
 
 
 @predicate("moved")
-def _moved(p: Any, s: Signals) -> bool:
+def _moved(p: Moved, s: Signals) -> bool:
     displacement = s.in_start_frame(s.state().base_position)
     return _within(float(displacement["xy".index(p.axis)]), p.min, p.max)
 
 
 @predicate("turned")
-def _turned(p: Any, s: Signals) -> bool:
+def _turned(p: Turned, s: Signals) -> bool:
     relative = np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation
     return _within(math.degrees(_yaw(relative)), p.min_deg, p.max_deg)
 
 
 @predicate("effector_at")
-def _effector_at(p: Any, s: Signals) -> bool:
+def _effector_at(p: EffectorAt, s: Signals) -> bool:
     position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
     return float(np.linalg.norm(position - np.asarray(p.position))) <= p.tolerance
 
 
 @predicate("force")
-def _force(p: Any, s: Signals) -> bool:
+def _force(p: Force, s: Signals) -> bool:
     state = s.state()
     feet = s.controller.description.feet
     side = "left" if p.effector == feet.left else "right" if p.effector == feet.right else None
@@ -188,45 +243,45 @@ def _force(p: Any, s: Signals) -> bool:
 
 
 @reward("stage_done")
-def _stage_done(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _stage_done(p: StageDone, s: Signals, outcome: StageEnd) -> float:
     return 1.0 if outcome.get("done_by") == "condition" else 0.0
 
 
 @reward("success")
-def _success(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _success(p: Success, s: Signals, outcome: StageEnd) -> float:
     return 1.0 if outcome.get("success") else 0.0
 
 
 @reward("fall")
-def _fall(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _fall(p: Fall, s: Signals, outcome: StageEnd) -> float:
     return 1.0 if outcome.get("fallen") else 0.0
 
 
 @reward("upright")
-def _upright(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _upright(p: Upright, s: Signals, outcome: StageEnd) -> float:
     return math.cos(s.state().tilt)
 
 
 @reward("time")
-def _time(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _time(p: Time, s: Signals, outcome: StageEnd) -> float:
     return s.time - s.stage_start
 
 
 @reward("progress")
-def _progress(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _progress(p: Progress, s: Signals, outcome: StageEnd) -> float:
     start = outcome["stage_start_position"]
     now = s.in_start_frame(s.state().base_position)
     return float(now["xy".index(p.axis)] - start["xy".index(p.axis)])
 
 
 @reward("com_margin")
-def _com_margin(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _com_margin(p: ComMargin, s: Signals, outcome: StageEnd) -> float:
     feet = s.controller.description.feet
     middle = (s.frame_pose(feet.left)[:2, 3] + s.frame_pose(feet.right)[:2, 3]) / 2
     return float(np.linalg.norm(np.asarray(s.state().com)[:2] - middle)) / p.scale
 
 
-def reward_of(reward_spec: Any, signals: Signals, outcome: dict[str, Any]) -> tuple[float, dict[str, float]]:
+def reward_of(reward_spec: Any, signals: Signals, outcome: StageEnd) -> tuple[float, dict[str, float]]:
     """The weighted sum of a stage's reward terms, and each term's weighted value."""
     from locoman.spec.rewards import iter_terms
 
@@ -282,6 +337,12 @@ def effector_geoms(s: Signals, frame: str) -> set[int]:
     return cache[frame]
 
 
+@overload
+def target_geoms(s: Signals, ref: str) -> set[int]: ...
+@overload
+def target_geoms(s: Signals, ref: None) -> None: ...
+@overload
+def target_geoms(s: Signals, ref: str | None) -> set[int] | None: ...
 def target_geoms(s: Signals, ref: str | None) -> set[int] | None:
     """Geoms of a prop or a prop part (`door.handle`); None means anything."""
     if ref is None:
@@ -325,7 +386,7 @@ def prop_position(s: Signals, ref: str) -> np.ndarray:
 
 
 @predicate("contact")
-def _contact(p: Any, s: Signals) -> bool:
+def _contact(p: Contact, s: Signals) -> bool:
     return contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop)) >= p.min_force
 
 
@@ -347,7 +408,7 @@ def world_geoms(s: Signals) -> set[int]:
 
 
 @predicate("held")
-def _held(p: Any, s: Signals) -> bool:
+def _held(p: Held, s: Signals) -> bool:
     box = target_geoms(s, p.prop)
     robot = robot_geoms(s)
     by_robot = contact_force(s, box, robot)
@@ -356,12 +417,12 @@ def _held(p: Any, s: Signals) -> bool:
 
 
 @predicate("lifted")
-def _lifted(p: Any, s: Signals) -> bool:
+def _lifted(p: Lifted, s: Signals) -> bool:
     return float(s.prop(p.prop)["rise"]) >= p.min_height
 
 
 @predicate("dropped")
-def _dropped(p: Any, s: Signals) -> bool:
+def _dropped(p: Dropped, s: Signals) -> bool:
     state = s.prop(p.prop)
     peaks = s.__dict__.setdefault("_peaks", {})
     peak = peaks[p.prop] = max(peaks.get(p.prop, state["rise"]), state["rise"])
@@ -372,36 +433,36 @@ def _dropped(p: Any, s: Signals) -> bool:
 
 
 @predicate("door_angle")
-def _door_angle(p: Any, s: Signals) -> bool:
+def _door_angle(p: DoorAngle, s: Signals) -> bool:
     return _within(float(s.prop(p.prop)["angle_deg"]), p.min_deg, p.max_deg)
 
 
 @predicate("handle_angle")
-def _handle_angle(p: Any, s: Signals) -> bool:
+def _handle_angle(p: HandleAngle, s: Signals) -> bool:
     return float(s.prop(p.prop)["handle_deg"]) >= p.min_deg
 
 
 @predicate("distance")
-def _distance(p: Any, s: Signals) -> bool:
+def _distance(p: Distance, s: Signals) -> bool:
     trunk = np.asarray(s.state().base_position)
     return _within(float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])), p.min, p.max)
 
 
 @predicate("past")
-def _past(p: Any, s: Signals) -> bool:
+def _past(p: Past, s: Signals) -> bool:
     state = s.prop(p.prop)
     offset = np.asarray(s.state().base_position) - np.asarray(state["plane_point"])
     return float(offset[:2] @ np.asarray(state["plane_normal"])[:2]) >= p.min_distance
 
 
 @reward("hand_to")
-def _hand_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _hand_to(p: HandTo, s: Signals, outcome: StageEnd) -> float:
     target = prop_position(s, p.target) + np.asarray(p.offset)
     return float(np.linalg.norm(s.frame_pose(p.effector)[:3, 3] - target))
 
 
 @reward("stance_to")
-def _stance_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _stance_to(p: StanceTo, s: Signals, outcome: StageEnd) -> float:
     from locoman.wbc.stages import stance_frame
 
     feet = s.controller.description.feet
@@ -415,12 +476,12 @@ def _stance_to(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
 
 
 @reward("prop_height")
-def _prop_height(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _prop_height(p: PropHeight, s: Signals, outcome: StageEnd) -> float:
     start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("rise", 0.0)
     return float(s.prop(p.prop)["rise"]) - float(start)
 
 
 @reward("door_opening")
-def _door_opening(p: Any, s: Signals, outcome: dict[str, Any]) -> float:
+def _door_opening(p: DoorOpening, s: Signals, outcome: StageEnd) -> float:
     start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("angle_deg", 0.0)
     return math.radians(float(s.prop(p.prop)["angle_deg"]) - float(start))

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, SupportsFloat
 
 from locoman.spec.base import VECTOR_COMPONENTS
 
+if TYPE_CHECKING:
+    from locoman.spec.task import ActionTerm
 
-def target_change(term: Any, action: Sequence[float], size: int) -> list[float]:
+
+class Action(Protocol):
+    """A policy's action vector: a list of floats or a 1-D array (no numpy needed here)."""
+
+    def __len__(self) -> int: ...
+    def __getitem__(self, index: int, /) -> SupportsFloat: ...
+
+
+def target_change(term: ActionTerm, action: Action, size: int) -> list[float]:
     """δw of one action term: `clip(scale * a[dims], clip)` per component."""
     dims = term.dim_list()
     scales = term.scale_list(size)
@@ -25,7 +34,7 @@ def target_change(term: Any, action: Sequence[float], size: int) -> list[float]:
     return change
 
 
-def adjust_targets(stage: Any, action: Sequence[float] | None) -> Any:
+def adjust_targets(stage: Any, action: Action | None) -> Any:
     """A copy of `stage` with its targets moved by the action (the stage itself when no action)."""
     if action is None or not stage.action:
         return stage

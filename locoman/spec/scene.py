@@ -6,7 +6,7 @@ angles are in degrees. `sim` builds the MuJoCo bodies from these models.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
 
 from pydantic import Field, model_validator
 
@@ -30,6 +30,8 @@ class Prop(SpecModel):
 
     #: Named parts other parts of the file may refer to (`door.handle`).
     parts: ClassVar[tuple[str, ...]] = ()
+    if TYPE_CHECKING:  # every registered type declares its discriminator, `type: Literal["name"]`
+        type: str
 
 
 def register_prop(model: type[Prop]) -> type[Prop]:

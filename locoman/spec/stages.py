@@ -9,7 +9,7 @@ starts, x forward, z up; `world`: the scene frame. Angles are in degrees. The co
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from pydantic import Field
 
@@ -35,6 +35,8 @@ class StageType(SpecModel):
     #: Whether the stage starts from a statically stable state, so mid-way init may start there.
     midway_ok: ClassVar[bool] = True
 
+    if TYPE_CHECKING:  # every registered type declares its discriminator, `type: Literal["name"]`
+        type: str
     frame: Literal["robot", "world"] = Field("robot", description="frame of the stage's positions")
 
     def default_duration(self) -> float:

@@ -19,7 +19,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import placo
@@ -32,6 +32,7 @@ from locoman.wbc.planner import (
     DEFAULT_LEAD,
     BackgroundPlanner,
     InlinePlanner,
+    Ticket,
     WalkRequest,
     walk_duration,
 )
@@ -150,10 +151,11 @@ class WholeBodyController:
             for side, frame in (("left", self.description.feet.left), ("right", self.description.feet.right))
         }
         foot = self.description.spec.contact_surfaces.get("left_foot")
-        self.foot_size = tuple(foot.size) if foot else (0.22, 0.12)
+        self.foot_size: tuple[float, float] = foot.size if foot else (0.22, 0.12)
         self.context = ""
         self.time = 0.0
         self._ready = False
+        self._pending_walk: tuple[Ticket, float] | None = None  # (ticket, start time) of a walk being planned
 
     # ------------------------------------------------------------------ setup
     def set_context(self, task: str | None = None, stage: str | None = None) -> None:
@@ -181,16 +183,17 @@ class WholeBodyController:
         self._lean = [0.0, 0.0, 0.0]  # floats: see tick()
         self._leaning = False  # the lean filter still holds a non-zero offset
         self._drift_tick = 0
-        self._walk_sent = (None, None, None)
+        #: versions of the left foot, right foot and trunk references last sent (None: none yet)
+        self._walk_sent: tuple[int | None, int | None, int | None] = (None, None, None)
         self._ff_alpha = self.dt / (self.dt + self.feedforward_time_constant)
         self._drift_xy = [0.0, 0.0]
         # where the measured world is, seen from the model's: soles that slip or land off their
         # planned spot move the robot, not the model; targets and the measured CoM are mapped
         self._drift = np.zeros(3)
         self._walk: WalkPlan | None = None
-        if getattr(self, "_pending_walk", None) is not None:
+        if self._pending_walk is not None:
             self._pending_walk[0].cancel()
-        self._pending_walk = None  # (ticket, start time) of a walk being planned
+        self._pending_walk = None
         self._ready = True
 
     def _build_solver(self) -> None:
@@ -211,8 +214,9 @@ class WholeBodyController:
         s.enable_joint_limits(True)
         s.dt = self.dt
         self.solver = s
-        self._feet = {}
-        self._contacts = {}
+        self._feet: dict[str, dict[str, Any]] = {}
+        #: by contact name: None (a foot off the floor), True (held still) or the dynamics solver's contact
+        self._contacts: dict[str, Any] = {}
         for side in ("left", "right"):
             frame = getattr(d.feet, side)
             task = s.add_frame_task(frame, r.get_T_world_frame(frame))
@@ -231,7 +235,7 @@ class WholeBodyController:
                 self.add_contact(f"{side}_foot")
         else:
             self._contacts = {"left_foot": True, "right_foot": True}
-        self._hands: dict[str, dict] = {}
+        self._hands: dict[str, dict[str, Any]] = {}
         self._com_traj = MinJerkVector(r.com_world(), r.com_world(), self.time, 0.0)
         self._trunk_traj = MinJerkPose(
             pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
@@ -305,7 +309,7 @@ class WholeBodyController:
         self._hands[side]["in"] = frame
         self._hands[side]["given"] = given
 
-    def _hand_reference(self, side: Side, trunk: np.ndarray | None = None) -> np.ndarray:
+    def _hand_reference(self, side: str, trunk: np.ndarray | None = None) -> np.ndarray:
         """The hand's current reference pose in the model's world (`trunk`: the model's trunk pose now)."""
         h = self._hands[side]
         T = h["traj"].sample(self.time)
@@ -424,7 +428,7 @@ class WholeBodyController:
             sample_dt=self.dt,
         )
 
-    def _start_walk(self, ticket, start: float) -> None:
+    def _start_walk(self, ticket: Ticket, start: float) -> None:
         if not ticket.ready():
             self.planner.waits += 1  # simulation outran the planner: this tick waits for its plan
         self._walk = self.last_walk = WalkPlan(ticket.result(), start)

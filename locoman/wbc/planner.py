@@ -18,6 +18,7 @@ processes. If it cannot start, dies or hangs, planning falls back to inline with
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import pickle
 import select
@@ -27,6 +28,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass
+from typing import IO, Any
 
 import numpy as np
 import placo
@@ -73,7 +75,7 @@ class WalkTable:
     planned_by: str = "inline"
 
 
-def _supports(request: WalkRequest, params: placo.HumanoidParameters):
+def _supports(request: WalkRequest, params: placo.HumanoidParameters) -> Any:  # PlaCo's supports
     footsteps = placo.Footsteps()
     length, width = request.foot_size
     for T, side in zip(request.footsteps, request.sides):
@@ -159,6 +161,7 @@ class Ticket:
 
     def result(self) -> WalkTable:
         if self.table is None:
+            assert self.worker is not None and self.request is not None  # a background plan's ticket
             self.table = self.worker.take(self.number, self.request)
         return self.table
 
@@ -208,7 +211,7 @@ class _Worker:
         self._next += 1
         if not self.dead:
             try:
-                _write(self._process.stdin, (self._next, request))
+                _write(self._request_stream, (self._next, request))
             except (OSError, ValueError) as exc:
                 self._give_up(f"the planner process is gone ({exc})")
         return self._next
@@ -218,7 +221,7 @@ class _Worker:
         if not self.dead and robot_model not in self._preloaded:
             self._preloaded.add(robot_model)
             try:
-                _write(self._process.stdin, (0, robot_model))
+                _write(self._request_stream, (0, robot_model))
             except (OSError, ValueError) as exc:
                 self._give_up(f"the planner process is gone ({exc})")
 
@@ -229,7 +232,7 @@ class _Worker:
     def answered(self, number: int) -> bool:
         if number in self._answers or self.dead:
             return True
-        while select.select([self._process.stdout], [], [], 0)[0]:
+        while select.select([self._answer_stream], [], [], 0)[0]:
             self._read_one()
             if number in self._answers or self.dead:
                 return True
@@ -238,7 +241,7 @@ class _Worker:
     def take(self, number: int, request: WalkRequest) -> WalkTable:
         deadline = time.monotonic() + ANSWER_TIMEOUT
         while number not in self._answers and not self.dead:
-            if not select.select([self._process.stdout], [], [], max(0.0, deadline - time.monotonic()))[0]:
+            if not select.select([self._answer_stream], [], [], max(0.0, deadline - time.monotonic()))[0]:
                 self._give_up(f"the planner process did not answer in {ANSWER_TIMEOUT:.0f} s")
                 break
             self._read_one()
@@ -249,9 +252,21 @@ class _Worker:
             warnings.warn(f"planner process: {answer}; planning inline", RuntimeWarning, stacklevel=3)
         return plan_walk(request, self._robot(request.robot_model))
 
+    @property
+    def _request_stream(self) -> IO[bytes]:
+        stream = self._process.stdin
+        assert stream is not None  # opened with stdin=PIPE
+        return stream
+
+    @property
+    def _answer_stream(self) -> IO[bytes]:
+        stream = self._process.stdout
+        assert stream is not None  # opened with stdout=PIPE
+        return stream
+
     def _read_one(self) -> None:
         try:
-            number, answer = _read(self._process.stdout)
+            number, answer = _read(self._answer_stream)
             if number in self._discarded:
                 self._discarded.discard(number)
             else:
@@ -280,7 +295,7 @@ class _Worker:
                 process.kill()
 
 
-def _write(stream, obj) -> None:
+def _write(stream: IO[bytes], obj: object) -> None:
     payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
     data = memoryview(struct.pack("<Q", len(payload)) + payload)
     while data:  # an unbuffered pipe may take part of it
@@ -289,7 +304,7 @@ def _write(stream, obj) -> None:
     stream.flush()
 
 
-def _read_exactly(stream, n: int) -> bytes:
+def _read_exactly(stream: IO[bytes], n: int) -> bytes:
     chunks, left = [], n
     while left:
         chunk = stream.read(left)
@@ -300,7 +315,7 @@ def _read_exactly(stream, n: int) -> bytes:
     return b"".join(chunks)
 
 
-def _read(stream):
+def _read(stream: IO[bytes]) -> Any:
     (n,) = struct.unpack("<Q", _read_exactly(stream, 8))
     return pickle.loads(_read_exactly(stream, n))
 
@@ -327,11 +342,10 @@ def serve() -> None:
         except EOFError:
             return
         if isinstance(request, str):  # a model to load ahead of the requests
-            try:
+            with contextlib.suppress(Exception):  # the first real request reports it
                 robots.setdefault(request, _load_robot(request))
-            except Exception:  # noqa: BLE001 - the first real request reports it
-                pass
             continue
+        answer: WalkTable | str
         try:
             if request.robot_model not in robots:
                 robots[request.robot_model] = _load_robot(request.robot_model)

@@ -14,12 +14,29 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from functools import partial
+from typing import Any, Literal, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from locoman.spec.base import Side
 from locoman.spec.registry import implementation_binder
-from locoman.spec.stages import stage_types
+from locoman.spec.stages import (
+    ComShift,
+    Grasp,
+    Hold,
+    Lift,
+    Posture,
+    Push,
+    Reach,
+    Release,
+    StageType,
+    Step,
+    TurnHandle,
+    Walk,
+    stage_types,
+)
 from locoman.wbc.controller import WholeBodyController, pose, rpy_matrix
 
 
@@ -36,10 +53,10 @@ class StageContext:
     #: Kept between the stages of an episode (the grasp in progress: its half-width, yaw).
     memory: dict[str, Any] = field(default_factory=dict)
 
-    def to_world(self, position) -> np.ndarray:
+    def to_world(self, position: ArrayLike) -> np.ndarray:
         return (self.frame @ np.r_[np.asarray(position, float), 1.0])[:3]
 
-    def rotation_to_world(self, rpy_deg) -> np.ndarray:
+    def rotation_to_world(self, rpy_deg: ArrayLike) -> np.ndarray:
         return self.frame[:3, :3] @ rpy_matrix(*np.radians(np.asarray(rpy_deg, float)))
 
 
@@ -71,15 +88,22 @@ class StageProgram:
         return max(errors, default=0.0)
 
 
-Program = Callable[[Any, StageContext], StageProgram]
-stage_programs: dict[str, Program] = {}
+Stage = TypeVar("Stage", bound=StageType)
+#: A stage type's controller program: it sets the controller's targets for the stage (its validated
+#: model, the FSM fields included) and returns the started stage.
+Program = Callable[[Stage, StageContext], StageProgram]
+# By stage type name; each program takes the model of its own type, which the table cannot say
+# per entry: `Any` here is what `start_stage`'s lookup by `stage.type` guarantees.
+stage_programs: dict[str, Program[Any]] = {}
+_bind_program = implementation_binder(stage_types, stage_programs)
 
 
-#: `@stage_program(name)`: the controller program of a registered stage type.
-stage_program = implementation_binder(stage_types, stage_programs)
+def stage_program(name: str) -> Callable[[Program[Stage]], Program[Stage]]:
+    """`@stage_program(name)`: the controller program of the registered stage type `name`."""
+    return _bind_program(name)
 
 
-def start_stage(stage: Any, ctx: StageContext) -> StageProgram:
+def start_stage(stage: StageType, ctx: StageContext) -> StageProgram:
     try:
         program = stage_programs[stage.type]
     except KeyError:
@@ -99,9 +123,10 @@ def stance_frame(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return pose([middle[0], middle[1], 0.0], rpy_matrix(0.0, 0.0, yaw))
 
 
-def _side(frame: str, ctl: WholeBodyController) -> tuple[str, str]:
+def _side(frame: str, ctl: WholeBodyController) -> tuple[Literal["hand", "foot"], Side]:
     """('hand'|'foot', 'left'|'right') of a robot frame used as an effector."""
     d = ctl.description
+    side: Side
     for kind in ("hands", "feet", "palms"):
         sides = getattr(d, kind)
         for side in ("left", "right"):
@@ -118,7 +143,7 @@ def _com_error(ctl: WholeBodyController, target: np.ndarray) -> Callable[[Any], 
 
 
 @stage_program("posture")
-def posture(stage: Any, ctx: StageContext) -> StageProgram:
+def posture(stage: Posture, ctx: StageContext) -> StageProgram:
     ctl = ctx.controller
     angles = ctl.description.default_posture()
     angles.update({joint: math.radians(value) for joint, value in stage.joints_deg.items()})
@@ -127,7 +152,7 @@ def posture(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("com_shift")
-def com_shift(stage: Any, ctx: StageContext) -> StageProgram:
+def com_shift(stage: ComShift, ctx: StageContext) -> StageProgram:
     ctl = ctx.controller
     target = ctx.to_world(stage.position)
     if stage.frame == "robot":
@@ -137,7 +162,7 @@ def com_shift(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("reach")
-def reach(stage: Any, ctx: StageContext) -> StageProgram:
+def reach(stage: Reach, ctx: StageContext) -> StageProgram:
     ctl = ctx.controller
     kind, side = _side(stage.effector, ctl)
     position = ctx.to_world(stage.position)
@@ -150,7 +175,7 @@ def reach(stage: Any, ctx: StageContext) -> StageProgram:
     return StageProgram(stage.duration, tracked=[(stage.effector, position)])
 
 
-def footsteps(dx: float, dy: float, dtheta: float, stage: Any) -> int:
+def footsteps(dx: float, dy: float, dtheta: float, stage: Walk) -> int:
     """How many steps a walk of (dx, dy, dθ) needs within the stage's per-step limits."""
     return max(
         1,
@@ -160,7 +185,7 @@ def footsteps(dx: float, dy: float, dtheta: float, stage: Any) -> int:
     )
 
 
-def _walk(ctx: StageContext, stage: Any, dx: float, dy: float, dtheta: float, steps: int) -> StageProgram:
+def _walk(ctx: StageContext, stage: Walk | Step, dx: float, dy: float, dtheta: float, steps: int) -> StageProgram:
     ctl = ctx.controller
     # the language's ratio is a fraction of the whole step; PlaCo's is relative to single support
     ratio = stage.double_support_ratio
@@ -169,7 +194,7 @@ def _walk(ctx: StageContext, stage: Any, dx: float, dy: float, dtheta: float, st
     ctl.walk_parameters.foot_height = stage.step_height
     if stage.carry:
         grasp = ctx.memory.get("grasp")
-        for side in ("left", "right"):
+        for side in HANDS:
             goal = ctl.hand_target(side)
             if goal is None:
                 continue
@@ -184,14 +209,14 @@ def _walk(ctx: StageContext, stage: Any, dx: float, dy: float, dtheta: float, st
 
 
 @stage_program("walk")
-def walk(stage: Any, ctx: StageContext) -> StageProgram:
+def walk(stage: Walk, ctx: StageContext) -> StageProgram:
     dtheta = math.radians(stage.dtheta_deg)
     steps = footsteps(stage.dx, stage.dy, dtheta, stage)
     return _walk(ctx, stage, stage.dx, stage.dy, dtheta, steps)
 
 
 @stage_program("step")
-def step(stage: Any, ctx: StageContext) -> StageProgram:
+def step(stage: Step, ctx: StageContext) -> StageProgram:
     return _walk(ctx, stage, stage.dx, stage.dy, math.radians(stage.dtheta_deg), 1)
 
 
@@ -209,10 +234,10 @@ GRASP_HAND_LEAD = 0.10
 PUSH_HAND_LEAD = 0.06
 #: A hand closer than this to its grasp target goes straight there (m).
 APPROACH_SKIP = 0.04
-HANDS = ("left", "right")
+HANDS: tuple[Side, Side] = ("left", "right")
 
 
-def _palm_rotation(side: str, direction: np.ndarray) -> np.ndarray:
+def _palm_rotation(side: Side, direction: np.ndarray) -> np.ndarray:
     """Hand orientation whose palm faces `direction` (world), keeping the paddle upright when possible.
 
     At the zero posture the hand frame is world-aligned with the left palm facing -y and the right
@@ -235,14 +260,14 @@ def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], fl
     )
 
 
-def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[str, np.ndarray]:
+def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[Side, np.ndarray]:
     R = ctx.frame[:3, :3] @ rpy_matrix(0.0, 0.0, yaw)
     lateral = R[:, 1]
     return {"left": pose(center + half * lateral, R), "right": pose(center - half * lateral, R)}
 
 
 @stage_program("grasp")
-def grasp(stage: Any, ctx: StageContext) -> StageProgram:
+def grasp(stage: Grasp, ctx: StageContext) -> StageProgram:
     """Palms on the two faces normal to the object's y axis, `squeeze` inside them."""
     ctl = ctx.controller
     center = ctx.to_world(stage.center)
@@ -261,9 +286,7 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
         back = ctx.frame[:3, :3].T @ (now[:3, 3] - target[:3, 3])
         waypoint[:3, 3] = target[:3, 3] + ctx.frame[:3, :3] @ np.array([min(back[0], 0.0), back[1], 0.0])
         ctl.set_hand_target(side, waypoint, stage.duration / 2)
-        program.schedule.append(
-            (stage.duration / 2, lambda s=side, t=target: ctl.set_hand_target(s, t, stage.duration / 2))
-        )
+        program.schedule.append((stage.duration / 2, partial(ctl.set_hand_target, side, target, stage.duration / 2)))
     ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
     # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
     # by the squeeze depth plus the arm's compliance, more than a lever press may.
@@ -271,14 +294,14 @@ def grasp(stage: Any, ctx: StageContext) -> StageProgram:
     return program
 
 
-def _grasp_memory(ctx: StageContext, stage: Any) -> dict[str, Any]:
+def _grasp_memory(ctx: StageContext, stage: StageType) -> dict[str, Any]:
     if "grasp" not in ctx.memory:
         raise ValueError(f"a {stage.type} stage needs a grasp stage before it")
     return ctx.memory["grasp"]
 
 
 @stage_program("lift")
-def lift(stage: Any, ctx: StageContext) -> StageProgram:
+def lift(stage: Lift, ctx: StageContext) -> StageProgram:
     """Both hands move by the offset, keeping the squeeze."""
     ctl = ctx.controller
     memory = _grasp_memory(ctx, stage)
@@ -286,6 +309,8 @@ def lift(stage: Any, ctx: StageContext) -> StageProgram:
     goals = []
     for side in HANDS:
         goal = ctl.hand_target(side)  # the squeezing target, not where the compliant hand is
+        if goal is None:
+            raise ValueError(f"lift: the {side} hand holds nothing")
         if memory.get("frame") == "trunk":
             goal = ctl.frame_pose("trunk") @ goal
         goal[:3, 3] += offset
@@ -295,7 +320,7 @@ def lift(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("hold")
-def hold(stage: Any, ctx: StageContext) -> StageProgram:
+def hold(stage: Hold, ctx: StageContext) -> StageProgram:
     """The grasped object goes to `center`, palms upright and squeezing; a later `walk` with
     `carry: true` then keeps the hands fixed to the trunk."""
     ctl = ctx.controller
@@ -310,7 +335,7 @@ def hold(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("push")
-def push(stage: Any, ctx: StageContext) -> StageProgram:
+def push(stage: Push, ctx: StageContext) -> StageProgram:
     """The paddle to the touch point, then along the push direction at `max_speed` at most.
 
     Only the position is controlled (the paddle's leading edge pushes): turning the palm to face
@@ -333,7 +358,7 @@ def push(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("turn_handle")
-def turn_handle(stage: Any, ctx: StageContext) -> StageProgram:
+def turn_handle(stage: TurnHandle, ctx: StageContext) -> StageProgram:
     """The paddle's lower edge onto the lever from above, then down by `press` (0.1 m/s).
 
     Only the hand's position is controlled: turning the palm face-down takes the 7-DoF arm
@@ -354,10 +379,10 @@ def turn_handle(stage: Any, ctx: StageContext) -> StageProgram:
 
 
 @stage_program("release")
-def release(stage: Any, ctx: StageContext) -> StageProgram:
+def release(stage: Release, ctx: StageContext) -> StageProgram:
     """Each palm moves by `retreat` (the left's y mirrored, so +y opens both), then lets go."""
     ctl = ctx.controller
-    sides = []
+    sides: list[Side] = []
     for frame in stage.effectors:
         kind, side = _side(frame, ctl)
         if kind != "hand":
@@ -370,5 +395,10 @@ def release(stage: Any, ctx: StageContext) -> StageProgram:
         ctl.set_hand_target(side, goal, stage.duration, orientation=False)
     ctx.memory.pop("grasp", None)
     program = StageProgram(stage.duration)
-    program.schedule.append((stage.duration, lambda: [ctl.release_hand(s) for s in sides]))
+
+    def let_go() -> None:
+        for side in sides:
+            ctl.release_hand(side)
+
+    program.schedule.append((stage.duration, let_go))
     return program

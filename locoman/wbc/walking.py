@@ -8,10 +8,14 @@ control loop (`locoman.wbc.planner`). The stabiliser closes the loop on the meas
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import placo
+
+if TYPE_CHECKING:
+    from locoman.wbc.planner import WalkTable
 
 GRAVITY = 9.81
 
@@ -123,7 +127,7 @@ class WalkPlan:
     reference does (a support foot's target is not resent).
     """
 
-    def __init__(self, table, t_start: float):
+    def __init__(self, table: WalkTable, t_start: float):
         self.table, self.t_start = table, t_start
         self.duration, self.omega, self.sample_dt = table.duration, table.omega, table.sample_dt
         self.plan_time_s, self.sample_time_s = table.plan_time_s, table.sample_time_s
@@ -166,15 +170,13 @@ class DcmStabiliser:
     k_integral: float = 1.0  # 1/s
     leak: float = 0.2  # 1/s
     max_offset: float = 0.04  # m
-    _integral: list[float] | None = None
+    _integral: list[float] = field(default_factory=lambda: [0.0, 0.0])
 
     def reset(self) -> None:
         self._integral = [0.0, 0.0]
 
     def correction(self, com_ref, dcm_ref, com_meas, com_vel_meas, omega: float, dt: float) -> tuple[float, float]:
         """(x, y) CoM offset; the arguments are sequences of floats (lists are fastest: this runs every tick)."""
-        if self._integral is None:
-            self.reset()
         i = self._integral
         rx, ry = com_ref[0], com_ref[1]
         mx, my = com_meas[0], com_meas[1]
