@@ -9,6 +9,7 @@ without them.
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -143,7 +144,7 @@ def group_curve(label: str, run_dirs: list[Path]) -> Curve:
 def draw(
     curves: list[Curve],
     out: Path,
-    baselines: list[Baseline] = (),
+    baselines: Sequence[Baseline] = (),
     title: str | None = None,
     size: tuple[float, float] = (6.4, 6.0),
     dpi: int = 150,

@@ -10,7 +10,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from pathlib import Path
 
 import click
@@ -216,7 +216,7 @@ def _sigterm_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _finished_after(episode_reports: Iterator[dict], interrupt: KeyboardInterrupt) -> list[dict]:
+def _finished_after(episode_reports: Generator[dict, None, None], interrupt: KeyboardInterrupt) -> list[dict]:
     """The episodes that finished but were not yet taken from `run_episodes` when `interrupt` came.
 
     The interrupt may have been raised in the loop taking them rather than inside the generator:
@@ -272,7 +272,7 @@ def run_episodes(
     depth_video: Path | None = None,
     video_options: dict | None = None,
     recording_failures: dict[str, str] | None = None,
-) -> Iterator[dict]:
+) -> Generator[dict, None, None]:
     """The report of each episode of TASK (one per seed) as it finishes: sort on "seed" for seed order.
 
     jobs 1 runs them in this process on one environment. With more, each of `jobs` spawned processes
@@ -398,7 +398,7 @@ def _recorded_episode(
             if option not in failed:
                 try:
                     recorder.capture(runner)
-                except Exception as error:  # a video must not cost the episode (e.g. no OpenGL context)
+                except Exception as error:  # noqa: BLE001 - a video must not cost the episode (e.g. no OpenGL context)
                     failed[option] = error
 
     env.runner.on_tick = capture
@@ -409,10 +409,10 @@ def _recorded_episode(
         for option, recorder in recorders.items():  # also on Ctrl-C: the frames so far make a valid file
             try:
                 recorder.close()
-            except Exception as error:
+            except Exception as error:  # noqa: BLE001 - reported below, as a failed capture is
                 failed.setdefault(option, error)
-        for option, error in failed.items():
-            reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        for option, failure in failed.items():
+            reason = (str(failure).strip().splitlines() or [type(failure).__name__])[0]
             message = (
                 f"{option} {recorders[option].path}: recording stopped after "
                 f"{recorders[option].frames_written} frame(s): {reason}"

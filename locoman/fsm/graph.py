@@ -57,8 +57,8 @@ class StageGraph:
     def names(self) -> list[str]:
         return [stage.name for stage in self.stages]
 
-    def to_networkx(self) -> nx.MultiDiGraph:
-        graph = nx.MultiDiGraph(task=self.task, initial=self.initial)
+    def to_networkx(self) -> nx.MultiDiGraph[str]:
+        graph: nx.MultiDiGraph[str] = nx.MultiDiGraph(task=self.task, initial=self.initial)
         for order, stage in enumerate(self.stages):
             graph.add_node(stage.name, order=order, stage=stage)
         for transition in self.transitions:

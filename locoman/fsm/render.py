@@ -622,11 +622,11 @@ class _Grid:
                 # Nest the edges bound for one gutter so that they do not cross: the one on the
                 # outer gutter track takes the port nearest the gutter where the box's and the
                 # gutter's vertical lines leave the channel on opposite sides, else the farthest.
-                side = 1 if route.gutter == "right" else -1
+                sign = 1 if route.gutter == "right" else -1
                 down = route.entry_channel > route.exit_channel
                 exit_same = (route.exit_side == "top") == down
-                out_key = side * (1e6 + (-1 if exit_same else 1) * route.gutter_track)
-                in_key = side * (1e6 + (1 if down else -1) * route.gutter_track)
+                out_key = sign * (1e6 + (-1 if exit_same else 1) * route.gutter_track)
+                in_key = sign * (1e6 + (1 if down else -1) * route.gutter_track)
             else:
                 out_key, in_key = self.centre_x(t.target), self.centre_x(t.source)
                 if t.source == t.target:
@@ -681,7 +681,7 @@ class _Grid:
             placed: list[tuple[float, float, int]] = []
             for route, a, b in _stack_order(items, channel):
                 lo, hi = min(a, b), max(a, b)
-                lines = self.label_lines.get(route.index)
+                lines = self.label_lines.get(route.index, [])
                 labelled = bool(lines) and route.label_segment == channel
                 if labelled:
                     half = max(text_width(line, LABEL_SIZE) for line in lines) / 2 + 3
@@ -1022,7 +1022,7 @@ def _legend(entries: list[tuple[str, str, str, float]], x: float, y: float, widt
 def _environment() -> jinja2.Environment:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("locoman.fsm", "templates"),
-        autoescape=lambda name: bool(name) and name.endswith((".svg.j2", ".html.j2")),
+        autoescape=lambda name: name is not None and name.endswith((".svg.j2", ".html.j2")),
         trim_blocks=True,
         lstrip_blocks=True,
         keep_trailing_newline=False,

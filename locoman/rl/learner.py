@@ -144,14 +144,15 @@ class D4PGLearner:
         reward, discount = batch["reward"], batch["discount"]  # sum_n gamma^n r_{i+n}; gamma^N or 0
 
         # Line 7: Y_i = sum_n gamma^n r_{i+n} + gamma^N Z_w'(s_{i+N}, pi_theta'(s_{i+N})), projected on the atoms.
-        twin = self.net.critic2 is not None
+        critic2, target_critic2 = self.net.critic2, self.target.critic2  # twin critics, or None
         with torch.no_grad():
             next_features = self.target.policy.features(next_obs)[0]
             next_action = self.target.policy.head(next_features)
             next_features = self.critic_features(next_features, next_obs)
             next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
-            if twin:  # clipped double Q (TD3): per transition, the distribution with the lower mean
-                other = F.softmax(self.target.critic2(next_features, next_action), dim=1)
+            # clipped double Q (TD3): per transition, the distribution with the lower mean
+            if target_critic2 is not None:
+                other = F.softmax(target_critic2(next_features, next_action), dim=1)
                 lower = (other * self.atoms).sum(dim=1) < (next_probs * self.atoms).sum(dim=1)
                 next_probs = torch.where(lower[:, None], other, next_probs)
             target_probs = categorical_projection(next_probs, reward, discount, self.atoms)
@@ -162,13 +163,13 @@ class D4PGLearner:
         seen = self.critic_features(features, obs)
         log_probs = F.log_softmax(self.net.critic(seen, action), dim=1)
         critic_loss = (weights * -(target_probs * log_probs).sum(dim=1)).mean()
-        if twin:
-            log_probs2 = F.log_softmax(self.net.critic2(seen, action), dim=1)
+        if critic2 is not None:
+            log_probs2 = F.log_softmax(critic2(seen, action), dim=1)
             critic_loss = critic_loss + (weights * -(target_probs * log_probs2).sum(dim=1)).mean()
 
         # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
         policy_action = self.net.policy.head(features)
-        critics = [self.net.critic] + ([self.net.critic2] if twin else [])
+        critics = [self.net.critic] + ([critic2] if critic2 is not None else [])
         for critic in critics:
             critic.requires_grad_(False)
         q_policy = (
@@ -190,10 +191,11 @@ class D4PGLearner:
 
         # Auxiliary: the encoder's features must tell where the props are (paper Table 1).
         aux_loss, aux_error = torch.zeros(()), None
-        if estimate is not None and PRIVILEGED in obs:
-            target = self.net.aux_target(obs[PRIVILEGED])
+        aux_target = self.net.aux_target  # there with the estimate (aux_size > 0)
+        if estimate is not None and aux_target is not None and PRIVILEGED in obs:
+            target = aux_target(obs[PRIVILEGED])
             aux_loss = F.mse_loss(estimate, target)
-            aux_error = ((estimate - target) * self.net.aux_target.std).detach()  # in the targets' units
+            aux_error = ((estimate - target) * aux_target.std).detach()  # in the targets' units
 
         with torch.no_grad():
             q_taken = (log_probs.exp() * self.atoms).sum(dim=1)
@@ -239,7 +241,8 @@ class D4PGLearner:
 
         # Line 10: target networks, soft (Polyak, tau) every step or a hard copy every t_target steps.
         self.steps += 1
-        online, target = list(self.net.parameters()), list(self.target.parameters())
+        online: list[torch.Tensor] = list(self.net.parameters())
+        target: list[torch.Tensor] = list(self.target.parameters())
         with torch.no_grad():
             if self.spec.target_update == "soft":
                 torch._foreach_lerp_(target, online, self.spec.tau)

@@ -41,7 +41,7 @@ class MetricsLog:
             temporary = self.path.with_name(self.path.name + ".tmp")
             temporary.write_text("".join(json.dumps(record) + "\n" for record in kept))
             os.replace(temporary, self.path)
-        self._file = open(self.path, "a", buffering=1)
+        self._file = open(self.path, "a", buffering=1)  # noqa: SIM115 - open for the run; close() closes it
         self._writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter

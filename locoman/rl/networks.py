@@ -17,7 +17,9 @@ used on every hidden layer.
 
 from __future__ import annotations
 
+import itertools
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -46,13 +48,14 @@ def mlp(
     unsaturated; a saturated tanh has no gradient to come back (seen on Pendulum without it).
     """
     layers: list[nn.Module] = []
-    for index, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
-        layers.append(nn.Linear(fan_in, fan_out))
+    for index, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
+        linear = nn.Linear(fan_in, fan_out)
+        layers.append(linear)
         if index < len(sizes) - 2:
             layers += [nn.LayerNorm(fan_out), nn.Tanh()] if layer_norm and index == 0 else [nn.ReLU()]
-    if near_zero_output:
-        nn.init.uniform_(layers[-1].weight, -3e-3, 3e-3)
-        nn.init.zeros_(layers[-1].bias)
+    if near_zero_output:  # the output layer: the last linear one
+        nn.init.uniform_(linear.weight, -3e-3, 3e-3)
+        nn.init.zeros_(linear.bias)
     if out_activation is not None:
         layers.append(out_activation)
     return nn.Sequential(*layers)
@@ -120,7 +123,8 @@ class ObservationEncoder(nn.Module):
         super().__init__()
         self.images = image_keys(layout)
         self.vectors = vector_keys(layout)
-        self.depth = nn.ModuleDict({key: DepthEncoder(layout[key], spec) for key in self.images})
+        depth = {key: DepthEncoder(layout[key], spec) for key in self.images}
+        self.depth = nn.ModuleDict(depth)
         self.standardize = nn.ModuleDict(
             {
                 key: Standardizer(math.prod(layout[key]))
@@ -128,14 +132,14 @@ class ObservationEncoder(nn.Module):
                 if spec.normalize and key not in UNNORMALIZED_KEYS
             }
         )
-        self.out_features = sum(self.depth[key].out_features for key in self.images) + sum(
+        self.out_features = sum(encoder.out_features for encoder in depth.values()) + sum(
             math.prod(layout[key]) for key in self.vectors
         )
 
     def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:
         """Set the standardisation of the vector inputs from a batch of observations (the replay)."""
         for key, standardizer in self.standardize.items():
-            standardizer.fit(obs[key].flatten(1))
+            cast(Standardizer, standardizer).fit(obs[key].flatten(1))  # a ModuleDict's values are Modules to mypy
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.depth[key](obs[key]) for key in self.images]
@@ -165,6 +169,8 @@ class Policy(nn.Module):
 
     def estimate(self, encoded: torch.Tensor) -> torch.Tensor:
         """The privileged-state estimate from encoder features (for the auxiliary loss)."""
+        if self.estimator is None:
+            raise ValueError("this policy estimates no privileged state (aux_size 0)")
         return self.estimator(encoded)
 
     def features(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:

@@ -135,7 +135,7 @@ class Replay:
 
     @staticmethod
     def _flatten(transition: Transition) -> dict[str, Any]:
-        fields = {f"obs/{key}": value for key, value in transition.obs.items()}
+        fields: dict[str, Any] = {f"obs/{key}": value for key, value in transition.obs.items()}
         fields.update({f"next_obs/{key}": value for key, value in transition.next_obs.items()})
         fields["action"] = np.asarray(transition.action, dtype=np.float32)
         fields["reward"] = np.float32(transition.reward)
@@ -184,6 +184,7 @@ class Replay:
         """(indices, batch fields, importance weights) for `batch_size` transitions."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay")
+        weights: np.ndarray
         if self.tree is None:
             index = self.rng.integers(0, self.size, size=batch_size)
             weights = np.ones(batch_size, dtype=np.float32)
@@ -202,7 +203,7 @@ class Replay:
 
     def update_td(self, index: np.ndarray, td_error: np.ndarray) -> None:
         """`td` mode: new priorities (|delta| + eps)^alpha for the sampled items; others: no-op."""
-        if self.spec.priority != "td":
+        if self.spec.priority != "td" or self.tree is None:
             return
         priority = (np.abs(td_error) + self.spec.td_epsilon) ** self.spec.alpha
         self.tree.update(index, priority)
@@ -243,6 +244,6 @@ class Replay:
                 self.tree.update(every, np.asarray(state["priorities"]))
             elif self.spec.priority == "fsm":  # the mode changed on resume: eq. 6 from the stored l
                 distance = self.data["distance_to_goal"][: self.size]
-                self.tree.update(every, np.array([self.spec.fsm.priority(float(l)) for l in distance]))
+                self.tree.update(every, np.array([self.spec.fsm.priority(float(d)) for d in distance]))
             else:  # changed to td: every item starts at the max priority
                 self.tree.update(every, np.full(self.size, self.max_priority))

@@ -228,13 +228,13 @@ def _parse_mjcf(path: Path) -> tuple[list[tuple[str, float, float]], list[str], 
         if degrees:
             lo, hi = math.radians(lo), math.radians(hi)
         joints.append((name, lo, hi))
-    bodies = [b.get("name") for b in world.iter("body") if b.get("name")]
-    sites = [s.get("name") for s in world.iter("site") if s.get("name")]
+    bodies = [name for b in world.iter("body") if (name := b.get("name"))]
+    sites = [name for s in world.iter("site") if (name := s.get("name"))]
     below = {
-        site.get("name"): _subtree_mass(body)
+        name: _subtree_mass(body)
         for body in world.iter("body")
         for site in body.findall("site")
-        if site.get("name")
+        if (name := site.get("name"))
     }
     return joints, bodies, sites, below
 

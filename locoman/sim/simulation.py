@@ -81,6 +81,11 @@ class RobotState:
         "com_velocity",
         "time",
     )
+    # readouts computed on first use
+    _q: np.ndarray | None
+    _qd: np.ndarray | None
+    _reaction: list[list[float]] | None
+    _poses: np.ndarray | None
 
     def __init__(
         self,

@@ -8,8 +8,9 @@ leaves a valid, shorter video. MuJoCo is imported only when the first frame is r
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -51,10 +52,10 @@ class VideoRecorder:
         self.camera_pose = (distance, azimuth, elevation)
         self.pretty = pretty
         self.frames_written = 0
-        self._writer = None  # the ffmpeg process, started at the first frame
-        self._renderer = None
-        self._renderer_model = None
-        self._next = None  # simulated time of the next frame
+        self._writer: _Ffmpeg | None = None  # the ffmpeg process, started at the first frame
+        self._renderer: Any = None  # a mujoco.Renderer, made at the first frame
+        self._renderer_model: Any = None
+        self._next: float | None = None  # simulated time of the next frame
 
     def capture(self, runner: Any) -> None:
         """Called after every control tick (TaskRunner.on_tick)."""
@@ -138,7 +139,7 @@ class DepthVideoRecorder(VideoRecorder):
         self.write(np.kron(gray, np.ones((self.scale, self.scale), dtype=gray.dtype)))
 
 
-def _video_renderer(model: Any, width: int, height: int, *, pretty: bool):
+def _video_renderer(model: Any, width: int, height: int, *, pretty: bool) -> Any:
     """A `mujoco.Renderer` of width x height; cheap unless `pretty`. The model is left as it was."""
     import mujoco
 
@@ -215,22 +216,24 @@ class _Ffmpeg:
             *encode,
             str(path),
         ]
-        self._log = tempfile.TemporaryFile()  # not a pipe: nobody reads it while frames are written
+        # not a pipe: nobody reads it while frames are written; close() closes it
+        self._log = tempfile.TemporaryFile()  # noqa: SIM115 - open as long as ffmpeg runs
         self._process = subprocess.Popen(
             command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log, start_new_session=True
         )
+        stdin = self._process.stdin
+        assert stdin is not None  # opened with stdin=PIPE
+        self._stdin: IO[bytes] = stdin
 
     def send(self, frame: np.ndarray) -> None:
         try:
-            self._process.stdin.write(memoryview(frame).cast("B"))
+            self._stdin.write(frame.data.cast("B"))
         except BrokenPipeError:
             raise OSError(self._failure()) from None
 
     def close(self) -> None:
-        try:
-            self._process.stdin.close()
-        except BrokenPipeError:
-            pass
+        with contextlib.suppress(BrokenPipeError):
+            self._stdin.close()
         if self._process.wait() != 0:
             raise OSError(self._failure())
         self._log.close()
