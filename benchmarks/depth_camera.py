@@ -66,17 +66,17 @@ def main() -> None:
         print(
             f"{name}: {args.size}x{args.size}, {sim.model.ngeom} geoms, {np.mean(image != depth.fill):.0%} pixels in range"
         )
-        print(f"  rays only         {_ms(timed(lambda: cam.ray_depth(sim.data), args.images))}")
-        print(f"  image (+ noise)   {_ms(timed(lambda: cam.render(sim.data), args.images))}")
+        print(f"  rays only         {_ms(timed(lambda cam=cam, sim=sim: cam.ray_depth(sim.data), args.images))}")
+        print(f"  image (+ noise)   {_ms(timed(lambda cam=cam, sim=sim: cam.render(sim.data), args.images))}")
         if os.environ.get("MUJOCO_GL"):
             try:
                 renderer = mujoco.Renderer(sim.model, args.size, args.size)
-            except Exception as exc:  # no GL context: report it and go on
+            except Exception as exc:  # noqa: BLE001 - no GL context (whatever MuJoCo raises): report it and go on
                 print(f"  mujoco.Renderer   unavailable ({exc})")
                 continue
             renderer.enable_depth_rendering()
 
-            def gl():
+            def gl(renderer=renderer, sim=sim):
                 renderer.update_scene(sim.data, camera="head")
                 return renderer.render()
 

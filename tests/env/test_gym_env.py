@@ -148,7 +148,7 @@ def test_async_vector_env():
     try:
         obs, _ = envs.reset(seed=[0, 1])
         assert obs["proprio"].shape == (2, 47) and obs["depth"].shape == (2, 64, 64)
-        obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 1), np.float32))
+        obs, rewards, terminated, _truncated, infos = envs.step(np.zeros((2, 1), np.float32))
         assert rewards.shape == (2,) and not terminated.any()
         assert list(infos["stage"]) == ["right", "right"]
     finally:

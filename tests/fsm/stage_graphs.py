@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 
 from locoman.fsm.graph import StageGraph, StageNode, Transition
@@ -135,7 +136,7 @@ def door_opening() -> StageGraph:
         "pull_door": "door > 10°",
         "walk_through": "past door",
     }
-    transitions = [Transition(a, b, conditions.get(a, "")) for a, b in zip(chain, chain[1:])]
+    transitions = [Transition(a, b, conditions.get(a, "")) for a, b in itertools.pairwise(chain)]
     transitions += [
         Transition("press_handle", "regrasp_handle", "hand slipped"),
         Transition("regrasp_handle", "reach_handle", "retry"),
@@ -203,7 +204,7 @@ def random_graph(seed: int) -> StageGraph:
     ]
     transitions = [
         Transition(a, b, rng.choice(["", "", "done", "converged < 1 cm"]))
-        for a, b in zip(names, names[1:])
+        for a, b in itertools.pairwise(names)
         if rng.random() < 0.9
     ]
     for _ in range(rng.randint(0, count // 2)):

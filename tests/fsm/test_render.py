@@ -416,14 +416,14 @@ def test_html_embeds_svg_and_stage_table(graph):
     assert len(rows) == len(graph.stages)
     distance = graph.distance_to_goal()
     for row, stage in zip(rows, graph.stages):
-        order, name, task_type, dims, done, summary, midway, l, nexts = row
+        order, name, task_type, dims, done, summary, midway, to_goal, nexts = row
         assert int(order) == graph.names.index(stage.name)
-        assert name.startswith(" ".join(stage.name.split())) or name.startswith(stage.name)
+        assert name.startswith((" ".join(stage.name.split()), stage.name))
         assert task_type == stage.task_type
         assert dims == action_label(stage.action_dims)
         assert done == stage.done and summary == stage.summary
         assert (midway == "yes") == stage.midway_init
-        assert l == (str(distance[stage.name]) if stage.name in distance else "—")
+        assert to_goal == (str(distance[stage.name]) if stage.name in distance else "—")
         for t in graph.successors(stage.name):
             assert t.target in nexts
 

@@ -108,7 +108,7 @@ def test_train_eval_kill_and_resume_pendulum_with_two_actors(tmp_path):
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     deadline = time.monotonic() + 15  # its actors notice the dead learner and exit
-    while leftovers := subprocess.run(["pgrep", "-s", str(process.pid)], capture_output=True).stdout.split():
+    while subprocess.run(["pgrep", "-s", str(process.pid)], capture_output=True).stdout.split():
         assert time.monotonic() < deadline, "actor processes outlived their learner"
         time.sleep(0.2)
     newest = max((run / "checkpoints").glob("step-*.json")).with_suffix(".pt")
@@ -139,7 +139,7 @@ def test_task_file_target_without_the_task_environment_is_a_clear_error(tmp_path
     task = tmp_path / "door.yaml"
     task.write_text("task: door_opening\n")
     monkeypatch.delattr(locoman.env, "make_env", raising=False)  # as before issue 5 landed
-    with pytest.raises(TargetError, match="locoman.env.make_env") as error:
+    with pytest.raises(TargetError, match=r"locoman\.env\.make_env") as error:
         make_env(str(task))
     assert "\n" not in str(error.value)
     missing = run_cli("train", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "r"))
@@ -286,7 +286,7 @@ def test_a_task_file_trains_with_the_fig4_network_and_fsm_priorities(tmp_path):
     replay = torch.load(max((tmp_path / "run" / "checkpoints").glob("step-*.replay.pt")), weights_only=True)
     assert replay["data/obs/depth"].shape[1:] == (64, 64) and replay["data/obs/proprio"].shape[1:] == (47,)
     distance = replay["data/distance_to_goal"].numpy()
-    expected = [spec.replay.fsm.priority(float(l)) for l in distance]
+    expected = [spec.replay.fsm.priority(float(d)) for d in distance]
     assert np.allclose(replay["priorities"].numpy(), expected)  # eq. 6 from info["distance_to_goal"]
     evals = [r for r in read_metrics(tmp_path / "run") if r["kind"] == "eval"]
     assert evals and evals[-1]["success_rate"] is not None  # the task reports success

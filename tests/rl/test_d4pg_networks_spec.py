@@ -118,7 +118,7 @@ def test_overrides_set_nested_values_with_yaml_types():
 
 
 def test_unknown_keys_in_a_training_section_are_errors():
-    with pytest.raises(TrainingConfigError, match="replay.sizee"):
+    with pytest.raises(TrainingConfigError, match=r"replay\.sizee"):
         validate_training({"replay": {"sizee": 10}})
 
 

@@ -21,7 +21,7 @@ def test_bhr10_has_26_joints_in_four_chains():
     assert d.name == "bhr10" and d.dof == 26
     assert set(d.chains) >= {"left_leg", "right_leg", "left_arm", "right_arm"}
     assert [len(d.chains[c]) for c in ("left_leg", "right_leg", "left_arm", "right_arm")] == [6, 6, 7, 7]
-    assert sorted(sum(d.chains.values(), [])) == sorted(d.joint_names)
+    assert sorted(joint for chain in d.chains.values() for joint in chain) == sorted(d.joint_names)
     assert {"trunk", "left_foot", "right_foot", "left_hand", "right_hand", "head_camera"} <= set(d.frame_names)
     assert (d.hands.left, d.hands.right, d.feet.left, d.feet.right) == (
         "left_hand",

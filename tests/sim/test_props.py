@@ -90,7 +90,7 @@ def door_frame(model, data):
 def test_latched_door_holds_a_50_N_push_and_opens_after_the_handle_turns(side, opens, yaw):
     door = Door(type="door", position=[0.8, 0.1], yaw_deg=yaw, hinge={"side": side, "opens": opens})
     model, data = compiled({"door": door})
-    origin, R = door_frame(model, data)
+    _origin, R = door_frame(model, data)
     assert R[:, 0] @ [math.cos(math.radians(yaw)), math.sin(math.radians(yaw)), 0] == pytest.approx(1.0)
     direction = R[:, 0] * (1.0 if opens == "push" else -1.0)  # the way the door opens
     handle_site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/handle")
@@ -236,7 +236,7 @@ def test_latch_holds_and_releases_for_varied_doors():
             },
         )
         model, data = compiled({"door": door})
-        origin, R = door_frame(model, data)
+        _origin, R = door_frame(model, data)
         direction = R[:, 0] * (1.0 if door.hinge.opens == "push" else -1.0)
         point = data.site_xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "door/handle")].copy()
         lever = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "door/handle")]

@@ -41,7 +41,7 @@ def test_duplicate_key_is_an_error():
 
 def test_wrong_type_names_what_was_expected_and_got():
     text = MINIMAL.replace("dx: 0.2", 'dx: "0.2"')
-    line, column, message = only(text)
+    line, _column, message = only(text)
     assert line == line_of(text, 'dx: "0.2"')
     assert "valid number" in message and "'0.2' (text)" in message
 

@@ -23,7 +23,7 @@ def wave_type():
         type: Literal["wave"]
         effector: FrameRef
         amplitude: PositiveReal = Field(0.1, description="m")
-        center: Vec3 = [0.3, 0.0, 1.2]
+        center: Vec3 = Field([0.3, 0.0, 1.2])
         targets = ("amplitude", "center")
 
     @register_predicate("waved", scopes=("stage",), shorthand="times")
