@@ -24,8 +24,12 @@ proprio_functions: dict[str, ProprioFunction] = {}
 CONTACT_FORCE = 20.0
 
 
-#: `@proprio(name)`: the implementation of a registered proprioceptive term.
-proprio = implementation_binder(proprio_terms, proprio_functions)
+_bind_proprio = implementation_binder(proprio_terms, proprio_functions)
+
+
+def proprio(name: str) -> Callable[[ProprioFunction], ProprioFunction]:
+    """`@proprio(name)`: the implementation of the registered proprioceptive term `name`."""
+    return _bind_proprio(name)
 
 
 def rpy(R: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import mujoco
 import numpy as np
@@ -41,7 +41,9 @@ HIDDEN_GROUP = 3
 
 PROP_TEXT = "locoman/prop/"
 
-Builder = Callable[[mujoco.MjSpec, str, Any, Mapping[str, Prop]], None]
+PropT = TypeVar("PropT", bound=Prop)
+#: `build(spec, name, prop, scene)` adds prop `name` (its validated model) to `spec`; `scene`: every prop by name.
+Builder = Callable[[mujoco.MjSpec, str, PropT, Mapping[str, Prop]], None]
 Readout = Callable[[mujoco.MjModel, mujoco.MjData, str], dict[str, Any]]
 
 
@@ -49,17 +51,17 @@ Readout = Callable[[mujoco.MjModel, mujoco.MjData, str], dict[str, Any]]
 class PropBuilder:
     """How one prop type becomes MuJoCo elements, and how its state is read back."""
 
-    build: Builder
+    build: Builder[Any]  # the model of the type it is registered under: `add_prop` looks it up by `prop.type`
     state: Readout
 
 
 prop_builders: Registry[PropBuilder] = Registry("prop builder")
 
 
-def register_prop_builder(type_name: str, state: Readout) -> Callable[[Builder], Builder]:
+def register_prop_builder(type_name: str, state: Readout) -> Callable[[Builder[PropT]], Builder[PropT]]:
     """Decorator: register `build` (and its readout) under the language's prop type `type_name`."""
 
-    def decorate(build: Builder) -> Builder:
+    def decorate(build: Builder[PropT]) -> Builder[PropT]:
         prop_builders.add(type_name, PropBuilder(build, state))
         return build
 
