@@ -142,13 +142,16 @@ def start_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, depth: float =
     """
     robot = model.geom_contype == ROBOT_CONTYPE
     floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+
+    def name(g: int) -> str:
+        return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}"
+
     bad = []
     for c in data.contact[: data.ncon]:
         g1, g2 = int(c.geom[0]), int(c.geom[1])
         pen = -float(c.dist)
         robot_floor = (robot[g1] and g2 == floor) or (robot[g2] and g1 == floor)
         if pen > depth and not robot_floor:
-            name = lambda g: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom {g}"  # noqa: E731
             bad.append((name(g1), name(g2), pen))
     return bad
 

@@ -6,7 +6,7 @@ Every model forbids unknown keys (`extra="forbid"`), rejects NaN and infinity, a
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -32,7 +32,7 @@ Identifier = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_lengt
 VECTOR_COMPONENTS = ("x", "y", "z")
 
 
-def _reference(kind: str, description: str) -> Field:  # type: ignore[valid-type]
+def _reference(kind: str, description: str) -> Any:  # a FieldInfo, typed Any as `Field()` is
     return Field(description=description, json_schema_extra={"x-locoman-ref": kind})
 
 

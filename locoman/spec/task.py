@@ -7,7 +7,7 @@ validation and in `locoman schema` with no extra work.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Union
+from typing import TYPE_CHECKING, Annotated, Any, Union
 
 from pydantic import Field, create_model, field_validator, model_validator
 
@@ -92,7 +92,9 @@ class Distribution(SpecModel):
 
     @property
     def bounds(self) -> list[Any]:
-        return self.uniform if self.uniform is not None else self.offset  # type: ignore[return-value]
+        bounds = self.uniform if self.uniform is not None else self.offset
+        assert bounds is not None  # `_one_kind`: exactly one of them is given
+        return bounds
 
 
 class Disturbance(SpecModel):
@@ -205,12 +207,17 @@ def task_model() -> type[SpecModel]:
 class TaskSpecBase(SpecModel):
     """Methods of the assembled TaskSpec."""
 
+    if TYPE_CHECKING:  # fields of the assembled model (`task_model`) that the methods read
+        task: str
+        initial: str | None
+        stages: dict[str, Any]
+
     def initial_stage(self) -> str:
-        return self.initial or next(iter(self.stages))  # type: ignore[attr-defined]
+        return self.initial or next(iter(self.stages))
 
     def transitions(self, name: str) -> list[tuple[str, Any]]:
         """(target, condition or None) pairs leaving stage `name`, in the order they are tried."""
-        stages = self.stages  # type: ignore[attr-defined]
+        stages = self.stages
         stage = stages[name]
         if stage.terminal:
             return []
@@ -223,14 +230,14 @@ class TaskSpecBase(SpecModel):
         return [(t.to, t.when) for t in stage.next]
 
     def stage_action_size(self, name: str) -> int:
-        stage = self.stages[name]  # type: ignore[attr-defined]
+        stage = self.stages[name]
         dims = [d for term in stage.action.values() for d in term.dim_list()]
         return max(dims) + 1 if dims else 0
 
     def stage_graph(self) -> StageGraph:
         nodes = []
         edges = []
-        for name, stage in self.stages.items():  # type: ignore[attr-defined]
+        for name, stage in self.stages.items():
             dims = sorted({d for term in stage.action.values() for d in term.dim_list()})
             nodes.append(
                 StageNode(
@@ -245,7 +252,7 @@ class TaskSpecBase(SpecModel):
             )
             for target, when in self.transitions(name):
                 edges.append(GraphEdge(name, target, describe(when) if when is not None else ""))
-        return StageGraph(self.task, self.initial_stage(), nodes, edges)  # type: ignore[attr-defined]
+        return StageGraph(self.task, self.initial_stage(), nodes, edges)
 
 
 def summarise_targets(stage: StageType) -> str:

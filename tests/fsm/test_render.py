@@ -509,7 +509,10 @@ def _check_mermaid(graph):
 
 def _dot_strings(text: str) -> list[str]:
     """The DOT strings in `text`, unescaped (backslash-n is a line break of a label)."""
-    unescape = lambda m: "\n" if m.group(1) == "n" else m.group(1)  # noqa: E731
+
+    def unescape(m):
+        return "\n" if m.group(1) == "n" else m.group(1)
+
     return [re.sub(r"\\(.)", unescape, s) for s in re.findall(r'"((?:[^"\\]|\\.)*)"', text)]
 
 

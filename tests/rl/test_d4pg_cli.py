@@ -205,7 +205,10 @@ def test_in_process_actor_runs_are_reproducible_and_resume_without_a_checkpoint_
     first = train("gym:Pendulum-v1", tmp_path / "a", 400, spec, actors=0)
     second = train("gym:Pendulum-v1", tmp_path / "b", 400, spec, actors=0)
     assert first["final_eval_return"] == second["final_eval_return"]
-    evals = lambda run: [r["mean_return"] for r in read_metrics(tmp_path / run) if r["kind"] == "eval"]  # noqa: E731
+
+    def evals(run):
+        return [r["mean_return"] for r in read_metrics(tmp_path / run) if r["kind"] == "eval"]
+
     assert evals("a") == evals("b") and len(evals("a")) == 3
 
     (tmp_path / "c").mkdir()

@@ -169,7 +169,10 @@ def test_prop_geoms_and_parts_are_named_by_prop():
             "door": Door(type="door", position=[2.0, 0.0]),
         }
     )
-    names = lambda ids: {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(i)) for i in ids}  # noqa: E731
+
+    def names(ids):
+        return {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(i)) for i in ids}
+
     assert names(prop_geoms(model, "box")) == {"box"}
     assert {"door/leaf", "door/handle", "door/tongue", "door/strike"} <= names(prop_geoms(model, "door"))
     assert "table/top" in names(prop_geoms(model, "table"))
