@@ -19,6 +19,7 @@ A plugin that fails to load is a `PluginError` naming the plugin, its entry poin
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -123,9 +124,9 @@ def _load_one(point: metadata.EntryPoint) -> object:
         ) from error
 
 
-def _call(point: metadata.EntryPoint, function: object) -> object:
+def _call(point: metadata.EntryPoint, function: Callable[[], object]) -> object:
     try:
-        return function()  # type: ignore[operator]
+        return function()
     except Exception as error:
         raise PluginError(f"{_describe(point)} failed: {type(error).__name__}: {error}") from error
 

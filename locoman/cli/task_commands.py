@@ -211,7 +211,7 @@ def tasks(as_json: bool) -> None:
 
     found = shipped_tasks()
     policies = shipped_policies()
-    rows = [
+    rows: list[dict[str, str | None]] = [
         {
             "name": name,
             "file": str(path),
@@ -224,9 +224,9 @@ def tasks(as_json: bool) -> None:
         click.echo(json.dumps({"tasks_folder": str(shipped_dir("tasks")), "tasks": rows}, indent=2))
         return
     click.echo(f"shipped tasks ({shipped_dir('tasks')}):")
-    width = max((len(row["name"]) for row in rows), default=0)
+    width = max((len(name) for name in found), default=0)
     for row in rows:
-        trained = "  [trained policy: --policy " + row["name"] + "]" if row["policy"] else ""
+        trained = f"  [trained policy: --policy {row['name']}]" if row["policy"] else ""
         click.echo(f"  {row['name']:<{width}}  {row['description']}{trained}")
     click.echo("e.g. `locoman validate door_opening`, `locoman run examples/reach --episodes 3`")
 
