@@ -47,7 +47,21 @@ from locoman.wbc.walking import (
 Side = Literal["left", "right"]
 
 #: Task weights (soft tasks of one QP). Feet dominate so the support never slides in the model.
-WEIGHTS = {"foot": 1000.0, "com": 100.0, "trunk": 10.0, "hand": 100.0, "hand_orientation": 10.0, "posture": 0.001}
+#: `arm_posture` holds the arms' joints to the posture as well: with the whole-body posture's 0.001
+#: alone nothing anchors a free arm (nor a pushing one, whose reference follows the measured hand)
+#: and the QP swung it with the other tasks, at 5-10 m/s, into the door leaf and frame (both arms
+#: moving opposite ways, as a CoM correction would). 0.1 rad⁻² against the hands' 100 m⁻².
+WEIGHTS = {
+    "foot": 1000.0,
+    "com": 100.0,
+    "trunk": 10.0,
+    "hand": 100.0,
+    "hand_orientation": 10.0,
+    "posture": 0.001,
+    "arm_posture": 0.1,
+}
+#: s: a released arm returns from where it is to the posture in this time (not at the speed limit).
+ARM_RETURN_DURATION = 1.0
 
 
 @dataclass(slots=True)
@@ -230,6 +244,10 @@ class WholeBodyController:
         self._posture_task = s.add_joints_task()
         self._posture_task.set_joints({n: float(r.get_joint(n)) for n in self.joint_names})
         self._posture_task.configure("posture", "soft", WEIGHTS["posture"])
+        self._arm_names = [self.joint_names[i] for i in self._arm_index]
+        self._arm_posture_task = s.add_joints_task()
+        self._arm_posture_task.set_joints({n: float(r.get_joint(n)) for n in self._arm_names})
+        self._arm_posture_task.configure("arm_posture", "soft", WEIGHTS["arm_posture"])
         if self.solver_kind == "dynamics":
             for side in ("left", "right"):
                 self.add_contact(f"{side}_foot")
@@ -318,9 +336,25 @@ class WholeBodyController:
         return (self._model_pose("trunk") if trunk is None else trunk) @ T
 
     def release_hand(self, side: Side) -> None:
-        """Stop controlling the hand pose; the arm returns to following the posture task."""
-        if side in self._hands:
-            self.solver.remove_task(self._hands.pop(side)["task"])
+        """Stop controlling the hand pose; the arm returns to the posture from where it is.
+
+        The return is a trajectory of `ARM_RETURN_DURATION` from the model's arm joints: sent as a
+        step, the posture target would swing the arm back at the joints' speed limit.
+        """
+        if side not in self._hands:
+            return
+        self.solver.remove_task(self._hands.pop(side)["task"])
+        now = self._posture_now()
+        goal = self._posture_traj.goal if self._posture_traj is not None else now.copy()
+        for name in self.description.chains[f"{side}_arm"]:
+            i = self.joint_names.index(name)
+            now[i] = float(self.robot.get_joint(name))
+        self._posture_traj = MinJerkVector(now, goal, self.time, max(ARM_RETURN_DURATION, self._posture_left()))
+
+    def _posture_left(self) -> float:
+        """Seconds until the posture trajectory under way ends (0 if none)."""
+        traj = self._posture_traj
+        return 0.0 if traj is None else max(traj.t0 + traj.duration - self.time, 0.0)
 
     def hand_target(self, side: Side) -> np.ndarray | None:
         """The final target pose of a controlled hand (in the frame it was given in), or None."""
@@ -531,7 +565,9 @@ class WholeBodyController:
         posture = self._posture_traj
         if posture is not None and posture is not self._posture_held:
             target = posture.sample(t)[0]
-            self._posture_task.set_joints(dict(zip(self.joint_names, map(float, target))))
+            joints = dict(zip(self.joint_names, map(float, target)))
+            self._posture_task.set_joints(joints)
+            self._arm_posture_task.set_joints({n: joints[n] for n in self._arm_names})
             if posture.done(t):  # its final target is set: nothing left to send
                 self._posture_held = posture
         self._drift_tick += 1

@@ -87,3 +87,49 @@ def test_the_door_approach_reward_measures_how_far_the_spawn_pose_is_undone():
     env.reset(seed=3)
     corrected = env.step(action)[4]["reward_terms"]["stance_to"]
     assert corrected > 0.25 * terms["stance_to"] and corrected == pytest.approx(0.0, abs=0.15)
+
+
+@pytest.mark.slow
+def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
+    """Seed 9004 with the spawn pose undone at `approach` (the benchmark's oracle): the robot is
+    through `step_2` upright, the leaf open past 50°, no robot-door contact above 250 N.
+
+    Before the arms were held to their posture, the free right arm swung into the leaf (382 N)
+    while the left palm let go, and the robot fell in `step_2` with the leaf at 27°.
+    """
+    import importlib.util
+
+    import mujoco
+
+    import locoman.env
+
+    spec = importlib.util.spec_from_file_location("stage_corrections", PROJECT_ROOT / "benchmarks/stage_corrections.py")
+    assert spec is not None and spec.loader is not None
+    benchmark = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(benchmark)
+    env = locoman.env.make_env(TASKS / "door_opening.yaml")
+    oracle = benchmark.DoorApproach(env)
+    peak = 0.0
+
+    def door_contact(runner: TaskRunner) -> None:
+        nonlocal peak
+        model, data, force = runner.sim.model, runner.sim.data, np.zeros(6)
+        for i in range(data.ncon):
+            contact = data.contact[i]
+            names = [
+                mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in (contact.geom1, contact.geom2)
+            ]
+            if sum(n.startswith("door/") for n in names) == 1:
+                mujoco.mj_contactForce(model, data, i, force)
+                peak = max(peak, float(force[0]))
+
+    env.runner.on_tick = door_contact
+    _, info = env.reset(seed=9004)
+    done, stage = False, None
+    while not done and stage != "step_2":
+        stage = info["stage"]
+        _, _, done, _, info = env.step(oracle(env, info))
+    assert stage == "step_2" and not done, info["failure_reason"]
+    assert env.runner.signals.prop("door")["angle_deg"] >= 50.0
+    upright(env.runner)
+    assert peak < 250.0

@@ -34,3 +34,28 @@ def test_hand_pose_with_orientation(loop):
     assert np.linalg.norm(T[:3, 3] - goal[:3, 3]) < 0.02
     angle = np.arccos(np.clip((np.trace(T[:3, :3].T @ goal[:3, :3]) - 1) / 2, -1, 1))
     assert angle < 0.1
+
+
+def test_a_released_hand_returns_to_the_posture_without_swinging(loop):
+    """Let go of a raised hand: the arm goes back to where it hung, at walking-pace hand speeds.
+
+    Sent as a step, the posture target swung the arm back at the joints' speed limit (6.3 m/s at the
+    hand); next to a door such swings hit the leaf and the frame and toppled the robot.
+    """
+    sim, ctl = loop.sim, loop.controller
+    hanging = mujoco_frame_pose(sim.model, sim.data, "left_hand")[:3, 3].copy()
+    ctl.set_hand_target("left", [0.40, 0.25, 1.00], duration=1.5, orientation=False)
+    assert loop.run(0.5, until_idle=True).ok
+    last, peak = mujoco_frame_pose(sim.model, sim.data, "left_hand")[:3, 3].copy(), 0.0
+
+    def hand_speed(_loop) -> None:
+        nonlocal last, peak
+        now = mujoco_frame_pose(sim.model, sim.data, "left_hand")[:3, 3].copy()
+        peak, last = max(peak, float(np.linalg.norm(now - last)) / ctl.dt), now
+
+    ctl.release_hand("left")
+    result = loop.run(1.5, on_tick=hand_speed)
+    assert result.ok, result.reason
+    assert peak < 1.5  # m/s
+    assert np.linalg.norm(last - hanging) < 0.05
+    assert sim.state().tilt < 0.05
