@@ -24,7 +24,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 from pydantic.fields import FieldInfo
 from pydantic_core import ErrorDetails
 
-from locoman.spec.base import VECTOR_COMPONENTS
+from locoman.spec.base import FRAME_KINDS, IDENTIFIER_PATTERN, VECTOR_COMPONENTS, Accepts, reference_of
 from locoman.spec.conditions import predicates
 from locoman.spec.observation import proprio_terms
 from locoman.spec.scene import prop_types, prop_union
@@ -38,7 +38,7 @@ from locoman.spec.source import (
     printable,
 )
 from locoman.spec.stages import stage_types
-from locoman.spec.task import stage_union, task_model
+from locoman.spec.task import stage_model_map, stage_union, task_model
 
 Path_ = tuple[str | int, ...]
 
@@ -216,6 +216,11 @@ def _unwrap(annotation: Any, element: str | int) -> Any:
         ]
         if tagged:
             return tagged[0]  # a discriminated union's tag: the member it names
+        if isinstance(element, str) and element.startswith("list["):
+            # a smart union's member label (`list[Transition]`): the list member it names
+            lists = [m for m in members if get_origin(m) is list]
+            if lists:
+                return lists[0]
         for member in members:
             found = _unwrap(member, element)
             if found is not None:
@@ -270,7 +275,7 @@ def _tried_as_scalar(item: ErrorDetails, errors: list[ErrorDetails], raw: Any, p
     """Whether `item` is a union's scalar member rejecting a mapping that another member (a model)
     reports on in detail: `timeout: x` is read as `{seconds: x}`, which also fails as a number."""
     loc = tuple(item["loc"])
-    if not loc or not item["type"].endswith("_type") or not isinstance(item.get("input"), dict):
+    if not loc or not item["type"].endswith("_type") or not isinstance(item.get("input"), (dict, list)):
         return False
     node = raw
     for element in _data_path(raw, prefix + loc[:-1]):
@@ -348,9 +353,10 @@ def pydantic_problems(
                 detail = message.removeprefix("Value error, ")
             if kind == "finite_number":
                 detail = "must be a finite number (NaN and infinity are not allowed)"
+            detail = _plain_detail(kind, detail, ctx)
             got_text = ""
             if (
-                kind not in ("value_error",)
+                kind not in ("value_error", "too_short", "too_long")
                 and "input" in item
                 and not isinstance(item.get("input"), (SourceMap, dict))
             ):
@@ -377,6 +383,25 @@ def pydantic_problems(
     return problems
 
 
+def _plain_detail(kind: str, detail: str, ctx: dict[str, Any]) -> str:
+    """pydantic's wording where it is a library's ("List should have at least 3 items after
+    validation, not 2"), in an author's words."""
+
+    def count(n: object) -> str:
+        entry = ("entry", "entries") if ctx.get("field_type") == "Dictionary" else ("value", "values")
+        return f"{n} {entry[0] if n == 1 else entry[1]}"
+
+    if kind == "too_short":
+        return f"needs at least {count(ctx.get('min_length'))}, got {ctx.get('actual_length')}"
+    if kind == "too_long":
+        return f"takes at most {count(ctx.get('max_length'))}, got {ctx.get('actual_length')}"
+    if kind == "string_pattern_mismatch" and ctx.get("pattern") == IDENTIFIER_PATTERN:
+        return "must be a name: letters, digits and '_', not starting with a digit"
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        return "should be a mapping (`key: value` lines or `{key: value}`)"
+    return detail
+
+
 # --- the checker -------------------------------------------------------------------------------
 
 
@@ -387,6 +412,10 @@ class _Checker:
         self.robot_check = robot_check
         self.problems: list[Problem] = []
         self.broken_bases: set[str] = set()
+        #: stages that inherit from each template (directly or through other templates)
+        self.template_users: dict[str, set[str]] = {}
+        #: each template merged with its own bases
+        self.resolved_templates: dict[str, SourceMap] = {}
 
     def error(self, path: Path_, message: str, *, key: bool = False) -> None:
         self.problems.append(Problem(self.file, locate(self.raw, path, key=key), message))
@@ -408,6 +437,7 @@ class _Checker:
         except RecursionError:
             self.error((), "the file is nested too deeply to check")
             return self._result(None)
+        self._check_templates()
         if spec is not None:
             self._check_semantics(spec, complete=True)
         else:
@@ -480,6 +510,7 @@ class _Checker:
                 self.broken_bases.add(name if kind == "stages" else chain[0])
                 return node
             if base in templates and isinstance(templates[base], SourceMap):
+                self.template_users.setdefault(base, set()).add(chain[0])
                 parent = resolve("templates", base, templates[base], chain + (base,))
             elif base in stages and isinstance(stages[base], SourceMap) and base != name:
                 parent = resolved.get(base) or resolve("stages", base, stages[base], chain + (base,))
@@ -496,6 +527,45 @@ class _Checker:
                 resolved[name] = resolve("stages", name, node, (name,))
         for name, node in resolved.items():
             stages[name] = node
+        for name, node in templates.items():
+            if isinstance(node, SourceMap):
+                self.resolved_templates[name] = resolve("templates", name, node, (name,))
+
+    def _check_templates(self) -> None:
+        """Type-check what each template says, also where every stage using it overrides it: a
+        stage type's field with a wrong value is wrong in the template, whoever uses it."""
+        templates = self.raw.get("templates")
+        stages = self.raw.get("stages")
+        if not isinstance(templates, SourceMap) or not isinstance(stages, SourceMap):
+            return
+        models = stage_model_map()
+        taken = {p.position for p in self.problems}
+        for name, resolved in self.resolved_templates.items():
+            own = templates[name]
+            kind = resolved.get("type")
+            kinds = (
+                {kind}
+                if isinstance(kind, str)
+                else {
+                    stages[user].get("type")
+                    for user in self.template_users.get(name, ())
+                    if isinstance(stages.get(user), SourceMap)
+                }
+            )
+            for stage_type in sorted(k for k in kinds if isinstance(k, str) and k in models):
+                model = models[stage_type]
+                data = dict(resolved)
+                data["type"] = stage_type
+                try:
+                    model.model_validate(data)
+                except ValidationError as error:
+                    prefix: Path_ = ("templates", name)
+                    fields = {info.alias or f for f, info in model.model_fields.items()}
+                    skip = [prefix + (k,) for k in fields | set(data) if k not in own or k == "type"]
+                    for problem in pydantic_problems(self.file, self.raw, error, prefix, model, skip=skip):
+                        if problem.position not in taken:
+                            taken.add(problem.position)
+                            self.problems.append(problem)
 
     # -- cross-references -----------------------------------------------------------------------
 
@@ -507,7 +577,7 @@ class _Checker:
         self._check_scene_names(spec)
         for name, stage in spec.stages.items():
             path = ("stages", name)
-            self._check_refs(stage, path)
+            self._check_refs(stage, path, stage.type)
             if stage.done is not None:
                 self._check_condition(stage.done, path + ("done",), "stage")
             if isinstance(stage.next, list):
@@ -564,42 +634,70 @@ class _Checker:
             return None
 
     def _check_scene_names(self, spec: Any) -> None:
-        for name in spec.scene:
+        for name, prop in spec.scene.items():
             if name in ("robot", "world", "floor"):
                 self.error(("scene", name), f"prop name {name!r} is reserved", key=True)
+            self._check_refs(prop, ("scene", name))
+            chain = [name]
+            below = getattr(prop, "rests_on", None)
+            while isinstance(below, str) and below in spec.scene:
+                if below in chain:
+                    self.error(("scene", name, "rests_on"), "'rests_on' cycle: " + " -> ".join([*chain, below]))
+                    break
+                chain.append(below)
+                below = getattr(spec.scene[below], "rests_on", None)
 
-    def _check_refs(self, model: BaseModel, path: Path_) -> None:
-        """Check every field marked as a reference (x-locoman-ref) in a model, recursively."""
+    def _check_refs(self, model: BaseModel, path: Path_, label: str | None = None) -> None:
+        """Check every field typed as a reference (`Reference`, narrowed by `Accepts`) in a model,
+        recursively; `label` names the model in messages (`door_angle needs a door`)."""
         for name, info in type(model).model_fields.items():
             if name in ("done", "next"):
                 continue  # conditions are walked by _check_condition, which knows their scope
             value = getattr(model, name)
-            field_path = path + (info.alias or name,)
-            extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
-            ref = extra.get("x-locoman-ref")
-            kind = ref if isinstance(ref, str) else None
-            if kind is None and name == "effectors":
-                kind = "frame-list"
-            if kind is not None and value is not None:
-                self._check_ref(kind, value, field_path)
+            key = info.alias or name
+            field_path = path + (key,)
+            ref = reference_of(info.annotation, info.metadata)
+            if ref is not None:
+                reference, accepts, many = ref
+                if value is None:
+                    continue
+                items = list(enumerate(value)) if many else [(None, value)]
+                for index, item in items:
+                    where = field_path if index is None else field_path + (index,)
+                    self._check_ref(reference.kind, item, where, accepts, label or key)
             elif isinstance(value, BaseModel):
-                self._check_refs(value, field_path)
+                self._check_refs(value, field_path, key if label is None or path[-1:] == ("reward",) else label)
+            elif isinstance(value, list):
+                for index, item in enumerate(value):
+                    if isinstance(item, BaseModel):
+                        self._check_refs(item, field_path + (index,), label)
 
-    def _check_ref(self, kind: str, value: Any, path: Path_) -> None:
+    def _check_ref(self, kind: str, value: Any, path: Path_, accepts: Accepts | None, label: str) -> None:
         if kind == "prop":
-            self._check_prop_ref(value, path)
+            self._check_prop_ref(value, path, accepts, label)
         elif kind == "stage":
             if value not in self.spec.stages:
                 self.error(path, f"unknown stage {value!r}" + did_you_mean(value, self.spec.stages))
-        elif kind in ("frame", "frame-list"):
-            for index, frame in enumerate([value] if kind == "frame" else value):
-                where = path if kind == "frame" else path + (index,)
-                if self.robot is not None and frame not in self.robot.frame_names:
-                    self.error(
-                        where,
-                        f"robot {self.robot.name!r} has no frame {frame!r}"
-                        + did_you_mean(frame, self.robot.frame_names),
-                    )
+        elif kind == "frame":
+            if self.robot is None:
+                return
+            if value not in self.robot.frame_names:
+                self.error(
+                    path,
+                    f"robot {self.robot.name!r} has no frame {value!r}" + did_you_mean(value, self.robot.frame_names),
+                )
+                return
+            if accepts is None:
+                return
+            kinds = self._frame_kinds()
+            if kinds.get(value) not in accepts.kinds:
+                actual = kinds.get(value)
+                fitting = [f for f, k in kinds.items() if k in accepts.kinds]
+                self.error(
+                    path,
+                    f"frame {value!r} is {'a ' + actual if actual else 'not a hand or a foot'}; "
+                    f"{label} needs {accepts.phrase()} ({', '.join(fitting)})",
+                )
         elif kind == "camera":
             camera = getattr(self.robot, "camera", None)
             cameras = [camera.name] if camera is not None else []
@@ -617,7 +715,16 @@ class _Checker:
                         key=True,
                     )
 
-    def _check_prop_ref(self, value: str, path: Path_) -> None:
+    def _frame_kinds(self) -> dict[str, str]:
+        """{frame: 'hand' or 'foot'} for the robot's hands, palms and feet (`FRAME_KINDS`)."""
+        kinds: dict[str, str] = {}
+        for kind, lists in FRAME_KINDS.items():
+            for attribute in lists:
+                sides = getattr(self.robot, attribute)
+                kinds[sides.left] = kinds[sides.right] = kind
+        return kinds
+
+    def _check_prop_ref(self, value: str, path: Path_, accepts: Accepts | None = None, label: str = "") -> None:
         prop_name, _, part = value.partition(".")
         scene = self.spec.scene
         raw_scene = self.raw.get("scene")
@@ -628,15 +735,26 @@ class _Checker:
             listed = f" (scene props: {', '.join(scene)})" if scene else " (the scene has no props)"
             self.error(path, f"unknown prop {prop_name!r}" + hint + ("" if hint else listed))
             return
+        prop = scene[prop_name]
+        if accepts is not None and prop.type not in accepts.kinds:
+            fitting = [n for n, p in scene.items() if p.type in accepts.kinds]
+            self.error(
+                path,
+                f"prop {prop_name!r} is a {prop.type}; {label} needs {accepts.phrase()}"
+                + (f" (scene: {', '.join(fitting)})" if fitting else " (the scene has none)"),
+            )
+            return
         if part:
-            parts = type(scene[prop_name]).parts
+            parts = type(prop).parts
             if part not in parts:
                 self.error(
                     path,
-                    f"{scene[prop_name].type} {prop_name!r} has no part {part!r}"
+                    f"{prop.type} {prop_name!r} has no part {part!r}"
                     + did_you_mean(part, parts)
                     + (f" (parts: {', '.join(parts)})" if parts else ""),
                 )
+            elif accepts is not None and not accepts.parts:
+                self.error(path, f"{label} needs a whole {prop.type}, not its part {value!r}: write {prop_name!r}")
 
     def _check_condition(self, condition: Any, path: Path_, scope: str) -> None:
         self._walk_condition(condition, path, scope)
@@ -663,7 +781,7 @@ class _Checker:
                 f"allowed there: {', '.join(allowed)}",
                 key=True,
             )
-        self._check_refs(value, path + (key,))
+        self._check_refs(value, path + (key,), key)
 
     def _check_action(self, name: str, stage: Any, path: Path_) -> None:
         components = target_components(stage)
@@ -789,6 +907,18 @@ class _Checker:
             self.error(("initial",), f"unknown initial stage {spec.initial!r}" + did_you_mean(spec.initial, names))
             return
         for name, stage in spec.stages.items():
+            if not stage.midway_init:
+                continue
+            where = ("stages", name, "midway_init")
+            if not type(stage).midway_ok:
+                self.error(
+                    where,
+                    f"stage type {stage.type!r} does not start from a stable state, so it "
+                    "cannot be a mid-way init stage",
+                    key=True,
+                )
+        broken = False
+        for name, stage in spec.stages.items():
             if stage.terminal and stage.next is not None:
                 self.error(
                     ("stages", name, "next"),
@@ -797,23 +927,31 @@ class _Checker:
                 )
             for index, (target, _) in enumerate(spec.transitions(name)):
                 if target not in spec.stages:
-                    where = ("stages", name, "next") + ((index, "to") if isinstance(stage.next, list) else ())
+                    broken = True
+                    at: Path_ = ("stages", name, "next") + ((index, "to") if isinstance(stage.next, list) else ())
                     self.error(
-                        where, f"stage {name!r}: next stage {target!r} does not exist" + did_you_mean(target, names)
+                        at, f"stage {name!r}: next stage {target!r} does not exist" + did_you_mean(target, names)
                     )
         graph = spec.stage_graph()
-        valid_names = set(names)
-        graph.transitions = [t for t in graph.transitions if t.target in valid_names]
+        if not graph.terminal_stages:
+            # one error, not one per stage that cannot reach a terminal stage
+            ends = [n for n in graph.dead_ends() if n in spec.stages]
+            hint = f"; {', '.join(map(repr, ends))} {'has' if len(ends) == 1 else 'have'} no way out: mark it terminal?"
+            self.error(
+                ("stages",),
+                "no stage is terminal ('terminal: true'): the FSM never ends" + (hint if ends else ""),
+                key=True,
+            )
+            broken = True
+        if broken:
+            return  # reachability is unknown past a transition to a stage that does not exist
         for name in graph.dead_ends():
-            stage = spec.stages[name]
             self.error(
                 ("stages", name),
                 f"stage {name!r} has no way out and is not terminal: add 'next' or 'terminal: true'",
                 key=True,
             )
-        if not graph.terminal_stages:
-            self.error(("stages",), "no stage is terminal ('terminal: true'): the FSM never ends", key=True)
-        elif not any(t in graph.reachable() for t in graph.terminal_stages):
+        if not any(t in graph.reachable() for t in graph.terminal_stages):
             self.error(
                 ("stages", initial), f"no terminal stage can be reached from the initial stage {initial!r}", key=True
             )
@@ -827,17 +965,6 @@ class _Checker:
                 self.error(
                     ("stages", name),
                     f"stage {name!r}: no terminal stage can be reached from it (it only leads into a loop)",
-                    key=True,
-                )
-        for name, stage in spec.stages.items():
-            if not stage.midway_init:
-                continue
-            where = ("stages", name, "midway_init")
-            if not type(stage).midway_ok:
-                self.error(
-                    where,
-                    f"stage type {stage.type!r} does not start from a stable state, so it "
-                    "cannot be a mid-way init stage",
                     key=True,
                 )
 

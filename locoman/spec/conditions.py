@@ -16,6 +16,9 @@ from typing import Any, ForwardRef, Literal, Self, TypeVar
 from pydantic import Field, create_model, model_validator
 
 from locoman.spec.base import (
+    BoxRef,
+    DoorRef,
+    FootRef,
     FrameRef,
     NonNegativeReal,
     PositiveReal,
@@ -90,7 +93,7 @@ class Contact(SpecModel):
 class Force(SpecModel):
     """The contact force on a robot frame (feet: the force/torque sensor) is within bounds."""
 
-    effector: FrameRef
+    effector: FootRef = Field(description="a sole: only the feet carry force/torque sensors")
     axis: Literal["x", "y", "z", "norm"] = Field("norm", description="component, in the world frame")
     min: Real | None = Field(None, description="N")
     max: Real | None = Field(None, description="N")
@@ -130,7 +133,7 @@ class StageReached(SpecModel):
 class DoorAngle(SpecModel):
     """The door leaf's hinge angle (opening direction positive) is within bounds."""
 
-    prop: PropRef = "door"
+    prop: DoorRef = "door"
     min_deg: Real | None = None
     max_deg: Real | None = None
 
@@ -139,7 +142,7 @@ class DoorAngle(SpecModel):
 class HandleAngle(SpecModel):
     """The door's lever handle is pressed at least `min_deg` (past it the latch releases)."""
 
-    prop: PropRef = "door"
+    prop: DoorRef = "door"
     min_deg: Real
 
 
@@ -147,7 +150,7 @@ class HandleAngle(SpecModel):
 class Lifted(SpecModel):
     """A prop's lowest point is at least `min_height` above where it rested at the episode start."""
 
-    prop: PropRef
+    prop: BoxRef
     min_height: NonNegativeReal = Field(0.05, description="m")
 
 
@@ -161,10 +164,12 @@ class Held(SpecModel):
 
 @register_predicate("dropped", scopes=("stage", "task"))
 class Dropped(SpecModel):
-    """A prop that had been lifted touches the floor, or fell below `max_drop` under its peak."""
+    """A prop that had been lifted touches the floor, or fell more than `max_drop` after the robot let go of it."""
 
-    prop: PropRef
-    max_drop: PositiveReal = Field(0.15, description="m below its highest point while held")
+    prop: BoxRef
+    max_drop: PositiveReal = Field(
+        0.15, description="m below where the robot last held it (lowering it while held is no drop)"
+    )
 
 
 @register_predicate("distance", scopes=("stage", "task"))
@@ -180,7 +185,7 @@ class Distance(SpecModel):
 class Past(SpecModel):
     """The robot's trunk is at least `min_distance` beyond a prop's plane (a door's closed leaf)."""
 
-    prop: PropRef
+    prop: DoorRef
     min_distance: Real = Field(0.3, description="m, along the prop's outward normal")
 
 

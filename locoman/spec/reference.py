@@ -12,6 +12,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
+from locoman.spec.base import reference_of
 from locoman.spec.conditions import predicates
 from locoman.spec.observation import proprio_terms
 from locoman.spec.rewards import RewardTerm, reward_terms
@@ -66,7 +67,11 @@ def _fields_table(model: type[BaseModel], skip: tuple[str, ...] = ()) -> list[st
         if name in skip:
             continue
         key = info.alias or name
-        description = (info.description or "").replace("|", "\\|")
+        description = info.description or ""
+        reference = reference_of(info.annotation, info.metadata)
+        if reference is not None and reference[1] is not None:
+            description += f" ({reference[1].phrase()})"
+        description = description.replace("|", "\\|")
         rows.append(
             f"| `{key}` | {_type_name(info.annotation, tuple(info.metadata))} | {_default(info)} | {description} |"
         )

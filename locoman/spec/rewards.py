@@ -13,7 +13,18 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import Field, create_model
 
-from locoman.spec.base import FrameRef, NonNegativeReal, PositiveReal, PropRef, Real, SpecModel, Vec2, Vec3
+from locoman.spec.base import (
+    BoxRef,
+    DoorRef,
+    FrameRef,
+    NonNegativeReal,
+    PositiveReal,
+    PropRef,
+    Real,
+    SpecModel,
+    Vec2,
+    Vec3,
+)
 from locoman.spec.registry import Registry, cached_on_registries
 
 
@@ -103,22 +114,24 @@ class StanceTo(RewardTerm):
 class PropHeight(RewardTerm):
     """Height gained by a prop during the stage."""
 
-    prop: PropRef
+    prop: BoxRef
 
 
 @register_reward_term("door_opening", unit="rad", bounds=(-0.5, 1.6))
 class DoorOpening(RewardTerm):
     """Door-leaf angle gained during the stage."""
 
-    prop: PropRef = "door"
+    prop: DoorRef = "door"
 
 
 @register_reward_term("progress", unit="m", bounds=(-1.0, 1.0))
 class Progress(RewardTerm):
-    """Trunk displacement during the stage along an axis of the episode's start frame."""
+    """Trunk displacement during the stage along an axis of the episode's start frame (or away from a prop)."""
 
     axis: Literal["x", "y"] = "x"
-    target: PropRef | None = Field(None, description="measure away from this prop instead")
+    target: PropRef | None = Field(
+        None, description="measure the horizontal distance gained away from this prop instead of along `axis`"
+    )
 
 
 @register_reward_term("upright", unit="1", bounds=(-1.0, 1.0))

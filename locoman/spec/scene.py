@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
 from pydantic import Field, model_validator
 
 from locoman.spec.base import (
+    Accepts,
     NonNegativeReal,
     PositiveReal,
     PositiveVec3,
@@ -58,7 +59,7 @@ class Box(Prop):
 
     type: Literal["box"]
     position: Vec3 = Field([0.5, 0.0, 0.7], description="centre, m (paper: 0.5, 0, 0.7)")
-    rests_on: PropRef | None = Field(
+    rests_on: Annotated[PropRef, Accepts("table", "box")] | None = Field(
         None,
         description="rests on this prop's top: z is then the top's "
         "height plus half the box's height, whatever `position` says",

@@ -328,6 +328,56 @@ class _Builder:
             raise YamlProblem(position, f"cannot read scalar {node.value!r}: {error}") from None
 
 
+#: PyYAML's token names, in words.
+_TOKENS = {
+    "<block end>": "the end of the indented block",
+    "<block mapping start>": "a key indented differently",
+    "<block sequence start>": "a list indented differently",
+    "<block entry>": "a list item ('- ')",
+    "<stream end>": "the end of the file",
+    "<document start>": "'---'",
+    "<document end>": "'...'",
+    "<scalar>": "a value",
+    "'?'": "a key",
+    "<flow mapping start>": "'{'",
+    "<flow mapping end>": "'}'",
+    "<flow sequence start>": "'['",
+    "<flow sequence end>": "']'",
+    "<alias>": "an alias",
+    "<anchor>": "an anchor",
+    "<tag>": "a tag",
+}
+
+
+def yaml_reason(error: yaml.MarkedYAMLError) -> str:
+    """PyYAML's reason for a syntax error, in an author's words (no `<block end>` tokens)."""
+    context, problem = error.context or "", error.problem or ""
+    opened = f" (opened at line {error.context_mark.line + 1})" if error.context_mark is not None else ""
+    if problem == "mapping values are not allowed here":
+        return "a ':' where no key can start: the indentation is off, or a value holding ': ' needs quotes"
+    if "found character '\\t'" in problem:
+        return "a tab cannot indent YAML: indent with spaces"
+    if "flow mapping" in context and "<stream end>" in problem:
+        return f"a '{{' is never closed with '}}'{opened}"
+    if "flow sequence" in context and "<stream end>" in problem:
+        return f"a '[' is never closed with ']'{opened}"
+    if "quoted scalar" in context and "end of stream" in problem:
+        return f"a quoted text is never closed{opened}"
+    found = re.search(r"but found (.+)$", problem)
+    if "block" in context and problem.startswith("expected <block end>") and found:
+        token = found.group(1)
+        what = _TOKENS.get(token.strip("'"), _TOKENS.get(token, token))
+        return (
+            f"found {what} where the indented block above ends: the indentation is off "
+            "(keys of one mapping, and items of one list, line up)"
+        )
+    reason = " ".join(part for part in (context, problem) if part) or str(error)
+    reason = re.sub(r"^while (parsing|scanning) ", "in ", reason)
+    for token, words in _TOKENS.items():
+        reason = reason.replace(f"'{token}'", words).replace(token, words)
+    return reason
+
+
 def _text_position(text: str, index: int) -> Position:
     line_start = text.rfind("\n", 0, index) + 1
     return Position(text.count("\n", 0, index) + 1, index - line_start + 1)
@@ -379,8 +429,7 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         position = _position(mark) if mark is not None else start
-        reason = " ".join(part for part in (error.context, error.problem) if part)
-        return None, [Problem(file, position, f"YAML syntax error: {reason or error}")]
+        return None, [Problem(file, position, f"YAML syntax error: {yaml_reason(error)}")]
     except yaml.YAMLError as error:
         return None, [Problem(file, start, f"YAML error: {error}")]
     except RecursionError:

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 from pydantic import Field
 
 from locoman.spec.base import (
-    FrameRef,
+    EffectorRef,
+    HandRef,
     JointAngles,
     NonNegativeReal,
     PositiveReal,
@@ -78,7 +79,7 @@ class Reach(StageType):
     """Move one end effector (a palm or a foot) to a pose while balancing."""
 
     type: Literal["reach"]
-    effector: FrameRef
+    effector: EffectorRef
     position: Vec3 = Field(description="m")
     rpy_deg: Vec3 | None = Field(None, description="roll pitch yaw; omitted: keep the current orientation")
     duration: PositiveReal = _duration(1.0)
@@ -158,7 +159,7 @@ class Push(StageType):
     """Put a palm on a surface and push it along a direction (a door leaf)."""
 
     type: Literal["push"]
-    effector: FrameRef
+    effector: HandRef
     position: Vec3 = Field(description="where the palm touches, m")
     direction: Vec3 = Field([1.0, 0.0, 0.0], description="push direction (normalised)")
     distance: NonNegativeReal = Field(0.15, description="travel past the touch point, m")
@@ -172,7 +173,7 @@ class TurnHandle(StageType):
     """Put a palm on a lever handle from above and press it down."""
 
     type: Literal["turn_handle"]
-    effector: FrameRef
+    effector: HandRef
     position: Vec3 = Field(description="where the palm meets the lever, m")
     press: PositiveReal = Field(0.06, description="downward travel of the palm, m")
     duration: PositiveReal = _duration(1.0)
@@ -184,7 +185,7 @@ class Release(StageType):
     """Move palms off what they hold or push (by an offset each), then out of the way."""
 
     type: Literal["release"]
-    effectors: list[FrameRef] = Field(["left_hand", "right_hand"], min_length=1)
+    effectors: list[HandRef] = Field(["left_hand", "right_hand"], min_length=1)
     retreat: Vec3 = Field([-0.05, 0.0, 0.0], description="palm motion, m; the left palm's y is mirrored")
     duration: PositiveReal = _duration(1.0)
     targets: ClassVar[tuple[str, ...]] = ("retreat",)

@@ -136,9 +136,20 @@ def test_action_dims_count_must_match_the_component():
 
 
 def test_dead_end_that_is_not_terminal():
+    text = MINIMAL.replace(
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n",
+        "    action: {position: {dims: [0, 1, 2], scale: 0.05}}\n    next: [{to: stuck, when: fallen}, {to: walk}]\n",
+    ).replace("success:", "  stuck:\n    type: walk\nsuccess:")
+    line, _, message = only(text)
+    assert line == line_of(text, "stuck:")
+    assert "stage 'stuck' has no way out and is not terminal" in message
+
+
+def test_no_terminal_stage_is_one_error_naming_the_dead_end():
     text = MINIMAL.replace("    terminal: true\n", "")
-    messages = [m for _, _, m in problems_of(text)]
-    assert any("stage 'walk' has no way out and is not terminal" in m for m in messages)
+    assert problems_of(text) == [
+        (6, 1, "no stage is terminal ('terminal: true'): the FSM never ends; 'walk' has no way out: mark it terminal?")
+    ]
 
 
 def test_unreachable_stage():
