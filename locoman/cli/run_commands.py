@@ -43,6 +43,12 @@ import click
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option(
+    "--trace",
+    is_flag=True,
+    help="Also report each stage: its start and end, how it ended, the action and the adjusted "
+    "targets, its done condition's predicates with their values, contacts and prop poses at its end.",
+)
+@click.option(
     "--video",
     type=click.Path(dir_okay=False, path_type=Path),
     help="Render the first episode to an .mp4 or .gif (a camera following the robot).",
@@ -81,6 +87,7 @@ def run(
     no_randomize: bool,
     solver: str,
     as_json: bool,
+    trace: bool,
     video: Path | None,
     video_size: tuple[int, int],
     video_fps: int,
@@ -130,6 +137,7 @@ def run(
             jobs or default_jobs(),
             randomize=not no_randomize,
             solver=solver,
+            trace=trace,
             video=video,
             depth_video=depth_video,
             recording_failures=recording_failures,
@@ -171,7 +179,7 @@ def _report(task: str, details: list[dict], as_json: bool, stopped_by: str | Non
         "episodes": n,
         "success_rate": sum(e["success"] for e in details) / n,
         "mean_return": sum(e["return"] for e in details) / n,
-        "fall_rate": sum(_fell(e["terminated_reason"]) for e in details) / n,
+        "fall_rate": sum(e["fell"] for e in details) / n,
         "interrupted": stopped_by,
         "episodes_detail": details,
     }
@@ -185,6 +193,11 @@ def _report(task: str, details: list[dict], as_json: bool, stopped_by: str | Non
             f"{e['stages_completed']:>7} {e['sim_time_s']:>7.2f} {e['wall_time_s']:>7.2f}  "
             f"{e['terminated_reason']}"
         )
+    for e in details:
+        if "trace" in e:
+            click.echo(f"\nseed {e['seed']}:")
+            for stage in e["trace"]:
+                click.echo(format_stage_trace(stage))
     click.echo(
         f"{report['task']}: success {report['success_rate']:.0%} over {n} episode(s), "
         f"mean return {report['mean_return']:.3f}, falls {report['fall_rate']:.0%}"
@@ -250,9 +263,24 @@ def _check_writable(option: str, path: Path, inputs: tuple[Path, ...]) -> None:
         raise click.ClickException(f"{option} {path}: cannot write it ({error.strerror or error})") from None
 
 
-def _fell(reason: str) -> bool:
-    """The controller reports `fall: ...`, the task's `fallen` predicate `fell in stage ...`."""
-    return reason.startswith(("fall", "fell"))
+def format_stage_trace(stage: dict) -> str:
+    """One stage of `--trace` as text: a header line, then indented details."""
+    lines = [
+        f"  {stage['start_s']:7.2f}-{stage['end_s']:7.2f} s  {stage['stage']}: {stage['done_by']}"
+        + (f" -> {stage['next_stage']}" if stage["next_stage"] else "")
+    ]
+    if stage["action"] is not None:
+        lines.append(f"      action   {stage['action']}")
+    if stage["targets"]:
+        lines.append("      targets  " + ", ".join(f"{k}={v}" for k, v in stage["targets"].items()))
+    for leaf in stage["done"]:
+        measured = f" ({leaf['measured']})" if leaf["measured"] else ""
+        lines.append(f"      done     {leaf['predicate']}: {'true' if leaf['holds'] else 'false'}{measured}")
+    for contact in stage["contacts"]:
+        lines.append(f"      contact  {contact['a']} - {contact['b']}: {contact['force_n']:.1f} N")
+    for name, state in stage["props"].items():
+        lines.append(f"      prop     {name}: " + ", ".join(f"{k}={v}" for k, v in state.items()))
+    return "\n".join(lines)
 
 
 def default_jobs() -> int:
@@ -268,6 +296,7 @@ def run_episodes(
     *,
     randomize: bool = True,
     solver: str = "kinematics",
+    trace: bool = False,
     video: Path | None = None,
     depth_video: Path | None = None,
     video_options: dict | None = None,
@@ -290,7 +319,7 @@ def run_episodes(
     if recorded:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported; the pool inherits it
     if jobs == 1 or len(seeds) == 1:
-        env = _episode_env(task, randomize, solver)
+        env = _episode_env(task, randomize, solver, trace)
         act = _policy(policy)
         for index, seed in enumerate(seeds):
             if index == 0 and recorded:
@@ -305,7 +334,9 @@ def run_episodes(
     # process's to handle (a worker interrupted while importing would print a traceback).
     interrupt_handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if _in_main_thread() else None
     try:
-        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(task), policy, randomize, solver))
+        pool = multiprocessing.get_context("spawn").Pool(
+            workers, _start_worker, (str(task), policy, randomize, solver, trace)
+        )
     finally:
         if interrupt_handler is not None:
             signal.signal(signal.SIGINT, interrupt_handler)
@@ -313,7 +344,7 @@ def run_episodes(
         finished = pool.imap_unordered(_worker_episode, in_pool)
         try:
             if recorded:
-                env = _episode_env(task, randomize, solver)
+                env = _episode_env(task, randomize, solver, trace)
                 yield _recorded_episode(
                     env, seeds[0], _policy(policy), video, depth_video, video_options, recording_failures
                 )
@@ -339,22 +370,22 @@ def _in_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _start_worker(task: str, policy: str, randomize: bool, solver: str) -> None:
+def _start_worker(task: str, policy: str, randomize: bool, solver: str, trace: bool = False) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # also in a worker the pool starts later, to replace one
-    _worker.update(task=Path(task), policy=policy, randomize=randomize, solver=solver)
+    _worker.update(task=Path(task), policy=policy, randomize=randomize, solver=solver, trace=trace)
 
 
 def _worker_episode(seed: int) -> dict:
     # built at the first episode, not in the initializer: a pool restarts failing initializers forever
     if "env" not in _worker:
-        _worker["env"] = _episode_env(_worker["task"], _worker["randomize"], _worker["solver"])
+        _worker["env"] = _episode_env(_worker["task"], _worker["randomize"], _worker["solver"], _worker["trace"])
     return _episode(_worker["env"], seed, _policy(_worker["policy"]))
 
 
-def _episode_env(task: Path, randomize: bool, solver: str):
+def _episode_env(task: Path, randomize: bool, solver: str, trace: bool = False):
     from locoman.env.gym_env import make_env
 
-    return make_env(task, randomize=randomize, solver=solver)
+    return make_env(task, randomize=randomize, solver=solver, trace=trace)
 
 
 @functools.lru_cache(maxsize=4)  # loaded once per process, whoever asks first
@@ -431,14 +462,17 @@ def _episode(env, seed: int, act) -> dict:
     started = time.perf_counter()
     obs, info = env.reset(seed=seed)
     total, stages, done = 0.0, 0, False
+    trace = []
     while not done:
         action = np.zeros(env.action_space.shape, np.float32) if act is None else act(obs)
         obs, reward, terminated, truncated, info = env.step(action)
         total += reward
-        stages += info["done_by"] in ("condition", "timeout")
+        stages += info["done_by"].completed
         done = terminated or truncated
-    reason = "success" if info["success"] else (info["failure_reason"] or info["done_by"])
-    return {
+        if "trace" in info:
+            trace.append(info["trace"])
+    reason = "success" if info["success"] else (info["failure_reason"] or str(info["done_by"]))
+    report = {
         "seed": seed,
         "success": bool(info["success"]),
         "return": round(total, 6),
@@ -446,7 +480,11 @@ def _episode(env, seed: int, act) -> dict:
         "terminated_reason": reason,
         "sim_time_s": round(info["sim_time_s"], 4),
         "wall_time_s": round(time.perf_counter() - started, 4),
+        "fell": bool(info["fell"]),
     }
+    if trace:
+        report["trace"] = trace
+    return report
 
 
 COMMANDS = [run]

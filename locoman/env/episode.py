@@ -18,17 +18,74 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from locoman.env.signals import Signals, StageEnd, compile_condition, holds, reward_of, unsupported
+from locoman.env.signals import (
+    DoneBy,
+    Reading,
+    Signals,
+    StageEnd,
+    compile_condition,
+    explain_unmet,
+    holds,
+    readings,
+    reward_of,
+    unsupported,
+)
 from locoman.spec.actions import adjust_targets
 from locoman.spec.base import Side
 from locoman.spec.sampling import sample_task
 
 if TYPE_CHECKING:
+    from locoman.sim.props import PropState
     from locoman.sim.simulation import RobotState
 
 
 class TaskNotExecutable(ValueError):
     """The task uses something the execution layers cannot run (yet): said before anything runs."""
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A contact at the end of a stage, between two named bodies' geoms."""
+
+    a: str
+    b: str
+    #: normal force, N
+    force: float
+
+
+@dataclass
+class StageTrace:
+    """What one stage did (`locoman run --trace`): kept when `TaskRunner.trace` is set."""
+
+    stage: str
+    #: simulated seconds since the episode started
+    start: float
+    end: float
+    done_by: DoneBy
+    #: the policy's action for this stage (None: the default targets)
+    action: list[float] | None
+    #: the stage's targets after the action (`w = w0 + δw(a)`), by target name
+    targets: dict[str, object]
+    #: the leaves of its done condition (or the default completion) at its end
+    done: list[Reading]
+    contacts: list[Contact]
+    #: prop readouts at its end, by prop name
+    props: dict[str, dict[str, object]]
+    next_stage: str | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "stage": self.stage,
+            "start_s": round(self.start, 4),
+            "end_s": round(self.end, 4),
+            "done_by": str(self.done_by),
+            "next_stage": self.next_stage,
+            "action": self.action,
+            "targets": self.targets,
+            "done": [r.to_dict() for r in self.done],
+            "contacts": [{"a": c.a, "b": c.b, "force_n": round(c.force, 2)} for c in self.contacts],
+            "props": self.props,
+        }
 
 
 @dataclass
@@ -37,11 +94,15 @@ class StageOutcome:
     next_stage: str | None
     reward: float
     terms: dict[str, float]
-    #: 'condition' (its done condition held), 'timeout', 'failure', 'fault', 'truncated'
-    done_by: str
+    #: how the stage ended (`DoneBy`; equal to its text, 'condition', 'timeout', ...)
+    done_by: DoneBy
     success: bool | None = None
     failure_reason: str | None = None
     sim_time_s: float = 0.0
+    #: the robot fell (the task's `fallen`, or the controller's fall check)
+    fell: bool = False
+    #: what the stage did, when the runner traces (`TaskRunner.trace`)
+    trace: StageTrace | None = None
 
     @property
     def episode_over(self) -> bool:
@@ -58,6 +119,10 @@ class EpisodeResult:
     sim_time_s: float
     wall_time_s: float
     stages: list[StageOutcome] = field(default_factory=list, repr=False)
+
+    @property
+    def fell(self) -> bool:
+        return bool(self.stages) and self.stages[-1].fell
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -80,7 +145,7 @@ class _CachedSignals(Signals):
 
     _time: float = -1.0  # simulated time of the readouts below
     _state: RobotState | None
-    _props: dict[str, dict[str, Any]]
+    _props: dict[str, PropState]
 
     def _at(self, now: float) -> None:
         self._time, self._state, self._props = now, None, {}
@@ -89,7 +154,7 @@ class _CachedSignals(Signals):
         """Drop the readouts: the physics state was set without time moving on (`restore`)."""
         self._time = -1.0
 
-    def state(self) -> Any:
+    def state(self) -> RobotState:
         now = self.sim.time
         if self._time != now:
             self._at(now)
@@ -97,7 +162,7 @@ class _CachedSignals(Signals):
             self._state = self.sim.state()
         return self._state
 
-    def prop(self, name: str) -> dict[str, Any]:
+    def prop(self, name: str) -> PropState:
         now = self.sim.time
         if self._time != now:
             self._at(now)
@@ -118,6 +183,7 @@ class TaskRunner:
         randomize: bool = True,
         control_dt: float = 0.004,
         on_tick: Callable[[TaskRunner], None] | None = None,
+        trace: bool = False,
     ) -> None:
         from locoman.plugins import load
         from locoman.wbc.stages import stage_programs
@@ -135,6 +201,8 @@ class TaskRunner:
         self.randomize = randomize
         self.control_dt = control_dt
         self.on_tick = on_tick
+        #: keep a `StageTrace` in every `StageOutcome` (`locoman run --trace`)
+        self.trace = trace
         self.episode_task = task
         self.stage_name: str | None = None
 
@@ -186,7 +254,7 @@ class TaskRunner:
             raise TaskNotExecutable(f"disturbance frame {frame!r} is neither a body nor a site")
         return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[site]))
 
-    def _prop_reader(self) -> Callable[[str], dict[str, Any]] | None:
+    def _prop_reader(self) -> Callable[[str], PropState] | None:
         if not self.episode_task.scene:
             return None
         from locoman.sim.props import props_state
@@ -206,17 +274,19 @@ class TaskRunner:
         s.stage, s.stage_start = name, s.time
         s.stages_started.add(name)
         s.settled_since = {}
+        self._action = None if action is None else [round(float(a), 6) for a in np.asarray(action).ravel()]
         feet = ctl.description.feet
         frame = stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right)) if stage.frame == "robot" else np.eye(4)
         context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose, memory=self.memory)
         outcome_info: StageEnd = {
             "stage_start_position": s.in_start_frame(s.state().base_position),
+            "stage_start_world": np.asarray(s.state().base_position, float).copy(),
             "stage_start_props": {p: s.prop(p) for p in task.scene} if task.scene else {},
         }
         try:
             program = start_stage(stage, context)
         except ValueError as error:  # an impossible target the controller refuses
-            return self._end(stage, name, "failure", f"{task.task}/{name}: {error}", outcome_info)
+            return self._end(stage, name, DoneBy.FAILURE, f"{task.task}/{name}: {error}", outcome_info)
 
         def tracking_error() -> float:
             context.state = s.state()  # the context of the stage, with this tick's measurement
@@ -236,24 +306,32 @@ class TaskRunner:
             if self.on_tick is not None:
                 self.on_tick(self)
             if fault:
-                reason = fault if fault.startswith("fall") or "instability" in fault else f"controller: {fault}"
-                return self._end(stage, name, "fault", reason, outcome_info)
+                fell = fault.startswith("fall")
+                reason = fault if fell or "instability" in fault else f"controller: {fault}"
+                return self._end(stage, name, DoneBy.FAULT, reason, outcome_info, fell=fell)
             if failed(s):
-                return self._end(stage, name, "failure", self._failure_reason(task), outcome_info)
+                reason, detail, fell = self._failure_reason(task)
+                return self._end(stage, name, DoneBy.FAILURE, reason, outcome_info, detail=detail, fell=fell)
             finished = (
                 completed(s) if completed is not None else (_default_done(s) or s.time - s.stage_start >= timeout)
             )
             if finished:
-                by = "condition" if done is None or not _only_timeout(done, s) else "timeout"
+                by = DoneBy.CONDITION if done is None or not _only_timeout(done, s) else DoneBy.TIMEOUT
                 if done is None and s.time - s.stage_start >= timeout:
-                    by = "timeout"
+                    by = DoneBy.TIMEOUT
                 return self._transition(stage, name, by, outcome_info)
             if s.time - s.episode_start >= episode.max_time:
                 return self._end(
-                    stage, name, "truncated", f"time limit {episode.max_time:g} s in stage {name!r}", outcome_info
+                    stage,
+                    name,
+                    DoneBy.TRUNCATED,
+                    f"time limit {episode.max_time:g} s in stage {name!r}",
+                    outcome_info,
                 )
 
-    def _failure_reason(self, task: Any) -> str:
+    def _failure_reason(self, task: Any) -> tuple[str, str | None, bool]:
+        """(the failure's name, what it measured, whether it is a fall) for the first leaf of the
+        failure condition that holds (its top-level `any`'s members, or the condition itself)."""
         from locoman.spec.conditions import condition_key, condition_value
 
         condition = task.failure
@@ -261,10 +339,12 @@ class TaskRunner:
         for leaf in leaves:
             if holds(leaf, self.signals):
                 key = condition_key(leaf)
-                return "fell" if key == "fallen" else key
-        return "failure"
+                measured = [r.measured for r in readings(leaf, self.signals) if r.measured]
+                detail = "; ".join(measured) if measured else None
+                return ("fell" if key == "fallen" else key), detail, key == "fallen"
+        return "failure", None, False
 
-    def _transition(self, stage: Any, name: str, done_by: str, info: StageEnd) -> StageOutcome:
+    def _transition(self, stage: Any, name: str, done_by: DoneBy, info: StageEnd) -> StageOutcome:
         task = self.episode_task
         self.stages_run += 1
         if stage.terminal:
@@ -272,44 +352,86 @@ class TaskRunner:
             info.update({"done_by": done_by, "success": success})
             reward, terms = reward_of(stage.reward, self.signals, info)
             self.stage_name = None
-            return StageOutcome(
-                name,
-                None,
-                reward,
-                terms,
-                done_by,
-                success,
-                None if success else "success condition not met",
-                self.sim.time,
-            )
+            reason = None
+            if not success:
+                unmet = explain_unmet(task.success, self.signals)
+                reason = "success condition not met" + (f": {unmet}" if unmet else "")
+            return self._traced(StageOutcome(name, None, reward, terms, done_by, success, reason, self.sim.time), stage)
         target = next((to for to, when in task.transitions(name) if when is None or holds(when, self.signals)), None)
         if target is None:  # the checker rules this out for task files; a hand-built spec may not
-            return self._end(stage, name, "failure", f"no transition out of stage {name!r} applies", info)
+            return self._end(stage, name, DoneBy.FAILURE, f"no transition out of stage {name!r} applies", info)
         info.update({"done_by": done_by})
         reward, terms = reward_of(stage.reward, self.signals, info)
         if self.stages_run >= task.episode.max_stages:
             self.stage_name = None
-            return StageOutcome(
-                name,
-                None,
-                reward,
-                terms,
-                "truncated",
-                False,
-                f"stage limit {task.episode.max_stages} after {name!r}",
-                self.sim.time,
+            return self._traced(
+                StageOutcome(
+                    name,
+                    None,
+                    reward,
+                    terms,
+                    DoneBy.TRUNCATED,
+                    False,
+                    f"stage limit {task.episode.max_stages} after {name!r}",
+                    self.sim.time,
+                ),
+                stage,
             )
         self.stage_name = target
-        return StageOutcome(name, target, reward, terms, done_by, None, None, self.sim.time)
+        return self._traced(StageOutcome(name, target, reward, terms, done_by, None, None, self.sim.time), stage)
 
-    def _end(self, stage: Any, name: str, done_by: str, reason: str, info: StageEnd) -> StageOutcome:
+    def _end(
+        self,
+        stage: Any,
+        name: str,
+        done_by: DoneBy,
+        reason: str,
+        info: StageEnd,
+        *,
+        detail: str | None = None,
+        fell: bool = False,
+    ) -> StageOutcome:
         self.stages_run += 1
-        info.update({"done_by": done_by, "fallen": reason.startswith(("fell", "fall"))})
+        info.update({"done_by": done_by, "fallen": fell})
         reward, terms = reward_of(stage.reward, self.signals, info)
         self.stage_name = None
         if not reason.startswith(f"{self.episode_task.task}/"):
             reason = f"{reason} in stage {name!r}" if " in " not in reason else reason
-        return StageOutcome(name, None, reward, terms, done_by, False, reason, self.sim.time)
+        if detail:
+            reason += f": {detail}"
+        outcome = StageOutcome(name, None, reward, terms, done_by, False, reason, self.sim.time, fell=fell)
+        return self._traced(outcome, stage)
+
+    def _traced(self, outcome: StageOutcome, stage: Any) -> StageOutcome:
+        if not self.trace:
+            return outcome
+        s = self.signals
+        if stage.done is not None:
+            done = readings(stage.done, s)
+        else:
+            error = s.tracking_error()
+            settled = not s.targets_moving() and error <= 0.01
+            done = [
+                Reading(
+                    "converged",
+                    "converged 0.01 (the stage type's own completion)",
+                    settled,
+                    f"tracking error {error:.3f}",
+                )
+            ]
+        outcome.trace = StageTrace(
+            stage=outcome.stage,
+            start=s.stage_start - s.episode_start,
+            end=s.time - s.episode_start,
+            done_by=outcome.done_by,
+            action=self._action,
+            targets=_rounded({t: getattr(stage, t) for t in stage.targets}),
+            done=done,
+            contacts=contacts(self.sim.model, self.sim.data),
+            props={p: _rounded(s.prop(p).as_dict()) for p in self.episode_task.scene},
+            next_stage=outcome.next_stage,
+        )
+        return outcome
 
     # -- mid-way initialisation (paper §4.2) ---------------------------------------------------------
 
@@ -335,7 +457,7 @@ class TaskRunner:
                         "elapsed": self.sim.time - self.signals.episode_start,
                     }
                 outcome = self.run_stage(None)
-                if outcome.episode_over and outcome.done_by not in ("condition", "timeout"):
+                if outcome.episode_over and not outcome.done_by.completed:
                     break
         finally:
             self.randomize = randomize
@@ -403,7 +525,7 @@ class TaskRunner:
             action = policy(self) if policy is not None else None
             outcomes.append(self.run_stage(action))
         last = outcomes[-1]
-        completed = sum(o.done_by in ("condition", "timeout") for o in outcomes)
+        completed = sum(o.done_by.completed for o in outcomes)
         reason = "success" if last.success else (last.failure_reason or last.done_by)
         return EpisodeResult(
             seed,
@@ -433,3 +555,32 @@ def _only_timeout(condition: Any, s: Signals) -> bool:
         held = [c for c in condition_value(condition) if holds(c, s)]
         return bool(held) and all(condition_key(c) == "timeout" for c in held)
     return False
+
+
+def contacts(model: Any, data: Any) -> list[Contact]:
+    """The contacts now, by pair of bodies (their normal forces summed), strongest first."""
+    import mujoco
+
+    forces: dict[tuple[str, str], float] = {}
+    wrench = np.zeros(6)
+    for index, (a, b) in enumerate(data.contact.geom[: data.ncon].tolist()):
+        names = sorted(
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.geom_bodyid[g])) or "world" for g in (a, b)
+        )
+        mujoco.mj_contactForce(model, data, index, wrench)
+        key = (names[0], names[1])
+        forces[key] = forces.get(key, 0.0) + abs(float(wrench[0]))
+    return [Contact(a, b, f) for (a, b), f in sorted(forces.items(), key=lambda item: -item[1]) if f > 0.5]
+
+
+def _rounded(values: dict[str, object]) -> dict[str, object]:
+    def round_(value: object) -> object:
+        if isinstance(value, float):
+            return round(value, 4)
+        if isinstance(value, list):
+            return [round_(v) for v in value]
+        if isinstance(value, dict):
+            return {k: round_(v) for k, v in value.items()}
+        return value
+
+    return {k: round_(v) for k, v in values.items()}

@@ -68,6 +68,7 @@ class TaskEnv(gym.Env):
         randomize: bool = True,
         solver: Literal["kinematics", "dynamics"] = "kinematics",
         render_mode: str | None = None,
+        trace: bool = False,
     ) -> None:
         from locoman.plugins import load
 
@@ -76,7 +77,7 @@ class TaskEnv(gym.Env):
         missing = missing_terms(self.spec_task.observation.proprio)
         if missing:
             raise TaskNotExecutable(f"proprioceptive term(s) {', '.join(missing)} cannot be computed yet")
-        self.runner = TaskRunner(self.spec_task, solver=solver, randomize=randomize)
+        self.runner = TaskRunner(self.spec_task, solver=solver, randomize=randomize, trace=trace)
         self.stage_names = list(self.spec_task.stages)
         self.distance = self.spec_task.stage_graph().distance_to_goal()
         observation = self.spec_task.observation
@@ -190,6 +191,7 @@ class TaskEnv(gym.Env):
         return sum(PRIVILEGED_SIZES.get(prop.type, 0) for prop in self.spec_task.scene.values())
 
     def _privileged(self) -> np.ndarray:
+        from locoman.sim.props import BoxState, DoorState, TableState
         from locoman.wbc.stages import stance_frame
 
         runner = self.runner
@@ -208,14 +210,14 @@ class TaskEnv(gym.Env):
             if prop.type not in PRIVILEGED_SIZES:
                 continue
             state = signals.prop(name)
-            if prop.type == "box":
-                relative = math.radians(state["yaw_deg"]) - yaw
+            if isinstance(state, BoxState):
+                relative = math.radians(state.yaw_deg) - yaw
                 # a box looks the same turned by 90 deg: its yaw is read modulo a quarter turn
-                values += local(state["position"]) + list(prop.size) + [math.sin(4 * relative), math.cos(4 * relative)]
-            elif prop.type == "door":
-                values += local(state["handle_position"]) + [state["angle_deg"] / 90.0, state["handle_deg"] / 45.0]
-            elif prop.type == "table":
-                values += local(state["top_center"])
+                values += local(state.position) + list(prop.size) + [math.sin(4 * relative), math.cos(4 * relative)]
+            elif isinstance(state, DoorState):
+                values += local(state.handle_position) + [state.angle_deg / 90.0, state.handle_deg / 45.0]
+            elif isinstance(state, TableState):
+                values += local(state.top_center)
         return np.asarray(values, dtype=np.float32)
 
     def _info(self, outcome: StageOutcome | None) -> dict[str, Any]:
@@ -233,7 +235,14 @@ class TaskEnv(gym.Env):
         if self.spec_task.scene:
             info["privileged"] = self._privileged()
         if outcome is not None:
-            info.update(completed_stage=outcome.stage, done_by=outcome.done_by, reward_terms=dict(outcome.terms))
+            info.update(
+                completed_stage=outcome.stage,
+                done_by=outcome.done_by,
+                reward_terms=dict(outcome.terms),
+                fell=outcome.fell,
+            )
+            if outcome.trace is not None:
+                info["trace"] = outcome.trace.to_dict()
         return info
 
     def _distance(self, outcome: StageOutcome | None) -> int:
@@ -255,6 +264,6 @@ def make_env(task: str | Path | Any, **overrides: Any) -> TaskEnv:
     """The Gymnasium environment of a task file (or a validated TaskSpec).
 
     Keyword overrides: `randomize` (default True), `solver` ('kinematics' or 'dynamics'),
-    `render_mode` ('depth_array').
+    `render_mode` ('depth_array'), `trace` (each step's info holds the stage's `trace`).
     """
     return TaskEnv(task, **overrides)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any, TypedDict, TypeVar, overload
 
 import numpy as np
@@ -38,6 +39,7 @@ from locoman.spec.conditions import (
     condition_value,
     predicates,
 )
+from locoman.spec.conditions import describe as describe_condition
 from locoman.spec.registry import implementation_binder
 from locoman.spec.rewards import (
     ComMargin,
@@ -56,8 +58,40 @@ from locoman.spec.rewards import (
 )
 
 if TYPE_CHECKING:
+    from locoman.sim.props import BoxState, DoorState, PropState
     from locoman.sim.simulation import RobotState, Simulation
     from locoman.wbc.controller import WholeBodyController
+
+StateT = TypeVar("StateT", bound="PropState")
+
+
+class DoneBy(StrEnum):
+    """How a stage ended (equal to its text: `DoneBy.TIMEOUT == "timeout"`)."""
+
+    CONDITION = "condition"  # its done condition (or the stage type's own completion) held
+    TIMEOUT = "timeout"  # its `timeout` leaf, or the default timeout, ended it: it did not complete
+    FAILURE = "failure"  # the task's failure condition held, or the stage could not start
+    FAULT = "fault"  # the controller failed (an infeasible QP, NaN) or the physics went unstable
+    TRUNCATED = "truncated"  # an episode limit (max_time, max_stages)
+
+    @property
+    def completed(self) -> bool:
+        """The FSM moved on: the stage ran to its end, by its condition or its timeout."""
+        return self in (DoneBy.CONDITION, DoneBy.TIMEOUT)
+
+
+@dataclass
+class DropWatch:
+    """What `dropped` keeps per prop between control ticks."""
+
+    #: the prop's highest rise so far, m
+    peak: float
+    #: mean commanded height of the palms when the prop was at its peak, m
+    hands_at_peak: float
+    #: how far the commanded palms went down since the peak while touching the prop, m
+    lowered: float = 0.0
+    #: the rule that fired, once it has ('on the floor', '0.16 m below its peak ...')
+    reason: str | None = None
 
 
 @dataclass
@@ -78,7 +112,9 @@ class Signals:
     #: How long the tracking error has been below each tolerance (s), kept by `converged`.
     settled_since: dict[float, float] = field(default_factory=dict)
     #: Prop readouts (`locoman.sim.props`), by prop name; None without props.
-    props: Callable[[str], dict[str, Any]] | None = None
+    props: Callable[[str], PropState] | None = None
+    #: `dropped`'s state, by prop
+    drops: dict[str, DropWatch] = field(default_factory=dict)
 
     @property
     def time(self) -> float:
@@ -95,10 +131,28 @@ class Signals:
     def in_start_frame(self, point: ArrayLike) -> np.ndarray:
         return (np.linalg.inv(self.start_frame) @ np.r_[np.asarray(point, float)[:3], 1.0])[:3]
 
-    def prop(self, name: str) -> dict[str, Any]:
+    def prop(self, name: str) -> PropState:
+        """The readout of prop `name`: its type's `PropState` (`BoxState`, `DoorState`, ...)."""
         if self.props is None:
             raise KeyError(f"the scene has no prop {name!r}")
         return self.props(name)
+
+    def prop_as(self, name: str, kind: type[StateT]) -> StateT:
+        """The readout of prop `name` as `kind`: what a predicate declaring the prop type reads."""
+        state = self.prop(name)
+        if not isinstance(state, kind):
+            raise TypeError(f"prop {name!r} reads as a {type(state).__name__}, not a {kind.__name__}")
+        return state
+
+    def box(self, name: str) -> BoxState:
+        from locoman.sim.props import BoxState
+
+        return self.prop_as(name, BoxState)
+
+    def door(self, name: str) -> DoorState:
+        from locoman.sim.props import DoorState
+
+        return self.prop_as(name, DoorState)
 
 
 class StageEnd(TypedDict, total=False):
@@ -106,9 +160,11 @@ class StageEnd(TypedDict, total=False):
 
     #: trunk position in the episode's start frame when the stage started
     stage_start_position: np.ndarray
+    #: trunk position in the world when the stage started
+    stage_start_world: np.ndarray
     #: prop readouts (`Signals.prop`) when the stage started, by prop name
-    stage_start_props: dict[str, dict[str, Any]]
-    done_by: str  # as `StageOutcome.done_by`
+    stage_start_props: dict[str, PropState]
+    done_by: DoneBy  # as `StageOutcome.done_by`
     success: bool  # the task's success condition, checked when the FSM ends
     fallen: bool
 
@@ -123,10 +179,14 @@ Predicate = Callable[[Params, Signals], bool]
 RewardFunction = Callable[[Term, Signals, StageEnd], float]
 # By name; each entry takes the parameter model registered under its name, which the tables
 # cannot say per entry: `Any` here is what the name lookup guarantees.
+#: What a predicate measured, in words (`door at 12.3°`): failures and `--trace` show it.
+Measure = Callable[[Params, Signals], str]
 predicate_functions: dict[str, Predicate[Any]] = {}
 reward_functions: dict[str, RewardFunction[Any]] = {}
+measure_functions: dict[str, Measure[Any]] = {}
 _bind_predicate = implementation_binder(predicates, predicate_functions)
 _bind_reward = implementation_binder(reward_terms, reward_functions)
+_bind_measure = implementation_binder(predicates, measure_functions)
 
 
 def predicate(name: str) -> Callable[[Predicate[Params]], Predicate[Params]]:
@@ -137,6 +197,12 @@ def predicate(name: str) -> Callable[[Predicate[Params]], Predicate[Params]]:
 def reward(name: str) -> Callable[[RewardFunction[Term]], RewardFunction[Term]]:
     """`@reward(name)`: the implementation of the language reward term `name`."""
     return _bind_reward(name)
+
+
+def measure(name: str) -> Callable[[Measure[Params]], Measure[Params]]:
+    """`@measure(name)`: what predicate `name` reads, in words, for failure messages and traces
+    (optional: a predicate without one is explained by its truth alone)."""
+    return _bind_measure(name)
 
 
 Check = Callable[[Signals], bool]
@@ -166,6 +232,59 @@ def compile_condition(condition: Any) -> Check:
 def holds(condition: Any, signals: Signals) -> bool:
     """Evaluate a validated condition once (the stage loop compiles its conditions instead)."""
     return compile_condition(condition)(signals)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One predicate of a condition, evaluated: what `--trace` and failure messages show."""
+
+    predicate: str
+    #: the leaf as written (`door_angle(min_deg=60)`)
+    text: str
+    holds: bool
+    #: what it measured, in words (None: the predicate has no `measure`)
+    measured: str | None
+
+    def to_dict(self) -> dict[str, object]:
+        return {"predicate": self.text, "holds": self.holds, "measured": self.measured}
+
+    def __str__(self) -> str:
+        return f"{self.text} is {'true' if self.holds else 'false'}" + (f" ({self.measured})" if self.measured else "")
+
+
+def read_leaf(key: str, params: Any, signals: Signals, condition: Any) -> Reading:
+    holds_now = bool(predicate_functions[key](params, signals))
+    measured = measure_functions[key](params, signals) if key in measure_functions else None
+    return Reading(key, describe_condition(condition), holds_now, measured)
+
+
+def readings(condition: Any, signals: Signals) -> list[Reading]:
+    """Every leaf of a condition with its truth and measurement now, in the file's order."""
+    key = condition_key(condition)
+    value = condition_value(condition)
+    if key in ("all", "any"):
+        return [r for child in value for r in readings(child, signals)]
+    if key == "not":
+        return readings(value, signals)
+    return [read_leaf(key, value, signals, condition)]
+
+
+def why_not(condition: Any, signals: Signals, want: bool = True) -> list[Reading]:
+    """The leaves that make `condition` differ from `want`, with their measurements: for a failed
+    `all`, its false members; for a failed `any`, all of them; `not` turns the wish around."""
+    key = condition_key(condition)
+    value = condition_value(condition)
+    if key == "not":
+        return why_not(value, signals, not want)
+    if key in ("all", "any"):
+        return [r for child in value for r in why_not(child, signals, want)]
+    reading = read_leaf(key, value, signals, condition)
+    return [] if reading.holds == want else [reading]
+
+
+def explain_unmet(condition: Any, signals: Signals) -> str:
+    """`door_angle(min_deg=60) is false (door at 12.3°); fallen is true (...)`"""
+    return "; ".join(str(reading) for reading in why_not(condition, signals))
 
 
 def _within(value: float, low: float | None, high: float | None) -> bool:
@@ -244,7 +363,7 @@ def _force(p: Force, s: Signals) -> bool:
 
 @reward("stage_done")
 def _stage_done(p: StageDone, s: Signals, outcome: StageEnd) -> float:
-    return 1.0 if outcome.get("done_by") == "condition" else 0.0
+    return 1.0 if outcome.get("done_by") == DoneBy.CONDITION else 0.0
 
 
 @reward("success")
@@ -269,6 +388,11 @@ def _time(p: Time, s: Signals, outcome: StageEnd) -> float:
 
 @reward("progress")
 def _progress(p: Progress, s: Signals, outcome: StageEnd) -> float:
+    if p.target is not None:  # the horizontal distance gained away from the prop
+        prop = prop_position(s, p.target)[:2]
+        start = np.asarray(outcome["stage_start_world"])[:2]
+        now = np.asarray(s.state().base_position)[:2]
+        return float(np.linalg.norm(now - prop) - np.linalg.norm(start - prop))
     start = outcome["stage_start_position"]
     now = s.in_start_frame(s.state().base_position)
     return float(now["xy".index(p.axis)] - start["xy".index(p.axis)])
@@ -418,28 +542,57 @@ def _held(p: Held, s: Signals) -> bool:
 
 @predicate("lifted")
 def _lifted(p: Lifted, s: Signals) -> bool:
-    return float(s.prop(p.prop)["rise"]) >= p.min_height
+    return s.box(p.prop).rise >= p.min_height
+
+
+def _commanded_palms_height(s: Signals) -> float:
+    """Mean height of the palms in the controller's model: where the robot means them to be."""
+    hands = s.controller.description.hands
+    return float(s.controller.frame_pose(hands.left)[2, 3] + s.controller.frame_pose(hands.right)[2, 3]) / 2
+
+
+#: A prop that never rose this far (m) was never lifted: nothing to drop.
+LIFTED_AT = 0.03
 
 
 @predicate("dropped")
 def _dropped(p: Dropped, s: Signals) -> bool:
-    state = s.prop(p.prop)
-    peaks = s.__dict__.setdefault("_peaks", {})
-    peak = peaks[p.prop] = max(peaks.get(p.prop, state["rise"]), state["rise"])
-    if peak < 0.03:
-        return False  # never lifted: nothing to drop
-    on_floor = contact_force(s, target_geoms(s, p.prop), world_geoms(s)) > 1.0
-    return on_floor or state["rise"] < peak - p.max_drop
+    """Two rules: on the floor after it was lifted; or more than `max_drop` below its highest
+    point, less what the robot lowered it on purpose (its palms commanded down while touching it)."""
+    rise = s.box(p.prop).rise
+    watch = s.drops.get(p.prop)
+    if watch is None:
+        watch = s.drops[p.prop] = DropWatch(rise, _commanded_palms_height(s))
+    if watch.reason is not None:
+        return True
+    if rise >= watch.peak:
+        watch.peak, watch.lowered = rise, 0.0
+        if watch.peak >= LIFTED_AT:
+            watch.hands_at_peak = _commanded_palms_height(s)
+        return False
+    if watch.peak < LIFTED_AT:
+        return False
+    geoms = target_geoms(s, p.prop)
+    if contact_force(s, geoms, world_geoms(s)) > 1.0:
+        watch.reason = f"{p.prop} on the floor"
+    else:
+        if contact_force(s, geoms, robot_geoms(s)) > 1.0:  # a deliberate lowering moves the palms down
+            watch.lowered = max(0.0, watch.hands_at_peak - _commanded_palms_height(s))
+        fall = watch.peak - rise
+        if fall > p.max_drop + watch.lowered:
+            lowered = f", {watch.lowered:.2f} m of it lowered by the palms" if watch.lowered > 0.005 else ""
+            watch.reason = f"{p.prop} {fall:.2f} m below its highest point (max_drop {p.max_drop:g} m{lowered})"
+    return watch.reason is not None
 
 
 @predicate("door_angle")
 def _door_angle(p: DoorAngle, s: Signals) -> bool:
-    return _within(float(s.prop(p.prop)["angle_deg"]), p.min_deg, p.max_deg)
+    return _within(s.door(p.prop).angle_deg, p.min_deg, p.max_deg)
 
 
 @predicate("handle_angle")
 def _handle_angle(p: HandleAngle, s: Signals) -> bool:
-    return float(s.prop(p.prop)["handle_deg"]) >= p.min_deg
+    return s.door(p.prop).handle_deg >= p.min_deg
 
 
 @predicate("distance")
@@ -448,11 +601,15 @@ def _distance(p: Distance, s: Signals) -> bool:
     return _within(float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])), p.min, p.max)
 
 
+def _beyond(p: Past, s: Signals) -> float:
+    door = s.door(p.prop)
+    offset = np.asarray(s.state().base_position) - np.asarray(door.plane_point)
+    return float(offset[:2] @ np.asarray(door.plane_normal)[:2])
+
+
 @predicate("past")
 def _past(p: Past, s: Signals) -> bool:
-    state = s.prop(p.prop)
-    offset = np.asarray(s.state().base_position) - np.asarray(state["plane_point"])
-    return float(offset[:2] @ np.asarray(state["plane_normal"])[:2]) >= p.min_distance
+    return _beyond(p, s) >= p.min_distance
 
 
 @reward("hand_to")
@@ -475,13 +632,128 @@ def _stance_to(p: StanceTo, s: Signals, outcome: StageEnd) -> float:
     return value
 
 
+def _at_stage_start(outcome: StageEnd, name: str, kind: type[StateT]) -> StateT | None:
+    state = outcome.get("stage_start_props", {}).get(name)
+    return state if isinstance(state, kind) else None
+
+
 @reward("prop_height")
 def _prop_height(p: PropHeight, s: Signals, outcome: StageEnd) -> float:
-    start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("rise", 0.0)
-    return float(s.prop(p.prop)["rise"]) - float(start)
+    from locoman.sim.props import BoxState
+
+    start = _at_stage_start(outcome, p.prop, BoxState)
+    return s.box(p.prop).rise - (start.rise if start is not None else 0.0)
 
 
 @reward("door_opening")
 def _door_opening(p: DoorOpening, s: Signals, outcome: StageEnd) -> float:
-    start = outcome.get("stage_start_props", {}).get(p.prop, {}).get("angle_deg", 0.0)
-    return math.radians(float(s.prop(p.prop)["angle_deg"]) - float(start))
+    from locoman.sim.props import DoorState
+
+    start = _at_stage_start(outcome, p.prop, DoorState)
+    return math.radians(s.door(p.prop).angle_deg - (start.angle_deg if start is not None else 0.0))
+
+
+# --- what each predicate measured, in words ---------------------------------------------------
+
+
+@measure("timeout")
+def _timeout_measure(p: Timeout, s: Signals) -> str:
+    return f"stage ran {s.time - s.stage_start:.2f} s"
+
+
+@measure("elapsed")
+def _elapsed_measure(p: Elapsed, s: Signals) -> str:
+    return f"episode ran {s.time - s.episode_start:.2f} s"
+
+
+@measure("converged")
+def _converged_measure(p: Converged, s: Signals) -> str:
+    moving = "targets still moving, " if s.targets_moving() else ""
+    return f"{moving}tracking error {s.tracking_error():.3f}"
+
+
+@measure("fallen")
+def _fallen_measure(p: Fallen, s: Signals) -> str:
+    state = s.state()
+    return f"trunk {float(state.base_position[2]):.2f} m high, tilted {math.degrees(state.tilt):.0f}°"
+
+
+@measure("stage_reached")
+def _stage_reached_measure(p: StageReached, s: Signals) -> str:
+    return f"stages started: {', '.join(sorted(s.stages_started)) or 'none'}"
+
+
+@measure("moved")
+def _moved_measure(p: Moved, s: Signals) -> str:
+    displacement = s.in_start_frame(s.state().base_position)
+    return f"trunk moved {float(displacement['xy'.index(p.axis)]):.3f} m along {p.axis}"
+
+
+@measure("turned")
+def _turned_measure(p: Turned, s: Signals) -> str:
+    relative = np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation
+    return f"trunk turned {math.degrees(_yaw(relative)):.1f}°"
+
+
+@measure("effector_at")
+def _effector_at_measure(p: EffectorAt, s: Signals) -> str:
+    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
+    return f"{p.effector} {float(np.linalg.norm(position - np.asarray(p.position))):.3f} m away"
+
+
+@measure("force")
+def _force_measure(p: Force, s: Signals) -> str:
+    state = s.state()
+    feet = s.controller.description.feet
+    f = np.asarray(state.foot_force["left" if p.effector == feet.left else "right"])
+    value = float(np.linalg.norm(f)) if p.axis == "norm" else float(f["xyz".index(p.axis)])
+    return f"{p.axis} force {value:.1f} N"
+
+
+@measure("contact")
+def _contact_measure(p: Contact, s: Signals) -> str:
+    force = contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop))
+    return f"{force:.1f} N between {p.effector} and {p.prop or 'anything'}"
+
+
+@measure("held")
+def _held_measure(p: Held, s: Signals) -> str:
+    box = target_geoms(s, p.prop)
+    by_robot = contact_force(s, box, robot_geoms(s))
+    return f"{by_robot:.1f} N from the robot, {contact_force(s, box, None) - by_robot:.1f} N from elsewhere"
+
+
+@measure("lifted")
+def _lifted_measure(p: Lifted, s: Signals) -> str:
+    return f"{p.prop} {s.box(p.prop).rise:.3f} m above its start"
+
+
+@measure("dropped")
+def _dropped_measure(p: Dropped, s: Signals) -> str:
+    watch = s.drops.get(p.prop)
+    if watch is None:
+        return "not watched yet"
+    if watch.reason is not None:
+        return watch.reason
+    return f"{p.prop} {watch.peak - s.box(p.prop).rise:.3f} m below its highest point"
+
+
+@measure("door_angle")
+def _door_angle_measure(p: DoorAngle, s: Signals) -> str:
+    return f"{p.prop} open {s.door(p.prop).angle_deg:.1f}°"
+
+
+@measure("handle_angle")
+def _handle_angle_measure(p: HandleAngle, s: Signals) -> str:
+    return f"{p.prop} handle pressed {s.door(p.prop).handle_deg:.1f}°"
+
+
+@measure("distance")
+def _distance_measure(p: Distance, s: Signals) -> str:
+    trunk = np.asarray(s.state().base_position)
+    return f"trunk {float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])):.2f} m from {p.prop}"
+
+
+@measure("past")
+def _past_measure(p: Past, s: Signals) -> str:
+    return f"trunk {_beyond(p, s):.2f} m beyond {p.prop}'s plane"

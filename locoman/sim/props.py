@@ -21,10 +21,11 @@ Collision bits (MuJoCo collides two geoms when `contype` of one meets `conaffini
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, get_type_hints
 
 import mujoco
 import numpy as np
@@ -44,25 +45,60 @@ PROP_TEXT = "locoman/prop/"
 PropT = TypeVar("PropT", bound=Prop)
 #: `build(spec, name, prop, scene)` adds prop `name` (its validated model) to `spec`; `scene`: every prop by name.
 Builder = Callable[[mujoco.MjSpec, str, PropT, Mapping[str, Prop]], None]
-Readout = Callable[[mujoco.MjModel, mujoco.MjData, str], dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class PropState:
+    """Base of every prop readout: a frozen dataclass of plain floats and lists, one per prop type.
+
+    Predicates and reward terms read fields (`state.rise`); `state["rise"]` still works for
+    scripts written against the mapping readouts of earlier versions."""
+
+    def __getitem__(self, key: str) -> object:
+        if key not in self.fields():
+            raise KeyError(f"a {type(self).__name__} has no {key!r} (it has: {', '.join(self.fields())})")
+        return getattr(self, key)
+
+    @classmethod
+    def fields(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def as_dict(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
+
+
+StateT = TypeVar("StateT", bound=PropState)
+#: `state(model, data, name)`: the readout of prop `name` after `mj_forward` or a step.
+Readout = Callable[[mujoco.MjModel, mujoco.MjData, str], StateT]
 
 
 @dataclass(frozen=True)
 class PropBuilder:
-    """How one prop type becomes MuJoCo elements, and how its state is read back."""
+    """How one prop type becomes MuJoCo elements, how its state is read back, and as what."""
 
     build: Builder[Any]  # the model of the type it is registered under: `add_prop` looks it up by `prop.type`
-    state: Readout
+    state: Readout[PropState]
+    #: the readout's type (the return annotation of `state`)
+    state_type: type[PropState]
 
 
 prop_builders: Registry[PropBuilder] = Registry("prop builder")
 
 
-def register_prop_builder(type_name: str, state: Readout) -> Callable[[Builder[PropT]], Builder[PropT]]:
-    """Decorator: register `build` (and its readout) under the language's prop type `type_name`."""
+def register_prop_builder(type_name: str, state: Readout[StateT]) -> Callable[[Builder[PropT]], Builder[PropT]]:
+    """Decorator: register `build` (and its readout) under the language's prop type `type_name`.
+
+    `state` must be annotated to return a `PropState` dataclass: that is what predicates declaring
+    the prop type (`Accepts("door")`) read."""
+    returns = get_type_hints(state).get("return")
+    if not (isinstance(returns, type) and issubclass(returns, PropState)):
+        raise TypeError(
+            f"prop builder {type_name!r}: its readout {getattr(state, '__name__', state)!r} must be annotated "
+            f"to return a PropState dataclass, not {returns!r}"
+        )
 
     def decorate(build: Builder[PropT]) -> Builder[PropT]:
-        prop_builders.add(type_name, PropBuilder(build, state))
+        prop_builders.add(type_name, PropBuilder(build, state, returns))
         return build
 
     return decorate
@@ -99,8 +135,8 @@ def _prop_names(model: mujoco.MjModel) -> dict[str, str]:
     return out
 
 
-def props_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
-    """The state of prop `name` (after `mj_forward` or a step): plain floats and lists."""
+def props_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> PropState:
+    """The state of prop `name` (after `mj_forward` or a step): its type's `PropState`."""
     known = _resolved(model)
     types = known.get("props") or prop_names(model)
     if name not in types:
@@ -194,9 +230,17 @@ TABLE_TOP_THICKNESS = 0.04
 TABLE_LEG = 0.05  # square leg, m; legs sit this far in from the top's corners
 
 
-def table_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class TableState(PropState):
+    #: centre of the top surface, world, m
+    top_center: list[float]
+    #: height of the top surface, m
+    height: float
+
+
+def table_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> TableState:
     sid = _id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/top")
-    return {"top_center": data.site_xpos[sid].tolist(), "height": float(data.site_xpos[sid][2])}
+    return TableState(top_center=data.site_xpos[sid].tolist(), height=float(data.site_xpos[sid][2]))
 
 
 @register_prop_builder("table", table_state)
@@ -231,7 +275,25 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
 # ---------------------------------------------------------------- box
 
 
-def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class BoxState(PropState):
+    #: centre, world, m
+    position: list[float]
+    quat_wxyz: list[float]
+    yaw_deg: float
+    #: angle of the face nearest to level from level, degrees
+    tilt_deg: float
+    #: linear velocity of the centre, world, m/s
+    velocity: list[float]
+    #: height of the centre, m
+    height: float
+    #: height of the lowest corner, m
+    bottom: float
+    #: height of the centre above where it was at the reset, m
+    rise: float
+
+
+def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState:
     """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
     known = _resolved(model)
     where = known.get(("box", name))
@@ -251,16 +313,16 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
     bottom = float(data.geom_xpos[gid, 2] - up @ size)
     w, x, y, z = pose[3:]
-    return {
-        "position": pose[:3],
-        "quat_wxyz": pose[3:],
-        "yaw_deg": math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))),
-        "tilt_deg": math.degrees(math.acos(min(1.0, float(up.max())))),  # nearest face to level
-        "velocity": data.qvel[dof : dof + 3].tolist(),
-        "height": pose[2],
-        "bottom": bottom,
-        "rise": pose[2] - z0,
-    }
+    return BoxState(
+        position=pose[:3],
+        quat_wxyz=pose[3:],
+        yaw_deg=math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))),
+        tilt_deg=math.degrees(math.acos(min(1.0, float(up.max())))),  # nearest face to level
+        velocity=data.qvel[dof : dof + 3].tolist(),
+        height=pose[2],
+        bottom=bottom,
+        rise=pose[2] - z0,
+    )
 
 
 @register_prop_builder("box", box_state)
@@ -308,7 +370,23 @@ HANDLE_DAMPING = 0.1  # N·m·s/rad: about critical for the lever (an underdampe
 STOP_SOLREF = [0.005, 1.0]
 
 
-def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class DoorState(PropState):
+    #: leaf angle, opening positive, degrees
+    angle_deg: float
+    #: lever angle, pressed positive, degrees
+    handle_deg: float
+    #: the latch would hold the leaf (from the angles)
+    latched: bool
+    #: the lever's grip point, world, m
+    handle_position: list[float]
+    #: the doorway centre on the floor, world, m
+    plane_point: list[float]
+    #: the door plane's normal, away from the robot's side
+    plane_normal: list[float]
+
+
+def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> DoorState:
     """Leaf angle (opening positive) and handle angle in degrees; latched from the angles.
 
     Latched means the latch would hold the leaf: the handle is below its release angle and the
@@ -320,14 +398,14 @@ def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> dict[st
     release_deg, catch_deg, has_latch = _numeric(model, f"{name}/latch")
     bid = _id(model, mujoco.mjtObj.mjOBJ_BODY, name)
     R = data.xmat[bid].reshape(3, 3)
-    return {
-        "angle_deg": angle,
-        "handle_deg": handle,
-        "latched": bool(has_latch and handle < release_deg and angle < catch_deg),
-        "handle_position": data.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/handle")].tolist(),
-        "plane_point": data.xpos[bid].tolist(),  # doorway centre on the floor
-        "plane_normal": R[:, 0].tolist(),  # away from the robot's side
-    }
+    return DoorState(
+        angle_deg=angle,
+        handle_deg=handle,
+        latched=bool(has_latch and handle < release_deg and angle < catch_deg),
+        handle_position=data.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/handle")].tolist(),
+        plane_point=data.xpos[bid].tolist(),
+        plane_normal=R[:, 0].tolist(),
+    )
 
 
 def strike_top(release_rad: float, u_strike: float) -> float:

@@ -18,7 +18,16 @@ import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
-from locoman.sim.props import add_prop, prop_builders, prop_geoms, prop_names, prop_site, props_state
+from locoman.sim.props import (
+    BoxState,
+    PropState,
+    add_prop,
+    prop_builders,
+    prop_geoms,
+    prop_names,
+    prop_site,
+    props_state,
+)
 from locoman.sim.simulation import Simulation
 
 __all__ = [
@@ -128,7 +137,7 @@ def robot_start(task: Any) -> dict[str, Any]:
     return {"posture": posture, "xy": tuple(start.position), "yaw": math.radians(start.yaw_deg)}
 
 
-def scene_state(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, dict[str, Any]]:
+def scene_state(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, PropState]:
     """`props_state` of every prop in the model, by name."""
     return {name: props_state(model, data, name) for name in prop_names(model)}
 
@@ -159,10 +168,10 @@ def start_contacts(model: mujoco.MjModel, data: mujoco.MjData, *, depth: float =
 def box_support_gap(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
     """Lowest point of box `name` minus the highest thing under its centre (m; 0 when resting)."""
     state = props_state(model, data, name)
+    if not isinstance(state, BoxState):
+        raise TypeError(f"{name!r} is not a box")
     gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
     bid = model.geom_bodyid[gid]
     geomid = np.zeros(1, np.int32)
-    down = mujoco.mj_ray(
-        model, data, np.asarray(state["position"]), np.array([0.0, 0.0, -1.0]), None, True, bid, geomid
-    )
-    return float(state["bottom"] - (state["position"][2] - down)) if down >= 0 else math.inf
+    down = mujoco.mj_ray(model, data, np.asarray(state.position), np.array([0.0, 0.0, -1.0]), None, True, bid, geomid)
+    return float(state.bottom - (state.position[2] - down)) if down >= 0 else math.inf

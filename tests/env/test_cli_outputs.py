@@ -186,6 +186,7 @@ def _fake_episode(seed: int) -> dict:
         "terminated_reason": "success",
         "sim_time_s": 1.0,
         "wall_time_s": 0.1,
+        "fell": False,
     }
 
 

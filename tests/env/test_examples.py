@@ -79,7 +79,9 @@ def test_run_json_report_shape():
         "terminated_reason",
         "sim_time_s",
         "wall_time_s",
+        "fell",
     }
+    assert detail["fell"] is False
 
 
 def test_a_fall_is_a_result_naming_the_stage(tmp_path):
