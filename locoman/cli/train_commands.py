@@ -12,13 +12,14 @@ import json
 import signal
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import click
 
 from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overrides, validate_training
 
 
-def _fail(message: str, code: int) -> None:
+def _fail(message: str, code: int) -> NoReturn:
     lines = str(message).strip().splitlines() or ["failed"]
     click.echo(f"error: {lines[0]}", err=True)  # one line, whatever a lower layer wrote
     sys.exit(code)
@@ -29,7 +30,7 @@ def _warn(message: str) -> None:
 
 
 def _duration(seconds: float) -> str:
-    seconds = int(round(seconds))
+    seconds = round(seconds)
     hours, rest = divmod(seconds, 3600)
     return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
 
@@ -128,6 +129,19 @@ class _Interrupts:
     default=None,
     help="Actor processes K (0: in the learner process) [default: number of cores].",
 )
+@click.option(
+    "--backend",
+    type=click.Choice(["local", "ray"]),
+    default=None,
+    help="Where the actors run: processes here, or Ray actors [default: the resumed run's, else local].",
+)
+@click.option(
+    "--address",
+    default=None,
+    metavar="ADDR",
+    help="The Ray cluster of --backend ray (host:port of `ray start --head`, or auto) "
+    "[default: the resumed run's, else a Ray instance started for the run].",
+)
 @click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed (overrides training.seed).")
 @click.option(
     "--out",
@@ -148,6 +162,8 @@ def train(
     target: str,
     steps: int | None,
     actors: int | None,
+    backend: str | None,
+    address: str | None,
     seed: int | None,
     out: Path | None,
     resume: bool,
@@ -157,7 +173,7 @@ def train(
     out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
     try:
         from locoman.rl.envs import TargetError, make_env
-        from locoman.rl.train import TrainingError, open_run_dir, read_run_config
+        from locoman.rl.train import BackendError, TrainingError, check_backend, open_run_dir, read_run_config
         from locoman.rl.train import train as run_training
     except ImportError as error:
         _fail(f"training needs torch and gymnasium: {error}", 1)
@@ -176,6 +192,9 @@ def train(
                     _fail(f"--resume: {out / 'config.json'} holds invalid training settings ({error})", 2)
                 steps = steps or config["steps"]
                 actors = config["actors"] if actors is None else actors
+                if backend is None:  # the run's own backend, and its cluster unless another is named
+                    backend = config.get("backend") or "local"
+                    address = config.get("address") if address is None and backend == "ray" else address
             else:
                 spec = base
             if seed is not None:
@@ -191,6 +210,8 @@ def train(
                     "v_min, v_max, reward_bounds); start a new run with another --out",
                     2,
                 )
+            backend = backend or "local"
+            check_backend(backend, spec.actors if actors is None else actors, address)  # e.g. is Ray installed?
             if not resume:
                 held.enter_context(open_run_dir(out, resume=False))
         except (TrainingConfigError, TargetError, TrainingError) as error:
@@ -202,13 +223,29 @@ def train(
         progress = _ProgressLine()
         code, message = 0, ""
         try:
-            summary = run_training(target, out, steps, spec, actors=actors, resume=resume, report=progress, warn=_warn)
+            summary = run_training(
+                target,
+                out,
+                steps,
+                spec,
+                actors=actors,
+                resume=resume,
+                report=progress,
+                warn=_warn,
+                backend="ray" if backend == "ray" else "local",
+                address=address,
+            )
         except KeyboardInterrupt:
             code, message = 1, f"interrupted; continue with: {interrupts.resume_command}"
-        except TrainingError as error:  # a refusal of the run directory (RunDirError) is a usage error
-            from locoman.rl.train import RunDirError
+            if not (out / "config.json").is_file():  # before the run began (e.g. while Ray started)
+                code, message = 1, "interrupted before the run began; nothing was written"
+        except TrainingError as error:  # refusals of the run directory or the backend are usage errors
+            from locoman.rl.train import ClusterLostError, RunDirError
 
-            code, message = (2 if isinstance(error, RunDirError) else 1), str(error)
+            code, message = (2 if isinstance(error, RunDirError | BackendError) else 1), str(error)
+            if isinstance(error, ClusterLostError):  # the recorded cluster may be gone for good
+                other = f" (with --address of a running cluster if {address} is gone)" if address else ""
+                message = f"{message}; continue with: {interrupts.resume_command}{other}"
         except TargetError as error:
             code, message = 1, str(error)
         except Exception as error:  # noqa: BLE001 - one line, never a traceback
@@ -270,6 +307,7 @@ def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json:
         _fail(str(error), 2)
     try:
         result = evaluate(policy.network, env, episodes, seed)
+        assert result is not None  # only a stop event ends an evaluation early
     except Exception as error:  # noqa: BLE001
         _fail(f"evaluation failed: {type(error).__name__}: {error}", 1)
     finally:

@@ -97,6 +97,7 @@ class ActorLoop:
     def step(self, learner_steps: int) -> tuple[list[Transition], Episode | None]:
         if self.obs is None:
             self.reset(learner_steps)
+        assert self.obs is not None
         action = self.act(self.obs)
         next_obs, reward, terminated, truncated, info = self.env.step(self.scaler(action))  # actor line 4
         next_obs = self._with_privileged(as_dict(next_obs), info)
@@ -168,7 +169,7 @@ def actor_process(
 
     spec = _child_spec(spec_json)
     try:
-        env, policy = _env_and_policy(target, spec)
+        env, policy = env_and_policy(target, spec)
         flat = torch.frombuffer(weights, dtype=torch.float32)
         version = -1
         loop = ActorLoop(target, spec, actor_id, seed, policy, env=env)
@@ -190,7 +191,7 @@ def actor_process(
             transitions, episode = loop.step(counters.learner_steps.value)
             connection.send(("data", transitions, episode))
         connection.send(("done", actor_id))
-    except BaseException as error:  # report, then die: the learner restarts the actor
+    except BaseException as error:  # noqa: BLE001 - report, then die: the learner restarts the actor
         _report_and_exit(connection, error)
 
 
@@ -205,7 +206,7 @@ def _child_spec(spec_json: str) -> TrainingSpec:
     return TrainingSpec.model_validate_json(spec_json)
 
 
-def _env_and_policy(target: str, spec: TrainingSpec):
+def env_and_policy(target: str, spec: TrainingSpec):
     """A child process's environment and its policy copy (weights arrive through shared memory)."""
     from locoman.rl.envs import observation_layout
     from locoman.rl.networks import Policy
@@ -222,7 +223,7 @@ def _report_and_exit(connection, error: BaseException) -> None:
     try:
         line = f"{type(error).__name__}: {error}".splitlines()[0]
         connection.send(("error", line, traceback.format_exc()))
-    except Exception:
+    except Exception:  # noqa: BLE001 - a learner that is gone hears nothing either way
         pass
     raise SystemExit(1) from None
 
@@ -270,7 +271,7 @@ def evaluator_process(
 
     spec = _child_spec(spec_json)
     try:
-        env, policy = _env_and_policy(target, spec)
+        env, policy = env_and_policy(target, spec)
         policy.eval()
         flat = torch.frombuffer(weights, dtype=torch.float32)
         parent = os.getppid()
@@ -289,5 +290,5 @@ def evaluator_process(
                 return
             connection.send(("eval", step, result, vector.numpy()))
             last_step = step
-    except BaseException as error:
+    except BaseException as error:  # noqa: BLE001 - report, then die: the learner restarts the evaluator
         _report_and_exit(connection, error)

@@ -1,10 +1,11 @@
-"""A D4PG training run: K actor processes, the learner loop, evaluation, checkpoints, resume.
+"""A D4PG training run: K actors, the learner loop, evaluation, checkpoints, resume.
 
 `train(target, run_dir, steps, spec, ...)` is what `locoman train` calls. The learner loop lives in
-this (the main) process; actors are `spawn`ed processes that receive the policy weights through
-shared memory every `actor_update_period` learner steps and send one message per environment
-step through their own pipe (a killed actor cannot corrupt another's channel). A dead actor is
-restarted with a new seed; one that keeps dying stops the run with its error.
+this (the main) process; the actors run where the backend puts them (`locoman.rl.actor_pool`):
+`spawn`ed processes on this machine (`--backend local`) or Ray actors on a cluster (`--backend
+ray`, `locoman.rl.ray_actors`). Either way they receive the policy weights every
+`actor_update_period` learner steps and send back N-step transitions; a dead actor is restarted
+with a new seed, and one that keeps dying stops the run with its error.
 
 Rate limiting (samples per insert): the learner may take step L+1 only when the environment steps
 received R satisfy L * batch / spi <= R - min_replay; actors may start a step only while the steps
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import fcntl
 import json
-import multiprocessing
 import os
 import socket
 import time
@@ -32,39 +32,39 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait as wait_connections
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
 
 from locoman import __version__
 from locoman.rl import checkpoint
-from locoman.rl.actor import (
-    ActorLoop,
-    Episode,
-    RateLimit,
-    SharedCounters,
-    actor_process,
-    aux_size,
-    evaluate,
-    evaluator_process,
+from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, evaluate
+from locoman.rl.actor_pool import (
+    EVAL_SEED_OFFSET,
+    MAX_RESTARTS,
+    ActorPool,
+    BackendError,
+    ClusterLostError,
+    LocalActorPool,
+    TrainingError,
+    actor_seed,
 )
 from locoman.rl.envs import make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
 from locoman.rl.metrics import MetricsLog, read_metrics
 from locoman.rl.networks import Policy
 from locoman.rl.policy import policy_meta
-from locoman.rl.replay import Replay
+from locoman.rl.replay import Replay, Transition
 from locoman.spec.training import TrainingSpec
 
-MAX_RESTARTS = 10  # per actor slot; beyond that the run fails with the actor's error
-EVAL_SEED_OFFSET = 1_000_000  # evaluation episodes never share seeds with exploration
+if TYPE_CHECKING:
+    from locoman.rl.ray_actors import RayCluster
 
-
-class TrainingError(Exception):
-    """The run cannot go on; the message is one line for the CLI (exit code 1)."""
+Backend = Literal["local", "ray"]
+BACKENDS: tuple[Backend, ...] = ("local", "ray")
 
 
 def default_actors() -> int:
@@ -87,17 +87,6 @@ class Progress:
 
 
 @dataclass
-class _ActorSlot:
-    process: Any = None
-    connection: Any = None
-    generation: int = 0
-    restarts: int = 0
-    done: bool = False
-    received: int = 0  # environment steps received from the current process
-    last_error: str = ""
-
-
-@dataclass
 class _State:
     learner_steps: int = 0
     env_steps: int = 0  # environment steps whose data reached the learner (R)
@@ -108,16 +97,6 @@ class _State:
     last_eval_step: int = -1  # learner step of the weights last evaluated
     elapsed: float = 0.0
     generations: list[int] = field(default_factory=list)
-
-
-def _read(slot: _ActorSlot) -> tuple | None:
-    """The next message on a child's pipe; None (and the pipe closed) once the child is gone."""
-    try:
-        return slot.connection.recv()
-    except (EOFError, OSError):
-        slot.connection.close()
-        slot.connection = None
-        return None
 
 
 class RunDirError(TrainingError):
@@ -241,6 +220,11 @@ def _lock_owner(run_dir: Path) -> str | None:
 
 
 class Trainer:
+    """The learner's side of a run: learner, replay, evaluation, checkpoints; the host of an `ActorPool`.
+
+    `cluster`: the Ray cluster of `--backend ray` (its actors are Ray actors), None for local actors.
+    """
+
     def __init__(
         self,
         target: str,
@@ -251,13 +235,15 @@ class Trainer:
         resume: bool = False,
         report: Callable[[Progress], None] | None = None,
         warn: Callable[[str], None] | None = None,
+        cluster: RayCluster | None = None,
     ):
         self.target, self.run_dir, self.total_steps, self.spec = target, Path(run_dir), total_steps, spec
-        self.actors, self.report = actors, report
+        self.actors, self.report, self.cluster = actors, report, cluster
         self.warn = warn or (lambda message: None)
         tune_malloc()
-        if actors > 0:  # the actors take a core each; more learner threads than free cores only spin
-            torch.set_num_threads(max(1, default_actors() - actors))
+        if actors > 0:  # the actors here take a core each; more learner threads than free cores only spin
+            here = actors if cluster is None else min(actors, cluster.cpus_here)
+            torch.set_num_threads(max(1, default_actors() - here))
         self.eval_env = make_env(target)
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
@@ -270,7 +256,9 @@ class Trainer:
         self.episode_successes: deque[bool] = deque(maxlen=20)
         try:
             resume_step = self._restore() if resume else None  # a refusal comes before anything is written
-            write_run_config(self.run_dir, target, total_steps, actors, spec)
+            backend: Backend = "local" if cluster is None else "ray"
+            address = None if cluster is None else cluster.address
+            write_run_config(self.run_dir, target, total_steps, actors, spec, backend, address)
             self.metrics = MetricsLog(self.run_dir, resume_step=resume_step)
         except BaseException:
             self.eval_env.close()
@@ -281,6 +269,7 @@ class Trainer:
         self._last_report = (0.0, self.state.env_steps, self.state.learner_steps)
         self._rates = (0.0, 0.0)
         self._saved_step = -1  # the learner step of the checkpoint this session wrote last
+        self._pool: ActorPool | None = None  # while actors run
 
     # -- persistence ------------------------------------------------------------------------------
     def _restore(self) -> int:
@@ -389,7 +378,7 @@ class Trainer:
     def _elapsed(self) -> float:
         return self.state.elapsed + time.monotonic() - self._session_start
 
-    def _record(self, kind: str, at_step: int | None = None, **values: Any) -> None:
+    def _record(self, kind: str, at_step: int | None = None, /, **values: Any) -> None:
         step = self.state.learner_steps if at_step is None else at_step
         self.metrics.write(kind, step, self.state.env_steps, self._elapsed(), **values)
 
@@ -458,6 +447,7 @@ class Trainer:
                     "std": [round(v, 4) for v in module.std.tolist()],
                 }
                 for key, module in encoder.standardize.items()
+                if isinstance(module.mean, torch.Tensor) and isinstance(module.std, torch.Tensor)
             },
         )
 
@@ -482,7 +472,7 @@ class Trainer:
             self.save_checkpoint()
 
     def _evaluator_running(self) -> bool:
-        return getattr(self, "evaluator", None) is not None
+        return self._pool is not None and self._pool.evaluating
 
     def evaluate(self) -> dict[str, Any]:
         """Evaluate the current policy here (in the learner process) and record it."""
@@ -490,6 +480,7 @@ class Trainer:
         policy.eval()
         result = evaluate(policy, self.eval_env, self.spec.eval_episodes, self.spec.seed + EVAL_SEED_OFFSET)
         policy.train()
+        assert result is not None  # only a stop event ends an evaluation early
         self._evaluated(self.state.learner_steps, result, self._payload())
         return result
 
@@ -498,7 +489,7 @@ class Trainer:
         self.state.last_eval = result["mean_return"]
         self.state.last_eval_success = result["success_rate"]
         self.state.last_eval_step = step
-        self._record("eval", at_step=step, **result)
+        self._record("eval", step, **result)
         if self.state.best_return is None or result["mean_return"] > self.state.best_return:
             self.state.best_return = result["mean_return"]
             checkpoint.save_best(
@@ -521,7 +512,7 @@ class Trainer:
         try:
             try:
                 if self.state.env_steps < self.total_steps or self.state.learner_steps == 0:
-                    self._run_in_process() if self.actors == 0 else self._run_processes()
+                    self._run_in_process() if self.actors == 0 else self._run_pool(self._actor_pool())
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep the work done so far, then stop
                 self._interrupted()
                 raise
@@ -552,7 +543,7 @@ class Trainer:
         """`actors: 0`: one actor interleaved with the learner by the same rate limit (reproducible)."""
         policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
         policy.load_state_dict(self.learner.net.policy.state_dict())
-        seed = self.spec.seed + 1 + 1000 * self.state.generations[0]
+        seed = actor_seed(self.spec, 0, self.state.generations[0])
         loop = ActorLoop(self.target, self.spec, 0, seed, policy)
         push = lambda: policy.load_state_dict(self.learner.net.policy.state_dict())  # noqa: E731
         try:
@@ -560,226 +551,98 @@ class Trainer:
                 if self._may_learn():
                     self._learn_step(push)
                 elif self.state.env_steps < self.total_steps:
-                    transitions, episode = loop.step(self.state.learner_steps)
-                    self.replay.add(transitions)
-                    self.state.env_steps += 1
-                    if episode is not None:
-                        self._on_episode(episode)
+                    self.received(*loop.step(self.state.learner_steps))
                 else:
                     break
                 self._progress()
         finally:
             loop.close()
 
-    def _run_processes(self) -> None:
-        context = multiprocessing.get_context("spawn")
-        policy_params = list(self.learner.net.policy.parameters())
-        size = sum(p.numel() for p in policy_params)
-        self._weights = context.RawArray("f", size)
-        self._weights_lock = context.Lock()
-        self._flat = torch.frombuffer(self._weights, dtype=torch.float32)
-        self.counters = SharedCounters(
-            env_steps=context.Value("q", self.state.env_steps),
-            learner_steps=context.RawValue("q", self.state.learner_steps),
-            weights_version=context.RawValue("q", 0),
-            stop=context.Event(),
-            permits=context.RawArray("q", self.actors),
-            weights_step=context.RawValue("q", self.state.learner_steps),
+    def _actor_pool(self) -> ActorPool:
+        if self.cluster is None:
+            return LocalActorPool(self, self.target, self.spec, self.actors, self.total_steps, self.state.generations)
+        from locoman.rl.ray_actors import RayActorPool
+
+        return RayActorPool(
+            self, self.cluster, self.target, self.spec, self.actors, self.total_steps, self.state.generations, self.warn
         )
-        self._context = context
-        self._spec_json = self.spec.model_dump_json()
-        self._push_weights()
-        self.slots = [_ActorSlot() for _ in range(self.actors)]
+
+    def _run_pool(self, pool: ActorPool) -> None:
+        """The learner loop fed by K actors of `pool` (local processes or Ray actors)."""
+        self._pool = pool
+        push = lambda: pool.push(self._policy_vector(), self.state.learner_steps)  # noqa: E731
         try:
-            for index in range(self.actors):
-                self._start_actor(index)
-            if self.spec.eval_process:
-                self._start_evaluator()
+            pool.start(self._policy_vector(), self.state.learner_steps, self.state.env_steps, self.state.last_eval_step)
             while not self._learner_finished():
-                self._receive(timeout=0.0 if self._may_learn() else 0.01)
-                self._supervise()
-                self._receive_evaluations()
+                acting = pool.exchange(self.state.learner_steps, timeout=0.0 if self._may_learn() else 0.01)
                 if self._may_learn():
-                    self._learn_step(self._push_weights)
-                    self.counters.learner_steps.value = self.state.learner_steps
-                elif all(slot.done for slot in self.slots):
+                    self._learn_step(push)
+                elif not acting:
                     break
                 self._progress()
-        except KeyboardInterrupt:  # save before waiting for the children, which can take seconds
-            self.counters.stop.set()
+        except KeyboardInterrupt:  # save before waiting for the actors, which can take seconds
+            pool.stop()
             self._interrupted()
             raise
+        except ClusterLostError as error:  # nothing more will arrive: keep what was learned
+            self._interrupted()
+            if self._saved_step > 0:
+                raise ClusterLostError(
+                    f"{error}; stopped at the checkpoint of learner step {self._saved_step}"
+                ) from None
+            raise ClusterLostError(f"{error}; stopped before the first learner step (nothing to checkpoint)") from None
         finally:
-            self._stop_actors()
+            self._pool = None  # the final evaluation runs here
+            pool.close()
 
-    def _push_weights(self) -> None:
-        vector = torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach()
-        with self._weights_lock:
-            self._flat.copy_(vector)
-            self.counters.weights_version.value += 1
-            self.counters.weights_step.value = self.state.learner_steps
+    def _policy_vector(self) -> torch.Tensor:
+        return torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach()
 
-    # -- the evaluator process (Acme's evaluator: evaluation never pauses the actors) ---------------
-    def _start_evaluator(self) -> None:
-        receiver, sender = self._context.Pipe(duplex=False)
-        process = self._context.Process(
-            target=evaluator_process,
-            name="locoman-evaluator",
-            daemon=True,
-            args=(
-                self.target,
-                self._spec_json,
-                self.spec.seed + EVAL_SEED_OFFSET,
-                max(0, self.state.last_eval_step),
-                self.counters,
-                self._weights,
-                self._weights_lock,
-                sender,
-            ),
-        )
-        process.start()
-        sender.close()
-        self.evaluator = _ActorSlot(process=process, connection=receiver)
+    # -- what the actor pool reports (PoolHost) ---------------------------------------------------
+    def received(self, transitions: list[Transition], episode: Episode | None) -> None:
+        self.replay.add(transitions)
+        self.state.env_steps += 1
+        if episode is not None:
+            self._on_episode(episode)
 
-    def _receive_evaluations(self) -> None:
-        slot = getattr(self, "evaluator", None)
-        if slot is None:
-            return
-        while slot.connection is not None and slot.connection.poll():
-            message = _read(slot)
-            if message is None:
-                break
-            if message[0] == "eval":
-                _, step, result, vector = message
-                policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
-                torch.nn.utils.vector_to_parameters(torch.from_numpy(vector), policy.parameters())
-                payload = {
-                    "policy_meta": policy_meta(
-                        self.layout, self.action_space, self.spec.network, self.target, self.aux_size
-                    ),
-                    "policy": policy.state_dict(),
-                }
-                self._evaluated(step, result, payload)
-            elif message[0] == "error":
-                slot.last_error = message[1]
-        if not slot.process.is_alive() and slot.connection is None:
-            slot.process.join()
-            slot.restarts += 1
-            error = slot.last_error or f"exit code {slot.process.exitcode}"
-            self._record("evaluator_restart", exitcode=slot.process.exitcode, error=error, restarts=slot.restarts)
+    def evaluated(self, step: int, result: dict[str, Any], weights: np.ndarray) -> None:
+        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        torch.nn.utils.vector_to_parameters(torch.from_numpy(weights), policy.parameters())
+        payload = {
+            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
+            "policy": policy.state_dict(),
+        }
+        self._evaluated(step, result, payload)
+
+    def restarting(self, actor: int | None, exitcode: int | None, error: str, restarts: int) -> None:
+        if actor is None:
+            self._record("evaluator_restart", exitcode=exitcode, error=error, restarts=restarts)
             self.warn(f"warning: the evaluator died ({error}); restarting it")
-            if slot.restarts > MAX_RESTARTS:
-                raise TrainingError(f"the evaluator died {slot.restarts} times; last error: {error}")
-            restarts = slot.restarts
-            self._start_evaluator()
-            self.evaluator.restarts = restarts
-
-    def _start_actor(self, index: int) -> None:
-        slot = self.slots[index]
-        receiver, sender = self._context.Pipe(duplex=False)
-        seed = self.spec.seed + 1 + index + 1000 * self.state.generations[index]
-        self.state.generations[index] += 1
-        process = self._context.Process(
-            target=actor_process,
-            name=f"locoman-actor-{index}",
-            daemon=True,
-            args=(
-                self.target,
-                self._spec_json,
-                index,
-                seed,
-                self.actors,
-                self.total_steps,
-                self.counters,
-                self._weights,
-                self._weights_lock,
-                sender,
-            ),
-        )
-        process.start()
-        sender.close()  # the child holds the only write end: its death gives EOF here
-        slot.process, slot.connection, slot.received, slot.done = process, receiver, 0, False
-
-    def _receive(self, timeout: float) -> None:
-        connections = [slot.connection for slot in self.slots if slot.connection is not None]
-        if not connections:
-            time.sleep(timeout)
+            if restarts > MAX_RESTARTS:
+                raise TrainingError(f"the evaluator died {restarts} times; last error: {error}")
             return
-        ready = set(wait_connections(connections, timeout=timeout))
-        for slot in self.slots:
-            while slot.connection is not None and slot.connection in ready and slot.connection.poll():
-                message = _read(slot)
-                if message is None:
-                    break
-                self._handle(slot, message)
-
-    def _handle(self, slot: _ActorSlot, message: tuple) -> None:
-        if message[0] == "data":
-            _, transitions, episode = message
-            self.replay.add(transitions)
-            self.state.env_steps += 1
-            slot.received += 1
-            if episode is not None:
-                self._on_episode(episode)
-        elif message[0] == "done":
-            slot.done = True
-        elif message[0] == "error":
-            slot.last_error = message[1]
-
-    def _supervise(self) -> None:
-        for index, slot in enumerate(self.slots):
-            if slot.done or slot.process.is_alive():
-                continue
-            if slot.connection is not None:  # read what it sent before it died
-                self._receive(timeout=0.0)
-                if slot.done:
-                    continue
-            slot.process.join()
-            # The dead process's permits for steps that never arrived go back to the budget.
-            with self.counters.env_steps.get_lock():
-                self.counters.env_steps.value -= self.counters.permits[index] - slot.received
-                self.counters.permits[index] = 0
-            slot.restarts += 1
-            error = slot.last_error or f"exit code {slot.process.exitcode}"
-            self._record(
-                "actor_restart", actor=index, exitcode=slot.process.exitcode, error=error, restarts=slot.restarts
-            )
-            self.warn(f"warning: actor {index} died ({error}); restarting it")
-            if slot.restarts > MAX_RESTARTS:
-                raise TrainingError(f"actor {index} died {slot.restarts} times; last error: {error}")
-            if slot.connection is not None:
-                slot.connection.close()
-                slot.connection = None
-            slot.last_error = ""
-            self._start_actor(index)
-
-    def _stop_actors(self) -> None:
-        self.counters.stop.set()
-        deadline = time.monotonic() + 5.0
-        evaluator = getattr(self, "evaluator", None)
-        self.evaluator = None  # the final evaluation runs here
-        for slot in self.slots + ([evaluator] if evaluator is not None else []):
-            if slot.process is None:
-                continue
-            while slot.process.is_alive() and time.monotonic() < deadline:
-                if slot.connection is not None and slot.connection.poll(0.01):  # unblock a full pipe
-                    try:
-                        slot.connection.recv()
-                    except (EOFError, OSError):
-                        slot.connection = None
-                slot.process.join(0.01)
-            if slot.process.is_alive():
-                slot.process.terminate()
-                slot.process.join(1.0)
-            if slot.connection is not None:
-                slot.connection.close()
+        self._record("actor_restart", actor=actor, exitcode=exitcode, error=error, restarts=restarts)
+        self.warn(f"warning: actor {actor} died ({error}); restarting it")
+        if restarts > MAX_RESTARTS:
+            raise TrainingError(f"actor {actor} died {restarts} times; last error: {error}")
 
 
-def write_run_config(run_dir: Path, target: str, steps: int, actors: int, spec: TrainingSpec) -> None:
+def write_run_config(
+    run_dir: Path,
+    target: str,
+    steps: int,
+    actors: int,
+    spec: TrainingSpec,
+    backend: Backend = "local",
+    address: str | None = None,
+) -> None:
+    """config.json: what the run is (`read_run_config`); `backend` and `address` are what --resume reuses."""
     config = {
         "target": target,
         "steps": steps,
         "actors": actors,
+        "backend": backend,
+        "address": address,
         "locoman": __version__,
         "training": spec.model_dump(mode="json"),
     }
@@ -809,6 +672,45 @@ def with_task_support(spec: TrainingSpec, target: str) -> TrainingSpec:
     return spec.model_copy(update={"v_min": round(low, 3), "v_max": round(high, 3)})
 
 
+def ray_backend() -> ModuleType:
+    """`locoman.rl.ray_actors` (which imports Ray), or a BackendError saying how to install Ray."""
+    try:
+        from locoman.rl import ray_actors
+    except ModuleNotFoundError as error:
+        if error.name is None or error.name.split(".")[0] != "ray":
+            raise
+        raise BackendError("--backend ray needs Ray, which is not installed: pip install 'locoman[ray]'") from None
+    return ray_actors
+
+
+def check_backend(backend: str, actors: int | None, address: str | None = None) -> None:
+    """Refuse a backend that cannot run as asked (a usage error), before any run directory is touched.
+
+    `actors`: K, None for the default (this machine's cores)."""
+    if backend not in BACKENDS:
+        raise BackendError(f"unknown backend {backend!r} (choose from {', '.join(BACKENDS)})")
+    if backend == "local":
+        if address is not None:
+            raise BackendError("--address is the Ray cluster of --backend ray; the local backend takes none")
+        return
+    if actors == 0:
+        raise BackendError("--actors 0 runs the actor inside the learner process; --backend ray needs --actors >= 1")
+    ray_actors = ray_backend()
+    if address is not None:
+        ray_actors.check_address(address)
+
+
+@contextmanager
+def _cluster(backend: Backend, actors: int, spec: TrainingSpec, address: str | None) -> Iterator[RayCluster | None]:
+    """The Ray cluster of `--backend ray` (connected, or started for the run), None for local actors."""
+    if backend == "local" or actors == 0:
+        yield None
+        return
+    evaluator = 1 if spec.eval_process else 0
+    with ray_backend().connect(address, cpus=actors + evaluator) as cluster:
+        yield cluster
+
+
 def train(
     target: str,
     run_dir: Path,
@@ -818,11 +720,20 @@ def train(
     resume: bool = False,
     report: Callable[[Progress], None] | None = None,
     warn: Callable[[str], None] | None = None,
+    backend: Backend = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`."""
+    """Train D4PG on `target` for `steps` environment steps in total; the run lives in `run_dir`.
+
+    `backend`: where the actors run, "local" (processes here) or "ray" (Ray actors on the cluster at
+    `address`, or on a Ray instance started for the run and shut down at its end when None).
+    """
     spec = with_task_support(spec, target)
     actors = spec.actors if actors is None else actors
     actors = default_actors() if actors is None else actors
-    with open_run_dir(run_dir, resume) as run_dir:
-        trainer = Trainer(target, run_dir, steps, spec, actors, resume=resume, report=report, warn=warn)
+    check_backend(backend, actors, address)
+    with open_run_dir(run_dir, resume) as run_dir, _cluster(backend, actors, spec, address) as cluster:
+        trainer = Trainer(
+            target, run_dir, steps, spec, actors, resume=resume, report=report, warn=warn, cluster=cluster
+        )
         return trainer.run()

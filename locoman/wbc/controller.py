@@ -47,10 +47,9 @@ from locoman.wbc.walking import (
 Side = Literal["left", "right"]
 
 #: Task weights (soft tasks of one QP). Feet dominate so the support never slides in the model.
-#: `arm_posture` holds the arms' joints to the posture as well: with the whole-body posture's 0.001
-#: alone nothing anchors a free arm (nor a pushing one, whose reference follows the measured hand)
-#: and the QP swung it with the other tasks, at 5-10 m/s, into the door leaf and frame (both arms
-#: moving opposite ways, as a CoM correction would). 0.1 rad⁻² against the hands' 100 m⁻².
+#: `arm_posture` holds a free arm's joints (no hand target) to the posture as well: with the
+#: whole-body posture's 0.001 alone nothing anchors it and the QP swung it with the other tasks, at
+#: 5-10 m/s, into the door leaf and frame (both arms moving opposite ways, as a CoM correction would).
 WEIGHTS = {
     "foot": 1000.0,
     "com": 100.0,
@@ -244,10 +243,12 @@ class WholeBodyController:
         self._posture_task = s.add_joints_task()
         self._posture_task.set_joints({n: float(r.get_joint(n)) for n in self.joint_names})
         self._posture_task.configure("posture", "soft", WEIGHTS["posture"])
-        self._arm_names = [self.joint_names[i] for i in self._arm_index]
-        self._arm_posture_task = s.add_joints_task()
-        self._arm_posture_task.set_joints({n: float(r.get_joint(n)) for n in self._arm_names})
-        self._arm_posture_task.configure("arm_posture", "soft", WEIGHTS["arm_posture"])
+        self._arm_posture: dict[str, Any] = {}  # by side: the posture task of a free arm's joints
+        for side in ("left", "right"):
+            task = s.add_joints_task()
+            task.set_joints({n: float(r.get_joint(n)) for n in self.description.chains[f"{side}_arm"]})
+            task.configure(f"{side}_arm_posture", "soft", WEIGHTS["arm_posture"])
+            self._arm_posture[side] = task
         if self.solver_kind == "dynamics":
             for side in ("left", "right"):
                 self.add_contact(f"{side}_foot")
@@ -323,6 +324,8 @@ class WholeBodyController:
             self._hands[side] = {"task": self.solver.add_frame_task(hand, T_world_hand), "frame": hand}
         weight_o = WEIGHTS["hand_orientation"] if orientation else 0.0
         self._hands[side]["task"].configure(f"{side}_hand", "soft", WEIGHTS["hand"], weight_o)
+        # a controlled arm goes where its hand must (a squeeze, a lever): only the whole-body posture
+        self._arm_posture[side].configure(f"{side}_arm_posture", "soft", 0.0)
         self._hands[side]["traj"] = MinJerkPose(T_now, goal, self.time, duration)
         self._hands[side]["in"] = frame
         self._hands[side]["given"] = given
@@ -344,6 +347,7 @@ class WholeBodyController:
         if side not in self._hands:
             return
         self.solver.remove_task(self._hands.pop(side)["task"])
+        self._arm_posture[side].configure(f"{side}_arm_posture", "soft", WEIGHTS["arm_posture"])
         now = self._posture_now()
         goal = self._posture_traj.goal if self._posture_traj is not None else now.copy()
         for name in self.description.chains[f"{side}_arm"]:
@@ -567,7 +571,8 @@ class WholeBodyController:
             target = posture.sample(t)[0]
             joints = dict(zip(self.joint_names, map(float, target)))
             self._posture_task.set_joints(joints)
-            self._arm_posture_task.set_joints({n: joints[n] for n in self._arm_names})
+            for side, task in self._arm_posture.items():
+                task.set_joints({n: joints[n] for n in self.description.chains[f"{side}_arm"]})
             if posture.done(t):  # its final target is set: nothing left to send
                 self._posture_held = posture
         self._drift_tick += 1
