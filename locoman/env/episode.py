@@ -223,7 +223,16 @@ class TaskRunner:
         # episodes run faster than real time: a walk planned in the background could only make its
         # handoff tick wait for the plan, and the walk would start later. Planning inline keeps
         # every episode's timing as measured (docs/controller.md, "Walk planning").
-        self.controller = WholeBodyController(task.robot.name, solver=self.solver, dt=self.control_dt, planner="inline")
+        # one definition of falling: the task's `fallen` (in its failure condition), not the
+        # controller's own check, whose faults are then numerical and QP failures only
+        self.controller = WholeBodyController(
+            task.robot.name,
+            solver=self.solver,
+            dt=self.control_dt,
+            planner="inline",
+            fall_height=None,
+            fall_tilt=None,
+        )
         self.controller.reset(state)
         self.controller.set_context(task.task)
         self.loop = ControlLoop(self.sim, self.controller)
@@ -332,7 +341,7 @@ class TaskRunner:
     def _failure_reason(self, task: Any) -> tuple[str, str | None, bool]:
         """(the failure's name, what it measured, whether it is a fall) for the first leaf of the
         failure condition that holds (its top-level `any`'s members, or the condition itself)."""
-        from locoman.spec.conditions import condition_key, condition_value
+        from locoman.spec.conditions import condition_key, condition_value, describe
 
         condition = task.failure
         leaves = condition_value(condition) if condition_key(condition) == "any" else [condition]
@@ -341,7 +350,8 @@ class TaskRunner:
                 key = condition_key(leaf)
                 measured = [r.measured for r in readings(leaf, self.signals) if r.measured]
                 detail = "; ".join(measured) if measured else None
-                return ("fell" if key == "fallen" else key), detail, key == "fallen"
+                name = "fell" if key == "fallen" else describe(leaf) if key in ("all", "any", "not") else key
+                return name, detail, key == "fallen"
         return "failure", None, False
 
     def _transition(self, stage: Any, name: str, done_by: DoneBy, info: StageEnd) -> StageOutcome:

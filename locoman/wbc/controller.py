@@ -110,8 +110,8 @@ class WholeBodyController:
         dt: float = 0.004,
         walk: WalkParameters | None = None,
         stabiliser: DcmStabiliser | None = None,
-        fall_height: float = 0.5,
-        fall_tilt: float = 0.7,
+        fall_height: float | None = 0.5,
+        fall_tilt: float | None = 0.7,
         compensate_hand_loads: bool = True,
         planner: Literal["background", "inline"] = "background",
         planner_lead: float = DEFAULT_LEAD,
@@ -123,6 +123,7 @@ class WholeBodyController:
         self.dt = dt
         self.walk_parameters = walk or WalkParameters()
         self.stabiliser = stabiliser or DcmStabiliser()
+        # None: no fall check; a task's episode runner leaves falling to the task's `fallen` predicate
         self.fall_height, self.fall_tilt = fall_height, fall_tilt
         self.robot = load_placo(self.description)
         if planner not in ("background", "inline"):
@@ -504,8 +505,10 @@ class WholeBodyController:
         return self._fallen(float(state.com[2]), state)
 
     def _fallen(self, height: float, state) -> str | None:
-        if height < self.fall_height:
+        if self.fall_height is not None and height < self.fall_height:
             return f"fall: CoM at {height:.2f} m"
+        if self.fall_tilt is None:
+            return None
         _, x, y, _ = state.base_quat_wxyz.tolist()
         if (
             1.0 - 2.0 * (x * x + y * y) < math.cos(self.fall_tilt) + 1e-9 and state.tilt > self.fall_tilt

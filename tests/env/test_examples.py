@@ -91,8 +91,8 @@ def test_a_fall_is_a_result_naming_the_stage(tmp_path):
     )
     runner = TaskRunner(load_task(task))
     result = runner.run_episode(0)
-    assert not result.success
-    assert "stand/stand" in result.terminated_reason and "fall" in result.terminated_reason
+    assert not result.success and result.fell
+    assert result.terminated_reason.startswith("fell in stage 'stand': trunk ")
 
 
 def test_a_stage_type_without_a_controller_program_is_refused_before_running(tmp_path):

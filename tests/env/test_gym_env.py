@@ -79,7 +79,7 @@ def test_fall_terminates_not_truncates(tmp_path):
     env.reset(seed=0)
     _, _, terminated, truncated, info = env.step(np.zeros(1))
     assert terminated and not truncated
-    assert "fall" in info["failure_reason"] and info["success"] is False
+    assert info["fell"] and info["failure_reason"].startswith("fell in stage 'stand'") and info["success"] is False
 
 
 def test_midway_init_starts_where_asked_and_the_robot_stands_there():
@@ -92,7 +92,7 @@ def test_midway_init_starts_where_asked_and_the_robot_stands_there():
     state = runner.sim.state()
     assert np.degrees(state.tilt) < 5.0 and state.base_position[2] > runner.start_height - 0.05
     _, _, terminated, _, info = env.step(np.zeros(4))  # the stage runs from there without a fall
-    assert not (terminated and "fall" in (info["failure_reason"] or ""))
+    assert not (terminated and info["fell"])
     with pytest.raises(ValueError, match="no mid-way state for stage 'walk_through'"):
         env.reset(seed=1, options={"midway_init": "walk_through"})
 

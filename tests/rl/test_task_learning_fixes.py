@@ -43,7 +43,7 @@ def test_eq6_l_is_zero_only_for_the_step_that_completes_the_task(tmp_path):
     shoved = tmp_path / "shove.yaml"  # a fall inside the terminal stage
     shoved.write_text((TASKS / "examples" / "stand.yaml").read_text().replace("[0.0, 80.0, 0.0]", "[0.0, 2000.0, 0.0]"))
     [(l_fall, success, reason)] = _ls(locoman.env.make_env(shoved), seed=0)
-    assert (l_fall, success) == (1, False) and "fall" in reason  # the terminal stage still had to be run
+    assert (l_fall, success) == (1, False) and reason.startswith("fell")  # the terminal stage still had to be run
 
 
 @pytest.mark.slow
