@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from locoman.env.signals import Signals, predicate
+from locoman.env.signals import Signals, measure, predicate
 from locoman.spec.base import SpecModel
 from locoman.wbc.stages import StageContext, StageProgram, stage_program
 
@@ -41,3 +41,8 @@ def wave(stage: SpecModel, ctx: StageContext) -> StageProgram:
 @predicate("hand_above")
 def hand_above(params: SpecModel, signals: Signals) -> bool:
     return float(signals.frame_pose(params.effector)[2, 3]) >= params.height
+
+
+@measure("hand_above")  # optional: what a failed condition and `locoman run --trace` show
+def hand_height(params: SpecModel, signals: Signals) -> str:
+    return f"{params.effector} {float(signals.frame_pose(params.effector)[2, 3]):.2f} m high"
