@@ -92,9 +92,9 @@ def test_the_door_approach_reward_measures_how_far_the_spawn_pose_is_undone():
 @pytest.mark.slow
 def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
     """Seed 9004 with the spawn pose undone at `approach` (the benchmark's oracle): the robot is
-    through `step_2` upright, the leaf open past 50°, no robot-door contact above 250 N.
+    through `step_2` upright, the leaf open past 50°, no robot-door contact above 250 N after the lever.
 
-    Before the arms were held to their posture, the free right arm swung into the leaf (382 N)
+    Before free arms were held to their posture, the free right arm swung into the leaf (382 N)
     while the left palm let go, and the robot fell in `step_2` with the leaf at 27°.
     """
     import importlib.util
@@ -109,10 +109,13 @@ def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
     spec.loader.exec_module(benchmark)
     env = locoman.env.make_env(TASKS / "door_opening.yaml")
     oracle = benchmark.DoorApproach(env)
+    lever = ("approach", "raise_hand", "press_handle", "retry_handle", "push_unlatched")
     peak = 0.0
 
     def door_contact(runner: TaskRunner) -> None:
         nonlocal peak
+        if runner.stage_name in lever:
+            return  # pressing and pushing the lever is not what is measured here
         model, data, force = runner.sim.model, runner.sim.data, np.zeros(6)
         for i in range(data.ncon):
             contact = data.contact[i]
