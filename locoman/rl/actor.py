@@ -2,11 +2,13 @@
 
 An `ActorLoop` explores with a = pi_theta(s) + sigma N(0, 1) (clipped to [-1, 1]), builds N-step
 transitions with their eq. 6 input `distance_to_goal`, and reports finished episodes. It runs in
-its own process (`actor_process`, K of them) or inside the learner (`actors: 0`).
+its own process (`actor_process`, K of them), in a Ray actor (`locoman.rl.ray_actors.RayActor`,
+`--backend ray`) or inside the learner (`actors: 0`).
 
-Rate limiting: before each environment step an actor takes a permit from `SharedCounters`; the
-learner grants permits so that inserts never run more than a small buffer ahead of
-`learner_steps * batch / samples_per_insert`, whatever the speed of the machine.
+Rate limiting: before each environment step an actor process takes a permit from `SharedCounters`
+(a Ray actor is granted its permits with each call); the learner grants permits so that inserts
+never run more than a small buffer ahead of `learner_steps * batch / samples_per_insert`, whatever
+the speed of the machine.
 """
 
 from __future__ import annotations

@@ -61,9 +61,16 @@ def ray_address() -> Iterator[str]:
         ray.shutdown()
 
 
-def _children(pid: int) -> list[int]:
+def _descendants(pid: int) -> list[int]:
     found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
-    return [int(child) for child in found]
+    return [each for child in map(int, found) for each in (child, *_descendants(child))]
+
+
+def _command(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")
+    except OSError:  # gone
+        return ""
 
 
 def _wait_for(path: Path, process: subprocess.Popen, seconds: float) -> None:
@@ -87,8 +94,8 @@ def test_pendulum_learns_with_ray_actors_and_survives_losing_its_cluster(ray_add
         text=True,
     )
     _wait_for(run / "checkpoints" / "step-000000900.json", process, 300)
-    ray_processes = _children(process.pid)
-    gcs = [pid for pid in ray_processes if "gcs_server" in Path(f"/proc/{pid}/cmdline").read_text()]
+    ray_processes = _descendants(process.pid)  # the Ray instance the run started: GCS, raylet, agents, workers
+    gcs = [pid for pid in ray_processes if "gcs_server" in _command(pid)]
     assert len(gcs) == 1, ray_processes
     os.kill(gcs[0], signal.SIGKILL)
     _, stderr = process.communicate(timeout=120)
@@ -96,7 +103,12 @@ def test_pendulum_learns_with_ray_actors_and_survives_losing_its_cluster(ray_add
     error = [line for line in stderr.splitlines() if line.startswith("error:")]
     assert len(error) == 1 and "lost the connection to the Ray cluster" in error[0], stderr
     assert f"continue with: locoman train gym:Pendulum-v1 --out {run} --resume" in error[0]
-    assert not [pid for pid in ray_processes if Path(f"/proc/{pid}").exists()], "Ray outlived its run"
+    # Ray's two agents of a node whose raylet died end themselves later (they first try to tell the GCS).
+    agents = {pid for pid in ray_processes if "Agent" in _command(pid)}
+    deadline = time.monotonic() + 10
+    while left := [pid for pid in ray_processes if pid not in agents and Path(f"/proc/{pid}").exists()]:
+        assert time.monotonic() < deadline, f"Ray processes outlived their run: {[_command(p) for p in left]}"
+        time.sleep(0.2)
     records = read_metrics(run)
     newest = json.loads(max((run / "checkpoints").glob("step-*.json")).read_text())
     assert records[-1]["kind"] == "checkpoint" and newest["learner_step"] == records[-1]["learner_step"] >= 900
