@@ -67,6 +67,13 @@ class _ProgressLine:
             click.echo("", err=True)
 
 
+def _shipped(target: str) -> str:
+    """A task-file TARGET that names a shipped task (`door_opening`) as that file's path."""
+    from locoman.paths import resolve_task
+
+    return target if target.startswith("gym:") else str(resolve_task(target))
+
+
 def _task(target: str):
     """The validated task of a task-file TARGET (its first problem as one line), None for gym: or a missing file."""
     from locoman.rl.envs import is_task_file
@@ -171,6 +178,7 @@ def train(
 ) -> None:
     """Train D4PG on TARGET: a task file or gym:ENV_ID (a Gymnasium task with a Box action)."""
     out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
+    target = _shipped(target)
     try:
         from locoman.rl.envs import TargetError, make_env
         from locoman.rl.train import BackendError, TrainingError, check_backend, open_run_dir, read_run_config
@@ -280,6 +288,9 @@ def train(
 )
 def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json: bool) -> None:
     """Evaluate a trained policy deterministically (no exploration noise) on TARGET."""
+    from locoman.paths import resolve_policy
+
+    target, run = _shipped(target), resolve_policy(run)
     try:
         from locoman.rl.actor import evaluate
         from locoman.rl.checkpoint import CheckpointError

@@ -72,3 +72,11 @@ def test_run_takes_a_shipped_task_name():
     done = CliRunner().invoke(main, ["run", "examples/reach", "--episodes", "1", "--json"])
     assert done.exit_code == 0, done.output
     assert json.loads(done.output)["success_rate"] == 1.0
+
+
+def test_eval_takes_shipped_task_and_policy_names():
+    done = CliRunner().invoke(main, ["eval", "examples/approach_table", "approach_table", "--episodes", "1", "--json"])
+    assert done.exit_code == 2  # no shipped policy of that name: the run argument is not found
+    done = CliRunner().invoke(main, ["eval", "load_carrying", "load_carrying", "--episodes", "1", "--json"])
+    assert done.exit_code == 0, done.output
+    assert len(json.loads(done.output)["returns"]) == 1
