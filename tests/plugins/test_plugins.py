@@ -219,3 +219,59 @@ def test_a_plugin_robot_folder_is_on_the_search_path(tmp_path):
     )  # fmt: skip
     done = run([*LOCOMAN, "robot", "info", "bhr10"], missing)
     assert done.returncode == 2 and "robot folder /no/such/folder does not exist" in done.stderr
+
+
+EXTRAS_LANGUAGE = """
+from locoman.spec.base import HandRef
+from locoman.spec.observation import register_proprio_term
+from locoman.spec.rewards import RewardTerm, register_reward_term
+
+@register_reward_term("hand_height", unit="m", bounds=(0.0, 2.0))
+class HandHeight(RewardTerm):
+    '''The hand's height above the floor when the stage ends.'''
+    effector: HandRef
+
+register_proprio_term("right_hand_height", 1, "m", "the right hand's height above the floor")
+"""
+
+EXTRAS_EXECUTION = """
+import numpy as np
+from locoman.env.proprio import proprio
+from locoman.env.signals import reward
+
+@reward("hand_height")
+def hand_height(params, signals, outcome):
+    return float(signals.frame_pose(params.effector)[2, 3])
+
+@proprio("right_hand_height")
+def right_hand_height(signals):
+    return np.array([signals.frame_pose("right_hand")[2, 3]])
+"""
+
+
+@pytest.mark.slow
+def test_a_plugin_reward_term_and_proprio_term_reach_the_environment(installed, tmp_path):
+    extras = fake_distribution(
+        tmp_path / "site", "wave-extras",
+        {"locoman.language": {"extras": "wave_extras.language"}, "locoman.execution": {"extras": "wave_extras.execution"}},
+        {"wave_extras/__init__.py": "", "wave_extras/language.py": EXTRAS_LANGUAGE,
+         "wave_extras/execution.py": EXTRAS_EXECUTION},
+    )  # fmt: skip
+    task = tmp_path / "wave_rewarded.yaml"
+    text = WAVE.read_text().replace("failure: fallen", "failure: fallen\nobservation: {proprio: [right_hand_height]}")
+    task.write_text(
+        text.replace("    terminal: true", "    reward: {hand_height: {effector: right_hand}}\n    terminal: true")
+    )
+    script = f"""
+        import gymnasium, numpy as np
+        import locoman.env
+        env = gymnasium.make("locoman/Task-v0", task={str(task)!r}, randomize=False)
+        obs, _ = env.reset(seed=0)
+        _, reward, terminated, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+        print(obs["proprio"].shape, round(float(obs["proprio"][0]), 3), round(float(reward), 3), info["success"])
+    """
+    done = run([sys.executable, "-c", textwrap.dedent(script)], installed, extras)
+    assert done.returncode == 0, done.stderr[-3000:]
+    shape, start_height, reward, success = done.stdout.strip().splitlines()[-1].rsplit(" ", 3)
+    assert shape == "(1,)" and 0.6 < float(start_height) < 0.8  # the hand hangs by the hip at the start (0.67 m)
+    assert 1.2 <= float(reward) <= 1.3 and success == "True"  # the stage ended with the hand at ~1.25 m
