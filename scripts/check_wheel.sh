@@ -67,7 +67,11 @@ import json, sys
 report = json.load(sys.stdin)
 assert report["success_rate"] == 1.0, report
 print("check_wheel: examples/reach ran and succeeded")'
-"$BIN/locoman" run load_carrying --policy load_carrying --episodes 1 --no-randomize
+"$BIN/locoman" run door_opening --policy door_opening --episodes 1 --no-randomize --json | "$BIN/python" -c '
+import json, sys
+report = json.load(sys.stdin)
+assert report["success_rate"] == 1.0, report
+print("check_wheel: the shipped door policy opened the door and walked through")'
 
 echo "check_wheel: installing the example plugin"
 $PIP install "${quiet[@]}" "$ROOT/examples/plugin"
