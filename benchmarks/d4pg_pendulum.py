@@ -1,12 +1,15 @@
 """D4PG on Pendulum-v1: 20 000 environment steps, then the deterministic return of the final policy.
 
     python benchmarks/d4pg_pendulum.py [--seeds 0 1 2] [--actors 2] [--steps 20000] [--out /tmp/d4pg-pendulum]
+        [--backend local|ray]
 
 Goal (issue 6): mean deterministic return >= -200 after 20 000 steps (published TD3/DDPG: ~-150).
 Settings from DESIGN.md §6: rewards x0.1, support [-170, 5], n-step 5, lr 3e-4, soft tau 0.005, one
 learner step per environment step at batch 256 (samples_per_insert 256). Networks 256-256 (as in
 the TD3/DDPG figures) instead of Acme's 256-256-256 / 512-512-256, ~2x cheaper on this CPU.
-Prints one line per seed and a summary; the figure is recorded in docs/training.md.
+With `--backend ray` the actors are Ray actors on a Ray started for each run (issue 15's goal:
+>= -250, as the local backend; docs/scaling.md). Prints one line per seed and a summary; the
+figures are recorded in docs/training.md and docs/scaling.md.
 """
 
 from __future__ import annotations
@@ -43,8 +46,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--episodes", type=int, default=10, help="final evaluation episodes")
     parser.add_argument("--out", type=Path, default=Path("/tmp/d4pg-pendulum"))
-    args = parser.parse_args()
+    parser.add_argument("--backend", choices=["local", "ray"], default="local")
+    run(parser.parse_args())
 
+
+def run(args: argparse.Namespace) -> None:
+    """Train and evaluate each of `args.seeds` (also `benchmarks/ray_actors.py pendulum`)."""
     import gymnasium
 
     from locoman.rl.actor import evaluate
@@ -54,12 +61,12 @@ def main() -> None:
 
     finals = []
     for seed in args.seeds:
-        run_dir = args.out / f"seed-{seed}"
+        run_dir = args.out / (f"seed-{seed}" if args.backend == "local" else f"{args.backend}-seed-{seed}")
         if (run_dir / "config.json").exists():
             raise SystemExit(f"{run_dir} exists; remove it or choose another --out")
         spec = apply_overrides(TrainingSpec(), [*SETTINGS, f"seed={seed}"])
         start = time.monotonic()
-        summary = train("gym:Pendulum-v1", run_dir, args.steps, spec, actors=args.actors)
+        summary = train("gym:Pendulum-v1", run_dir, args.steps, spec, actors=args.actors, backend=args.backend)
         wall = time.monotonic() - start
         policy = load_policy(run_dir, which="latest")  # the final policy, not the best evaluation
         env = gymnasium.make("Pendulum-v1")
@@ -68,7 +75,9 @@ def main() -> None:
         print(
             json.dumps(
                 {
+                    "backend": args.backend,
                     "seed": seed,
+                    "actors": args.actors,
                     "env_steps": summary["env_steps"],
                     "learner_steps": summary["learner_steps"],
                     "final_mean_return": round(result["mean_return"], 1),

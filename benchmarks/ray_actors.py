@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from d4pg_pendulum import SETTINGS as PENDULUM  # the benchmark beside this one (python puts its folder on the path)
+import d4pg_pendulum  # the benchmark beside this one (python puts its folder on the path)
 
 DEFAULT_TASK = "tasks/load_carrying.yaml"
 
@@ -44,37 +44,9 @@ def task_spec(target: str):
 
 
 def pendulum(args: argparse.Namespace) -> None:
-    import gymnasium
-
-    from locoman.rl.actor import evaluate
-    from locoman.rl.policy import load_policy
-    from locoman.rl.train import train
-    from locoman.spec.training import TrainingSpec, apply_overrides
-
-    finals = []
-    for seed in args.seeds:
-        run_dir = args.out / f"ray-seed-{seed}"
-        if (run_dir / "config.json").exists():
-            raise SystemExit(f"{run_dir} exists; remove it or choose another --out")
-        spec = apply_overrides(TrainingSpec(), [*PENDULUM, f"seed={seed}"])
-        start = time.monotonic()
-        summary = train("gym:Pendulum-v1", run_dir, args.steps, spec, actors=args.actors, backend="ray")
-        wall = time.monotonic() - start
-        policy = load_policy(run_dir, which="latest")  # the final policy, not the best evaluation
-        result = evaluate(policy.network, gymnasium.make("Pendulum-v1"), 10, seed=10_000)
-        finals.append(result["mean_return"])
-        record = {
-            "backend": "ray",
-            "seed": seed,
-            "actors": args.actors,
-            "env_steps": summary["env_steps"],
-            "learner_steps": summary["learner_steps"],
-            "final_mean_return": round(result["mean_return"], 1),
-            "best_eval_return": round(summary["best_eval_return"], 1),
-            "wall_s": round(wall, 1),
-        }
-        print(json.dumps(record), flush=True)
-    print(json.dumps({"seeds": args.seeds, "mean_final_return": round(statistics.mean(finals), 1), "goal": -250}))
+    """benchmarks/d4pg_pendulum.py with Ray actors."""
+    args.backend = "ray"
+    d4pg_pendulum.run(args)
 
 
 def throughput(args: argparse.Namespace) -> None:
@@ -187,6 +159,7 @@ def main() -> None:
     run.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     run.add_argument("--actors", type=int, default=2)
     run.add_argument("--steps", type=int, default=20_000)
+    run.add_argument("--episodes", type=int, default=10, help="final evaluation episodes")
     run.add_argument("--out", type=Path, default=Path("/tmp/d4pg-pendulum"))
     speed = commands.add_parser("throughput")
     speed.add_argument("--target", default=DEFAULT_TASK)

@@ -328,34 +328,50 @@ def _stage_reached(p: StageReached, s: Signals) -> bool:
     return p.stage in s.stages_started
 
 
+# What a predicate reads, once: its `@measure` below reports the same value.
+
+
+def _moved_m(p: Moved, s: Signals) -> float:
+    return float(s.in_start_frame(s.state().base_position)["xy".index(p.axis)])
+
+
+def _turned_deg(s: Signals) -> float:
+    return math.degrees(_yaw(np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation))
+
+
+def _effector_off_m(p: EffectorAt, s: Signals) -> float:
+    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
+    return float(np.linalg.norm(position - np.asarray(p.position)))
+
+
 @predicate("moved")
 def _moved(p: Moved, s: Signals) -> bool:
-    displacement = s.in_start_frame(s.state().base_position)
-    return _within(float(displacement["xy".index(p.axis)]), p.min, p.max)
+    return _within(_moved_m(p, s), p.min, p.max)
 
 
 @predicate("turned")
 def _turned(p: Turned, s: Signals) -> bool:
-    relative = np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation
-    return _within(math.degrees(_yaw(relative)), p.min_deg, p.max_deg)
+    return _within(_turned_deg(s), p.min_deg, p.max_deg)
 
 
 @predicate("effector_at")
 def _effector_at(p: EffectorAt, s: Signals) -> bool:
-    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
-    return float(np.linalg.norm(position - np.asarray(p.position))) <= p.tolerance
+    return _effector_off_m(p, s) <= p.tolerance
 
 
-@predicate("force")
-def _force(p: Force, s: Signals) -> bool:
+def _force_n(p: Force, s: Signals) -> float:
     state = s.state()
     feet = s.controller.description.feet
     side = "left" if p.effector == feet.left else "right" if p.effector == feet.right else None
     if side is None or side not in state.foot_force:
         raise ValueError(f"force: only the feet carry force sensors, not {p.effector!r}")
     f = np.asarray(state.foot_force[side])
-    value = float(np.linalg.norm(f)) if p.axis == "norm" else float(f["xyz".index(p.axis)])
-    return _within(value, p.min, p.max)
+    return float(np.linalg.norm(f)) if p.axis == "norm" else float(f["xyz".index(p.axis)])
+
+
+@predicate("force")
+def _force(p: Force, s: Signals) -> bool:
+    return _within(_force_n(p, s), p.min, p.max)
 
 
 # --- reward terms -----------------------------------------------------------------------------
@@ -509,9 +525,13 @@ def prop_position(s: Signals, ref: str) -> np.ndarray:
     return np.asarray(s.sim.data.site_xpos[prop_site(s.sim.model, ref)], float)
 
 
+def _contact_n(p: Contact, s: Signals) -> float:
+    return contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop))
+
+
 @predicate("contact")
 def _contact(p: Contact, s: Signals) -> bool:
-    return contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop)) >= p.min_force
+    return _contact_n(p, s) >= p.min_force
 
 
 def robot_geoms(s: Signals) -> set[int]:
@@ -595,10 +615,14 @@ def _handle_angle(p: HandleAngle, s: Signals) -> bool:
     return s.door(p.prop).handle_deg >= p.min_deg
 
 
+def _distance_m(p: Distance, s: Signals) -> float:
+    trunk = np.asarray(s.state().base_position)
+    return float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2]))
+
+
 @predicate("distance")
 def _distance(p: Distance, s: Signals) -> bool:
-    trunk = np.asarray(s.state().base_position)
-    return _within(float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])), p.min, p.max)
+    return _within(_distance_m(p, s), p.min, p.max)
 
 
 def _beyond(p: Past, s: Signals) -> float:
@@ -685,35 +709,27 @@ def _stage_reached_measure(p: StageReached, s: Signals) -> str:
 
 @measure("moved")
 def _moved_measure(p: Moved, s: Signals) -> str:
-    displacement = s.in_start_frame(s.state().base_position)
-    return f"trunk moved {float(displacement['xy'.index(p.axis)]):.3f} m along {p.axis}"
+    return f"trunk moved {_moved_m(p, s):.3f} m along {p.axis}"
 
 
 @measure("turned")
 def _turned_measure(p: Turned, s: Signals) -> str:
-    relative = np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation
-    return f"trunk turned {math.degrees(_yaw(relative)):.1f}°"
+    return f"trunk turned {_turned_deg(s):.1f}°"
 
 
 @measure("effector_at")
 def _effector_at_measure(p: EffectorAt, s: Signals) -> str:
-    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
-    return f"{p.effector} {float(np.linalg.norm(position - np.asarray(p.position))):.3f} m away"
+    return f"{p.effector} {_effector_off_m(p, s):.3f} m away"
 
 
 @measure("force")
 def _force_measure(p: Force, s: Signals) -> str:
-    state = s.state()
-    feet = s.controller.description.feet
-    f = np.asarray(state.foot_force["left" if p.effector == feet.left else "right"])
-    value = float(np.linalg.norm(f)) if p.axis == "norm" else float(f["xyz".index(p.axis)])
-    return f"{p.axis} force {value:.1f} N"
+    return f"{p.axis} force {_force_n(p, s):.1f} N"
 
 
 @measure("contact")
 def _contact_measure(p: Contact, s: Signals) -> str:
-    force = contact_force(s, effector_geoms(s, p.effector), target_geoms(s, p.prop))
-    return f"{force:.1f} N between {p.effector} and {p.prop or 'anything'}"
+    return f"{_contact_n(p, s):.1f} N between {p.effector} and {p.prop or 'anything'}"
 
 
 @measure("held")
@@ -750,8 +766,7 @@ def _handle_angle_measure(p: HandleAngle, s: Signals) -> str:
 
 @measure("distance")
 def _distance_measure(p: Distance, s: Signals) -> str:
-    trunk = np.asarray(s.state().base_position)
-    return f"trunk {float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2])):.2f} m from {p.prop}"
+    return f"trunk {_distance_m(p, s):.2f} m from {p.prop}"
 
 
 @measure("past")
