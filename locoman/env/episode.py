@@ -24,6 +24,7 @@ from locoman.env.signals import (
     Signals,
     StageEnd,
     compile_condition,
+    compile_watches,
     explain_unmet,
     holds,
     readings,
@@ -205,6 +206,8 @@ class TaskRunner:
         self.trace = trace
         self.episode_task = task
         self.stage_name: str | None = None
+        #: the `@watch` of the task's predicates with episode memory (`was_held`), every tick
+        self.watch = compile_watches(task)
 
     # -- episode ---------------------------------------------------------------------------------
 
@@ -308,10 +311,11 @@ class TaskRunner:
         completed = compile_condition(done) if done is not None else None
         timeout = program.duration + 3.0
         episode = task.episode
-        tick, update = self.loop.tick, program.update
+        tick, update, watch = self.loop.tick, program.update, self.watch
         while True:
             update(s.time - s.stage_start)
             fault = tick(s.state())
+            watch(s)
             if self.on_tick is not None:
                 self.on_tick(self)
             if fault:
@@ -464,6 +468,7 @@ class TaskRunner:
                         "state": state,
                         "memory": dict(self.memory),
                         "started": sorted(self.signals.stages_started),
+                        "held_once": [[p, f, t] for (p, f), t in self.signals.held_once.items()],
                         "elapsed": self.sim.time - self.signals.episode_start,
                     }
                 outcome = self.run_stage(None)
@@ -525,6 +530,8 @@ class TaskRunner:
                 self.controller.set_hand_target(side, target, 0.2)
         self.signals.episode_start = self.sim.time - record["elapsed"]
         self.signals.stages_started = set(record["started"])
+        # `was_held` remembers what the recorded episode held before this stage (an older cache: nothing)
+        self.signals.held_once = {(p, f): t for p, f, t in record.get("held_once", [])}
         self.stage_name = stage
 
     def run_episode(self, seed: int, policy: Callable[[TaskRunner], np.ndarray | None] | None = None) -> EpisodeResult:

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from locoman.sim.depth import DepthCamera
 
 #: Values per prop in `info["privileged"]`, by prop type.
-PRIVILEGED_SIZES = {"box": 8, "door": 5, "table": 3}
+PRIVILEGED_SIZES = {"box": 8, "door": 5, "table": 3, "shelf": 3}
 
 
 def _load(task: Any) -> Any:

@@ -20,6 +20,7 @@ from locoman.spec.base import SpecModel
 from locoman.spec.conditions import (
     Contact,
     Converged,
+    Displaced,
     Distance,
     DoorAngle,
     Dropped,
@@ -29,14 +30,18 @@ from locoman.spec.conditions import (
     Force,
     HandleAngle,
     Held,
+    Latched,
     Lifted,
     Moved,
     Past,
+    RestsOn,
     StageReached,
     Timeout,
     Turned,
+    WasHeld,
     condition_key,
     condition_value,
+    iter_predicates,
     predicates,
 )
 from locoman.spec.conditions import describe as describe_condition
@@ -115,6 +120,8 @@ class Signals:
     props: Callable[[str], PropState] | None = None
     #: `dropped`'s state, by prop
     drops: dict[str, DropWatch] = field(default_factory=dict)
+    #: `was_held`'s memory: when (episode time, s) each (prop, min_force) was first held
+    held_once: dict[tuple[str, float], float] = field(default_factory=dict)
 
     @property
     def time(self) -> float:
@@ -184,9 +191,13 @@ Measure = Callable[[Params, Signals], str]
 predicate_functions: dict[str, Predicate[Any]] = {}
 reward_functions: dict[str, RewardFunction[Any]] = {}
 measure_functions: dict[str, Measure[Any]] = {}
+#: What a predicate with episode memory sees every control tick (`was_held`).
+Watch = Callable[[Params, Signals], None]
+watch_functions: dict[str, Watch[Any]] = {}
 _bind_predicate = implementation_binder(predicates, predicate_functions)
 _bind_reward = implementation_binder(reward_terms, reward_functions)
 _bind_measure = implementation_binder(predicates, measure_functions)
+_bind_watch = implementation_binder(predicates, watch_functions)
 
 
 def predicate(name: str) -> Callable[[Predicate[Params]], Predicate[Params]]:
@@ -203,6 +214,40 @@ def measure(name: str) -> Callable[[Measure[Params]], Measure[Params]]:
     """`@measure(name)`: what predicate `name` reads, in words, for failure messages and traces
     (optional: a predicate without one is explained by its truth alone)."""
     return _bind_measure(name)
+
+
+def watch(name: str) -> Callable[[Watch[Params]], Watch[Params]]:
+    """`@watch(name)`: what predicate `name` must see every control tick, whether or not a condition
+    reads it then (optional: for predicates with episode memory, such as `was_held`; a `success`
+    condition is read only when the FSM ends). The runner calls it after every tick."""
+    return _bind_watch(name)
+
+
+def task_conditions(task: Any) -> list[Any]:
+    """Every condition of a task: success, failure, each stage's `done` and transitions."""
+    conditions = [task.success, task.failure]
+    for stage in task.stages.values():
+        if stage.done is not None:
+            conditions.append(stage.done)
+        if isinstance(stage.next, list):
+            conditions += [t.when for t in stage.next if t.when is not None]
+    return conditions
+
+
+def compile_watches(task: Any) -> Callable[[Signals], None]:
+    """One function that runs the `@watch` of every predicate leaf in the task (each once)."""
+    calls: dict[tuple[str, str], tuple[Watch[Any], Any]] = {}
+    for condition in task_conditions(task):
+        for name, params in iter_predicates(condition):
+            if name in watch_functions:
+                calls[(name, params.model_dump_json())] = (watch_functions[name], params)
+    watches = tuple(calls.values())
+
+    def run(s: Signals) -> None:
+        for function, params in watches:
+            function(params, s)
+
+    return run
 
 
 Check = Callable[[Signals], bool]
@@ -436,19 +481,13 @@ def reward_of(reward_spec: Any, signals: Signals, outcome: StageEnd) -> tuple[fl
 
 def unsupported(task: Any) -> list[str]:
     """Predicates and reward terms the task uses that have no implementation (yet)."""
-    from locoman.spec.conditions import iter_predicates
     from locoman.spec.rewards import iter_terms
 
     missing: set[str] = set()
-    conditions = [task.success, task.failure]
     for stage in task.stages.values():
-        if stage.done is not None:
-            conditions.append(stage.done)
-        if isinstance(stage.next, list):
-            conditions += [t.when for t in stage.next if t.when is not None]
         if stage.reward is not None:
             missing |= {f"reward term {n!r}" for n, _ in iter_terms(stage.reward) if n not in reward_functions}
-    for condition in conditions:
+    for condition in task_conditions(task):
         missing |= {f"predicate {n!r}" for n, _ in iter_predicates(condition) if n not in predicate_functions}
     return sorted(missing)
 
@@ -551,13 +590,30 @@ def world_geoms(s: Signals) -> set[int]:
     return cache["_world_geoms"]
 
 
+def _held_n(p: Held, s: Signals) -> tuple[float, float]:
+    """(normal force on the prop from the robot, from anything else), N."""
+    box = target_geoms(s, p.prop)
+    by_robot = contact_force(s, box, robot_geoms(s))
+    return by_robot, contact_force(s, box, None) - by_robot
+
+
 @predicate("held")
 def _held(p: Held, s: Signals) -> bool:
-    box = target_geoms(s, p.prop)
-    robot = robot_geoms(s)
-    by_robot = contact_force(s, box, robot)
-    elsewhere = contact_force(s, box, None) - by_robot
+    by_robot, elsewhere = _held_n(p, s)
     return by_robot >= p.min_force and elsewhere < 1.0
+
+
+@watch("was_held")
+def _watch_held(p: WasHeld, s: Signals) -> None:
+    key = (p.prop, p.min_force)
+    if key not in s.held_once and _held(p, s):
+        s.held_once[key] = s.time - s.episode_start
+
+
+@predicate("was_held")
+def _was_held(p: WasHeld, s: Signals) -> bool:
+    _watch_held(p, s)  # this tick too, should a condition read it before the runner's watch
+    return (p.prop, p.min_force) in s.held_once
 
 
 @predicate("lifted")
@@ -616,13 +672,62 @@ def _handle_angle(p: HandleAngle, s: Signals) -> bool:
 
 
 def _distance_m(p: Distance, s: Signals) -> float:
-    trunk = np.asarray(s.state().base_position)
-    return float(np.linalg.norm((prop_position(s, p.prop) - trunk)[:2]))
+    other = np.asarray(s.state().base_position) if p.to is None else prop_position(s, p.to)
+    return float(np.linalg.norm((prop_position(s, p.prop) - other)[:2]))
 
 
 @predicate("distance")
 def _distance(p: Distance, s: Signals) -> bool:
     return _within(_distance_m(p, s), p.min, p.max)
+
+
+def _displaced_m(p: Displaced, s: Signals) -> float:
+    moved = np.asarray(s.box(p.prop).displacement)
+    if p.axis == "xyz":
+        return float(np.linalg.norm(moved))
+    if p.axis == "xy":
+        return float(np.linalg.norm(moved[:2]))
+    return float((s.start_frame[:3, :3].T @ moved)["xyz".index(p.axis)])
+
+
+@predicate("displaced")
+def _displaced(p: Displaced, s: Signals) -> bool:
+    return _within(_displaced_m(p, s), p.min, p.max)
+
+
+#: How far (m) a resting prop's bottom may be below its support's highest point: contact
+#: penetration, and a support box tilted by what sits on it.
+SINK_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class _Resting:
+    #: normal force between the prop and the support, N
+    force: float
+    #: the prop's centre is over the support's top
+    over: bool
+    #: the prop's bottom above the support's highest point, m (negative: below it)
+    gap: float
+
+
+def _resting(p: RestsOn, s: Signals) -> _Resting:
+    from locoman.sim.props import top_surface
+
+    box = s.box(p.prop)
+    top = top_surface(s.sim.model, s.sim.data, p.on)
+    force = contact_force(s, target_geoms(s, p.prop), target_geoms(s, p.on))
+    return _Resting(force, top.covers(np.asarray(box.position)), box.bottom - top.height)
+
+
+@predicate("rests_on")
+def _rests_on(p: RestsOn, s: Signals) -> bool:
+    resting = _resting(p, s)
+    return resting.force >= p.min_force and resting.over and resting.gap >= -SINK_TOLERANCE
+
+
+@predicate("latched")
+def _latched(p: Latched, s: Signals) -> bool:
+    return s.door(p.prop).latched
 
 
 def _beyond(p: Past, s: Signals) -> float:
@@ -734,9 +839,16 @@ def _contact_measure(p: Contact, s: Signals) -> str:
 
 @measure("held")
 def _held_measure(p: Held, s: Signals) -> str:
-    box = target_geoms(s, p.prop)
-    by_robot = contact_force(s, box, robot_geoms(s))
-    return f"{by_robot:.1f} N from the robot, {contact_force(s, box, None) - by_robot:.1f} N from elsewhere"
+    by_robot, elsewhere = _held_n(p, s)
+    return f"{by_robot:.1f} N from the robot, {elsewhere:.1f} N from elsewhere"
+
+
+@measure("was_held")
+def _was_held_measure(p: WasHeld, s: Signals) -> str:
+    since = s.held_once.get((p.prop, p.min_force))
+    if since is None:
+        return f"{p.prop} not held so far ({_held_measure(p, s)})"
+    return f"{p.prop} first held {since:.2f} s into the episode"
 
 
 @measure("lifted")
@@ -766,7 +878,26 @@ def _handle_angle_measure(p: HandleAngle, s: Signals) -> str:
 
 @measure("distance")
 def _distance_measure(p: Distance, s: Signals) -> str:
-    return f"trunk {_distance_m(p, s):.2f} m from {p.prop}"
+    return f"{p.to or 'trunk'} {_distance_m(p, s):.2f} m from {p.prop}"
+
+
+@measure("displaced")
+def _displaced_measure(p: Displaced, s: Signals) -> str:
+    return f"{p.prop} displaced {_displaced_m(p, s):.3f} m ({p.axis})"
+
+
+@measure("rests_on")
+def _rests_on_measure(p: RestsOn, s: Signals) -> str:
+    r = _resting(p, s)
+    over = "over" if r.over else "not over"
+    return f"{r.force:.1f} N between {p.prop} and {p.on}; centre {over} its top, bottom {r.gap:+.3f} m from it"
+
+
+@measure("latched")
+def _latched_measure(p: Latched, s: Signals) -> str:
+    door = s.door(p.prop)
+    state = "latched" if door.latched else "released"
+    return f"{p.prop} {state}: handle pressed {door.handle_deg:.1f}°, leaf open {door.angle_deg:.1f}°"
 
 
 @measure("past")

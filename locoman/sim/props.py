@@ -1,6 +1,6 @@
 """MuJoCo builders and state readouts for the task language's props (`locoman.spec.scene`).
 
-Each prop type registered in the language (`table`, `box`, `door`) has a builder here, under the
+Each prop type registered in the language (`table`, `box`, `door`, `shelf`, `wall`) has a builder here, under the
 same name, that adds the prop's bodies, geoms, joints, sites and sensors to an `MjSpec`, every name
 prefixed by the prop's name (`door/leaf`, `door/handle`, ...), and a readout that reports the prop's
 state from a compiled model and its data (`props_state`). The model records which prop has which
@@ -10,7 +10,7 @@ Conventions: lengths in metres, the spec's angles in radians (a fresh `MjSpec` r
 builders refuse a spec whose compiler is not set to radians), task-file angles in degrees.
 
 Collision bits (MuJoCo collides two geoms when `contype` of one meets `conaffinity` of the other):
-- static world (floor, table, door frame) and the box: contype 1, conaffinity 1 (MuJoCo's default);
+- static world (floor, table, shelf, wall, door frame) and the box: contype 1, conaffinity 1 (MuJoCo's default);
   the box also answers bit 8, so the door leaf can push it;
 - the robot (`locoman.robot.models`): contype 2, conaffinity 1 — it touches the world, not itself;
 - door leaf and handle: contype 8, conaffinity 2 — touched by the robot (and the box), never by the
@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from locoman.spec.registry import Registry
-from locoman.spec.scene import Box, Door, Prop, Table, prop_types
+from locoman.spec.scene import Box, Door, Prop, Shelf, Table, Wall, prop_types
 
 BOX_CONTYPE, BOX_CONAFFINITY = 1, 1 | 8
 DOOR_CONTYPE, DOOR_CONAFFINITY = 8, 2
@@ -164,7 +164,7 @@ def prop_geoms(model: mujoco.MjModel, name: str) -> np.ndarray:
 def top_height(scene: Mapping[str, Prop], name: str) -> float:
     """Height of the surface on top of prop `name` (what a box `rests_on`)."""
     prop = scene[name]
-    if isinstance(prop, Table):
+    if isinstance(prop, (Table, Shelf)):
         return float(prop.height)
     if isinstance(prop, Box):
         return box_center_z(scene, prop) + prop.size[2] / 2
@@ -173,6 +173,38 @@ def top_height(scene: Mapping[str, Prop], name: str) -> float:
 
 def box_center_z(scene: Mapping[str, Prop], box: Box) -> float:
     return top_height(scene, box.rests_on) + box.size[2] / 2 if box.rests_on else float(box.position[2])
+
+
+@dataclass(frozen=True)
+class TopSurface:
+    """The top of a support (a table's or shelf's board, a box), world frame, as the physics has it now."""
+
+    #: its highest point, m
+    height: float
+    #: the top geom's centre and rotation, and its half extents along its own x and y
+    center: np.ndarray
+    rotation: np.ndarray
+    half_size: np.ndarray
+
+    def covers(self, point: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether `point` lies over the top (its projection along the top's normal is inside)."""
+        local = self.rotation.T @ (np.asarray(point, float)[:3] - self.center)
+        return bool(np.all(np.abs(local[:2]) <= self.half_size + margin))
+
+
+def top_surface(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> TopSurface:
+    """The top of prop `name`: the geom `name/top` (a table's or shelf's board) or the box `name`."""
+    known = _resolved(model)
+    gid = known.get(("top", name))
+    if gid is None:
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{name}/top")
+        if gid < 0:
+            gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        known[("top", name)] = gid
+    size = model.geom_size[gid]
+    R = data.geom_xmat[gid].reshape(3, 3)
+    center = data.geom_xpos[gid].copy()
+    return TopSurface(float(center[2] + np.abs(R[2]) @ size), center, R.copy(), size[:2].copy())
 
 
 # ---------------------------------------------------------------- helpers
@@ -250,14 +282,7 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
     depth, width = table.size
     h, t = table.height, TABLE_TOP_THICKNESS
     wood = [0.62, 0.45, 0.3, 1]
-    body.add_geom(
-        name=f"{name}/top",
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[depth / 2, width / 2, t / 2],
-        pos=[0, 0, h - t / 2],
-        friction=_friction(table.friction),
-        rgba=wood,
-    )
+    _add_board(body, name, table.size, h, t, table.friction, wood)
     leg_h = h - t
     dx, dy = depth / 2 - TABLE_LEG, width / 2 - TABLE_LEG
     for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
@@ -268,8 +293,23 @@ def build_table(spec: mujoco.MjSpec, name: str, table: Table, scene: Mapping[str
             pos=[sx * dx, sy * dy, leg_h / 2],
             rgba=wood,
         )
-    body.add_site(name=f"{name}/top", pos=[0, 0, h])
-    body.add_site(name=f"{name}/center", pos=[0, 0, h])
+
+
+def _add_board(
+    body: mujoco.MjsBody, name: str, size: list[float], height: float, thickness: float, mu: float, rgba: list[float]
+) -> None:
+    """The top board `name/top` of a table or shelf, its surface at `height`, with the `top` and `center` sites there."""
+    depth, width = size
+    body.add_geom(
+        name=f"{name}/top",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[depth / 2, width / 2, thickness / 2],
+        pos=[0, 0, height - thickness / 2],
+        friction=_friction(mu),
+        rgba=rgba,
+    )
+    body.add_site(name=f"{name}/top", pos=[0, 0, height])
+    body.add_site(name=f"{name}/center", pos=[0, 0, height])
 
 
 # ---------------------------------------------------------------- box
@@ -291,6 +331,8 @@ class BoxState(PropState):
     bottom: float
     #: height of the centre above where it was at the reset, m
     rise: float
+    #: the centre's displacement from where it was at the reset, world, m
+    displacement: list[float]
 
 
 def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState:
@@ -306,9 +348,9 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState
             int(model.jnt_dofadr[jid]),
             gid,
             model.geom_size[gid],
-            float(model.qpos0[adr + 2]),
+            model.qpos0[adr : adr + 3].copy(),
         )
-    adr, dof, gid, size, z0 = where
+    adr, dof, gid, size, start = where
     pose = data.qpos[adr : adr + 7].tolist()
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
     bottom = float(data.geom_xpos[gid, 2] - up @ size)
@@ -321,7 +363,8 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState
         velocity=data.qvel[dof : dof + 3].tolist(),
         height=pose[2],
         bottom=bottom,
-        rise=pose[2] - z0,
+        rise=pose[2] - float(start[2]),
+        displacement=(data.qpos[adr : adr + 3] - start).tolist(),
     )
 
 
@@ -569,3 +612,92 @@ def build_door(spec: mujoco.MjSpec, name: str, door: Door, scene: Mapping[str, P
             objtype=mujoco.mjtObj.mjOBJ_JOINT,
             objname=f"{name}/{joint}",
         )
+
+
+# ---------------------------------------------------------------- shelf
+
+SHELF_PANEL = 0.02  # side panel thickness, m
+SHELF_LIP = 0.015  # lip thickness, m
+
+
+@dataclass(frozen=True)
+class ShelfState(TableState):
+    """A shelf reads as a table (`top_center`, `height`) and its lip."""
+
+    #: height of the lip above the board, m (0: none)
+    lip_height: float
+
+
+def shelf_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> ShelfState:
+    (lip,) = _numeric(model, f"{name}/lip")
+    table = table_state(model, data, name)
+    return ShelfState(top_center=table.top_center, height=table.height, lip_height=float(lip))
+
+
+@register_prop_builder("shelf", shelf_state)
+def build_shelf(spec: mujoco.MjSpec, name: str, shelf: Shelf, scene: Mapping[str, Prop]) -> None:
+    """A static board at `height` between two side panels standing on the floor; a lip of
+    `lip_height` along the back edge, the panels as high at the sides; the front (-x) is open."""
+    body = spec.worldbody.add_body(name=name, pos=[*shelf.position, 0.0], quat=_yaw_quat(math.radians(shelf.yaw_deg)))
+    depth, width = shelf.size
+    h, t, lip = shelf.height, shelf.thickness, shelf.lip_height
+    wood = [0.55, 0.5, 0.42, 1]
+    _add_board(body, name, shelf.size, h, t, shelf.friction, wood)
+    for i, sy in enumerate((1, -1)):
+        body.add_geom(
+            name=f"{name}/panel_{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[depth / 2, SHELF_PANEL / 2, (h + lip) / 2],
+            pos=[0, sy * (width + SHELF_PANEL) / 2, (h + lip) / 2],
+            rgba=wood,
+        )
+    if lip > 0:  # the side panels rise as high as the lip: they are its sides
+        body.add_geom(
+            name=f"{name}/lip",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[SHELF_LIP / 2, width / 2, lip / 2],
+            pos=[depth / 2 - SHELF_LIP / 2, 0, h + lip / 2],
+            friction=_friction(shelf.friction),
+            rgba=wood,
+        )
+    spec.add_numeric(name=f"{name}/lip", data=[lip])
+
+
+# ---------------------------------------------------------------- wall
+
+
+@dataclass(frozen=True)
+class WallState(PropState):
+    #: the centre of the face on the robot's side, at the floor, world, m
+    plane_point: list[float]
+    #: the face's normal, away from the robot's side (into the wall)
+    plane_normal: list[float]
+    #: height of the top, m
+    height: float
+
+
+def wall_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> WallState:
+    bid = _id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+    gid = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+    R = data.xmat[bid].reshape(3, 3)
+    half = model.geom_size[gid]
+    return WallState(
+        plane_point=(data.xpos[bid] - R[:, 0] * half[0]).tolist(),
+        plane_normal=R[:, 0].tolist(),
+        height=float(data.geom_xpos[gid][2] + half[2]),
+    )
+
+
+@register_prop_builder("wall", wall_state)
+def build_wall(spec: mujoco.MjSpec, name: str, wall: Wall, scene: Mapping[str, Prop]) -> None:
+    """A static slab on the floor, `thickness` deep along its normal (body x), `width` along y."""
+    body = spec.worldbody.add_body(name=name, pos=[*wall.position, 0.0], quat=_yaw_quat(math.radians(wall.yaw_deg)))
+    body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[wall.thickness / 2, wall.width / 2, wall.height / 2],
+        pos=[0, 0, wall.height / 2],
+        friction=_friction(wall.friction),
+        rgba=[0.8, 0.78, 0.72, 1],
+    )
+    body.add_site(name=f"{name}/center", pos=[-wall.thickness / 2, 0, wall.height / 2])  # the face's centre

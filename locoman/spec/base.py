@@ -28,6 +28,7 @@ PositiveReal = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegativeReal = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Vec2 = Annotated[list[Real], Field(min_length=2, max_length=2)]
 Vec3 = Annotated[list[Real], Field(min_length=3, max_length=3)]
+PositiveVec2 = Annotated[list[PositiveReal], Field(min_length=2, max_length=2)]
 PositiveVec3 = Annotated[list[PositiveReal], Field(min_length=3, max_length=3)]
 Side = Literal["left", "right"]
 IDENTIFIER_PATTERN = r"^[A-Za-z_][A-Za-z0-9_]*$"
@@ -72,8 +73,9 @@ class Accepts:
         object.__setattr__(self, "parts", parts)
 
     def phrase(self) -> str:
-        """`a door`, `a table or a box`, `a hand or a foot`."""
-        return " or ".join(f"{'an' if k[:1] in 'aeiou' else 'a'} {k}" for k in self.kinds)
+        """`a door`, `a table or a box`, `a table, a shelf or a box`."""
+        named = [f"{'an' if k[:1] in 'aeiou' else 'a'} {k}" for k in self.kinds]
+        return " or ".join([", ".join(named[:-1]), named[-1]] if len(named) > 1 else named)
 
     def __get_pydantic_json_schema__(self, core: Any, handler: GetJsonSchemaHandler) -> JsonSchemaValue:
         schema = handler(core)
@@ -107,6 +109,8 @@ EffectorRef = Annotated[FrameRef, Accepts("hand", "foot")]
 BoxRef = Annotated[PropRef, Accepts("box")]
 #: A whole door (its readout: leaf and handle angles, latch, plane).
 DoorRef = Annotated[PropRef, Accepts("door")]
+#: A prop with a top surface something can rest on (`rests_on`).
+SupportRef = Annotated[PropRef, Accepts("table", "shelf", "box")]
 
 
 def reference_of(annotation: Any, metadata: Iterable[object] = ()) -> tuple[Reference, Accepts | None, bool] | None:

@@ -26,6 +26,7 @@ from locoman.spec.base import (
     Real,
     SpecModel,
     StageRef,
+    SupportRef,
     Vec3,
 )
 from locoman.spec.registry import Registry, cached_on_registries
@@ -100,11 +101,15 @@ class Force(SpecModel):
 
     @model_validator(mode="after")
     def _bounded(self) -> Force:
-        if self.min is None and self.max is None:
-            raise ValueError("give 'min', 'max' or both")
-        if self.min is not None and self.max is not None and self.min > self.max:
-            raise ValueError(f"min ({self.min}) is larger than max ({self.max})")
+        _check_bounds(self.min, self.max)
         return self
+
+
+def _check_bounds(low: float | None, high: float | None) -> None:
+    if low is None and high is None:
+        raise ValueError("give 'min', 'max' or both")
+    if low is not None and high is not None and low > high:
+        raise ValueError(f"min ({low}) is larger than max ({high})")
 
 
 @register_predicate("fallen", scopes=("stage", "task"))
@@ -174,11 +179,66 @@ class Dropped(SpecModel):
 
 @register_predicate("distance", scopes=("stage", "task"))
 class Distance(SpecModel):
-    """The horizontal distance between the robot's trunk and a prop is within bounds."""
+    """The horizontal distance between the robot's trunk (or prop `to`) and a prop is within bounds."""
 
     prop: PropRef
+    to: PropRef | None = Field(
+        None, description="a second prop (or part): the distance between the two; omitted: from the trunk"
+    )
     min: NonNegativeReal | None = Field(None, description="m")
     max: NonNegativeReal | None = Field(None, description="m")
+
+    @model_validator(mode="after")
+    def _two_props(self) -> Distance:
+        if self.to == self.prop:
+            raise ValueError(f"'to' names the same prop as 'prop' ({self.prop!r}): the distance is always 0")
+        return self
+
+
+@register_predicate("displaced", scopes=("stage", "task"))
+class Displaced(SpecModel):
+    """A prop's centre has moved from where it was at the episode start by `min` to `max` metres."""
+
+    prop: BoxRef
+    axis: Literal["xyz", "xy", "x", "y", "z"] = Field(
+        "xyz",
+        description="xyz: the length of the displacement; xy: its horizontal length; x, y, z: its signed "
+        "component along an axis of the episode's start frame (z up)",
+    )
+    min: Real | None = Field(None, description="m")
+    max: Real | None = Field(None, description="m")
+
+    @model_validator(mode="after")
+    def _bounded(self) -> Displaced:
+        _check_bounds(self.min, self.max)
+        return self
+
+
+@register_predicate("rests_on", scopes=("stage", "task"))
+class RestsOn(SpecModel):
+    """A prop rests on another's top: it touches it with at least `min_force`, its centre over the top, its bottom not below it."""
+
+    prop: BoxRef
+    on: SupportRef = Field(description="the support: a table, a shelf or a box")
+    min_force: NonNegativeReal = Field(1.0, description="normal force between the two, N")
+
+    @model_validator(mode="after")
+    def _two_props(self) -> RestsOn:
+        if self.on == self.prop:
+            raise ValueError(f"a prop cannot rest on itself ({self.prop!r})")
+        return self
+
+
+@register_predicate("latched", scopes=("stage", "task"), shorthand="prop")
+class Latched(SpecModel):
+    """The door's latch holds it shut: the handle is below its release angle and the leaf closed (`not: latched`: released)."""
+
+    prop: DoorRef = "door"
+
+
+@register_predicate("was_held", scopes=("stage", "task"))
+class WasHeld(Held):
+    """The robot alone carried a prop (as `held`) at some control tick of this episode so far."""
 
 
 @register_predicate("past", scopes=("stage", "task"))

@@ -11,13 +11,13 @@ from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union
 from pydantic import Field, model_validator
 
 from locoman.spec.base import (
-    Accepts,
     NonNegativeReal,
     PositiveReal,
+    PositiveVec2,
     PositiveVec3,
-    PropRef,
     Real,
     SpecModel,
+    SupportRef,
     Vec2,
     Vec3,
 )
@@ -59,7 +59,7 @@ class Box(Prop):
 
     type: Literal["box"]
     position: Vec3 = Field([0.5, 0.0, 0.7], description="centre, m (paper: 0.5, 0, 0.7)")
-    rests_on: Annotated[PropRef, Accepts("table", "box")] | None = Field(
+    rests_on: SupportRef | None = Field(
         None,
         description="rests on this prop's top: z is then the top's "
         "height plus half the box's height, whatever `position` says",
@@ -115,6 +115,42 @@ class Door(Prop):
     handle: Handle = Handle()
     latch: bool = Field(True, description="the door stays shut until the handle is turned")
     parts: ClassVar[tuple[str, ...]] = ("leaf", "handle", "hinge")
+
+
+@register_prop
+class Shelf(Prop):
+    """A static shelf: a board between two side panels, with a lip along its back and sides (open at the front)."""
+
+    type: Literal["shelf"]
+    position: Vec2 = Field([0.6, 0.0], description="centre of the board's top surface, x y, m")
+    yaw_deg: Real = Field(0.0, description="0: the open front faces the robot (-x), the back is at +x")
+    size: PositiveVec2 = Field([0.35, 0.8], description="board depth (x) and width (y) inside the side panels, m")
+    height: PositiveReal = Field(1.0, description="height of the board's top surface, m")
+    thickness: PositiveReal = Field(0.03, description="board thickness, m")
+    lip_height: NonNegativeReal = Field(
+        0.03, le=0.3, description="rim above the board along the back (the side panels rise as high), m (0: none)"
+    )
+    friction: PositiveReal = 1.0
+    parts: ClassVar[tuple[str, ...]] = ("top",)
+
+    @model_validator(mode="after")
+    def _board_above_the_floor(self) -> Shelf:
+        if self.thickness >= self.height:
+            raise ValueError(f"thickness ({self.thickness}) must be below height ({self.height})")
+        return self
+
+
+@register_prop
+class Wall(Prop):
+    """A static wall: a slab standing on the floor."""
+
+    type: Literal["wall"]
+    position: Vec2 = Field([1.5, 0.0], description="centre of the slab at the floor, x y, m")
+    yaw_deg: Real = Field(0.0, description="0: the wall faces the robot (its plane is y-z, like a door)")
+    width: PositiveReal = Field(2.0, description="along its face, m")
+    height: PositiveReal = Field(2.2, description="m")
+    thickness: PositiveReal = Field(0.1, description="m")
+    friction: PositiveReal = 1.0
 
 
 @cached_on_registries

@@ -8,9 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from locoman.sim.props import missing_builders, prop_geoms, prop_site, props_state
-from locoman.sim.scene import box_support_gap, build_props_scene
-from locoman.spec.scene import Box, Door, Table, prop_types
+from locoman.sim.depth import DepthCamera
+from locoman.sim.props import missing_builders, prop_geoms, prop_site, props_state, top_surface
+from locoman.sim.scene import box_support_gap, build_props_scene, look_at
+from locoman.spec.scene import Box, Door, Shelf, Table, Wall, prop_types
 
 
 def compiled(scene: dict, pusher: bool = False) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -26,7 +27,7 @@ def compiled(scene: dict, pusher: bool = False) -> tuple[mujoco.MjModel, mujoco.
 
 def test_every_prop_type_of_the_language_has_a_builder():
     assert missing_builders() == []
-    assert set(prop_types.names()) >= {"table", "box", "door"}
+    assert set(prop_types.names()) >= {"table", "box", "door", "shelf", "wall"}
 
 
 @pytest.mark.parametrize(
@@ -167,6 +168,8 @@ def test_prop_geoms_and_parts_are_named_by_prop():
             "table": Table(type="table"),
             "box": Box(type="box", rests_on="table"),
             "door": Door(type="door", position=[2.0, 0.0]),
+            "shelf": Shelf(type="shelf", position=[0.0, 2.0]),
+            "wall": Wall(type="wall", position=[0.0, -2.0], yaw_deg=-90.0),
         }
     )
 
@@ -176,7 +179,10 @@ def test_prop_geoms_and_parts_are_named_by_prop():
     assert names(prop_geoms(model, "box")) == {"box"}
     assert {"door/leaf", "door/handle", "door/tongue", "door/strike"} <= names(prop_geoms(model, "door"))
     assert "table/top" in names(prop_geoms(model, "table"))
-    for name, model_type in (("table", Table), ("box", Box), ("door", Door)):  # every part the language names
+    assert names(prop_geoms(model, "shelf")) == {"shelf/top", "shelf/panel_0", "shelf/panel_1", "shelf/lip"}
+    assert names(prop_geoms(model, "wall")) == {"wall"}
+    parts = (("table", Table), ("box", Box), ("door", Door), ("shelf", Shelf), ("wall", Wall))
+    for name, model_type in parts:  # every part the language names
         for ref in [name] + [f"{name}.{part}" for part in model_type.parts]:
             assert prop_site(model, ref) >= 0
     assert data.site_xpos[prop_site(model, "box")] == pytest.approx(props_state(model, data, "box")["position"])
@@ -270,3 +276,73 @@ def test_the_lever_and_the_leaf_stop_firmly_at_their_limits():
         leaf_push(model, data, [-200.0, 0.0, 0.0], point)
         mujoco.mj_step(model, data)
     assert props_state(model, data, "door")["angle_deg"] > -0.3
+
+
+def shove(model, data, name: str, force, seconds: float, then: float = 1.0) -> None:
+    """Apply a world force at prop `name`'s centre of mass for `seconds`, then let it settle `then` s."""
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+    for step in range(int((seconds + then) / model.opt.timestep)):
+        data.xfrc_applied[body, :3] = force if step * model.opt.timestep < seconds else 0.0
+        mujoco.mj_step(model, data)
+
+
+@pytest.mark.parametrize("height, yaw", [(1.0, 0.0), (0.8, 30.0), (1.3, -90.0)])
+def test_a_box_rests_on_a_shelf_at_its_height_and_stays(height, yaw):
+    shelf = Shelf(type="shelf", position=[0.6, 0.2], yaw_deg=yaw, height=height)
+    box = Box(type="box", position=[0.6, 0.2, 0.0], rests_on="shelf", size=[0.15, 0.25, 0.15], mass=2.0, yaw_deg=yaw)
+    model, data = compiled({"shelf": shelf, "box": box})
+    assert props_state(model, data, "box")["bottom"] == pytest.approx(height, abs=1e-9)
+    top = top_surface(model, data, "shelf")
+    assert top.height == pytest.approx(height) and top.covers(np.array([0.6, 0.2, 0.0]))
+    assert props_state(model, data, "shelf")["top_center"] == pytest.approx([0.6, 0.2, height])
+    for _ in range(2000):
+        mujoco.mj_step(model, data)
+    end = props_state(model, data, "box")
+    assert abs(end["bottom"] - height) < 0.002 and np.linalg.norm(end["displacement"]) < 0.002
+    assert end["tilt_deg"] < 0.2 and abs(box_support_gap(model, data, "box")) < 0.002
+
+
+@pytest.mark.parametrize("lip, stays", [(0.03, True), (0.0, False)])
+def test_the_shelf_lip_stops_a_box_slid_to_the_back(lip, stays):
+    """24 N on a 2 kg box (friction 1: 19.6 N) slides it to the back edge; the lip keeps it on the
+    board, without a lip it goes over the edge."""
+    shelf = Shelf(type="shelf", position=[0.6, 0.0], size=[0.35, 0.8], height=1.0, lip_height=lip)
+    box = Box(type="box", position=[0.55, 0.0, 0.0], rests_on="shelf", size=[0.15, 0.15, 0.1], mass=2.0)
+    model, data = compiled({"shelf": shelf, "box": box})
+    shove(model, data, "box", [24.0, 0.0, 0.0], 2.0)
+    end = props_state(model, data, "box")
+    back_inside = 0.6 + 0.35 / 2 - (0.015 if lip else 0.0)  # the lip's inner face
+    if stays:
+        assert end["position"][0] + 0.075 == pytest.approx(back_inside, abs=0.003)  # against the lip
+        assert abs(end["bottom"] - 1.0) < 0.002 and end["tilt_deg"] < 1.0
+    else:
+        assert end["bottom"] < 0.2  # fell off the back onto the floor
+
+
+def test_a_wall_stops_a_pushed_box_and_does_not_move():
+    wall = Wall(type="wall", position=[1.0, 0.0], thickness=0.1)
+    box = Box(type="box", position=[0.6, 0.0, 0.1], size=[0.2, 0.2, 0.2], mass=2.0)
+    model, data = compiled({"wall": wall, "box": box})
+    state = props_state(model, data, "wall")
+    assert state["plane_point"] == pytest.approx([0.95, 0.0, 0.0]) and state["plane_normal"] == pytest.approx([1, 0, 0])
+    assert state["height"] == pytest.approx(2.2)
+    shove(model, data, "box", [200.0, 0.0, 0.0], 1.0, then=0.5)  # 200 N: into the wall and held there
+    assert props_state(model, data, "box")["position"][0] + 0.1 == pytest.approx(0.95, abs=0.003)
+    assert props_state(model, data, "wall") == state  # static: welded to the world
+
+
+def test_a_wall_and_a_shelf_are_seen_by_the_depth_camera():
+    scene = {"wall": Wall(type="wall", position=[1.5, 0.0]), "shelf": Shelf(type="shelf", position=[0.8, 0.0])}
+    spec = build_props_scene(scene)
+    eye = np.array([0.0, 0.0, 1.2])
+    spec.worldbody.add_camera(name="eye", pos=eye.tolist(), quat=look_at(eye, eye + [1.0, 0, 0]).tolist(), fovy=58.0)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    camera = DepthCamera(model, "eye", max_range=3.0)
+    image = camera.render(data)
+    hit = camera.hit_geoms()
+    wall = hit == mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "wall")
+    assert wall[28:36].all() and np.abs(image[wall] - 1.45).max() < 1e-6  # its face, square to the axis
+    shelf = np.isin(hit, prop_geoms(model, "shelf"))
+    assert shelf.any() and image[shelf].min() == pytest.approx(0.8 - 0.35 / 2, abs=1e-6)  # the board's front

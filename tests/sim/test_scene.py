@@ -98,9 +98,9 @@ def test_a_robot_inside_a_prop_is_an_invalid_start_and_unknown_props_are_refused
     sim = make_simulation(inside)
     bad = start_contacts(sim.model, sim.data)
     assert bad and all("table" in g1 + g2 or "box" in g1 + g2 for g1, g2, _ in bad)
-    shelf = SimpleNamespace(task="t", robot=BOX.robot, scene={"shelf": SimpleNamespace(type="shelf")})
-    with pytest.raises(ValueError, match=r"no builder for prop type.*shelf"):
-        build_scene(shelf)
+    cupboard = SimpleNamespace(task="t", robot=BOX.robot, scene={"cupboard": SimpleNamespace(type="cupboard")})
+    with pytest.raises(ValueError, match=r"no builder for prop type.*cupboard"):
+        build_scene(cupboard)
 
 
 def test_a_task_without_props_is_the_robot_on_the_floor():

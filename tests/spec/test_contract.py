@@ -26,7 +26,7 @@ def test_rests_on_an_unknown_prop_is_reported_at_its_line():
 
 def test_rests_on_needs_a_prop_with_a_top():
     text = MINIMAL.replace("box: {type: box}", "box: {type: box, rests_on: door}")
-    assert "prop 'door' is a door; rests_on needs a table or a box" in only(text)[2]
+    assert "prop 'door' is a door; rests_on needs a table, a shelf or a box" in only(text)[2]
 
 
 def test_rests_on_cycle_is_reported():
@@ -50,6 +50,13 @@ def test_contact_with_a_misspelt_prop_is_reported():
         ("{dropped: {prop: door}}", "prop 'door' is a door; dropped needs a box (scene: box)"),
         ("{past: {prop: box}}", "prop 'box' is a box; past needs a door (scene: door)"),
         ("{door_angle: {prop: door.handle}}", "door_angle needs a whole door, not its part 'door.handle'"),
+        ("{displaced: {prop: door, min: 0.1}}", "prop 'door' is a door; displaced needs a box (scene: box)"),
+        ("{latched: box}", "prop 'box' is a box; latched needs a door (scene: door)"),
+        ("{rests_on: {prop: door, on: box}}", "prop 'door' is a door; rests_on needs a box (scene: box)"),
+        (
+            "{rests_on: {prop: box, on: door}}",
+            "prop 'door' is a door; rests_on needs a table, a shelf or a box (scene: box)",
+        ),
     ],
 )
 def test_a_predicate_that_reads_one_prop_kind_refuses_another(condition, message):
@@ -146,3 +153,69 @@ def test_yaml_syntax_errors_in_plain_words(text, wording):
     (found,) = problems_of(text)
     assert wording in found[2]
     assert "<block" not in found[2] and "<stream" not in found[2]
+
+
+SHELF_SCENE = MINIMAL.replace(
+    "  box: {type: box}\n",
+    "  box: {type: box, rests_on: shelf}\n  shelf: {type: shelf, height: 1.1}\n  wall: {type: wall}\n",
+)
+
+
+def test_the_manipulation_predicates_and_props_validate():
+    condition = """
+  all:
+    - {rests_on: {prop: box, on: shelf}}
+    - {displaced: {prop: box, axis: xy, max: 0.05}}
+    - {distance: {prop: box, to: shelf.top, max: 0.1}}
+    - {was_held: {prop: box, min_force: 10}}
+    - not: latched
+    - {contact: {effector: right_hand, prop: wall}}"""
+    assert problems_of(SHELF_SCENE.replace(" {lifted: {prop: box}}", condition)) == []
+
+
+@pytest.mark.parametrize(
+    ("condition", "needle", "message"),
+    [
+        ("{rests_on: {prop: box, on: wall}}", "on: wall", "prop 'wall' is a wall; rests_on needs a table, a shelf"),
+        ("{rests_on: {prop: box, on: shelve}}", "on: shelve", "unknown prop 'shelve'; did you mean 'shelf'?"),
+        ("{rests_on: {prop: box, on: box}}", "on: box", "a prop cannot rest on itself ('box')"),
+        ("{rests_on: {prop: box}}", "{rests_on: {prop: box}}", "missing required key 'on'"),
+        ("{distance: {prop: box, to: bx}}", "to: bx", "unknown prop 'bx'; did you mean 'box'?"),
+        ("{distance: {prop: box, to: box}}", "to: box", "'to' names the same prop as 'prop' ('box')"),
+        ("{distance: {prop: box, to: shelf.back}}", "to: shelf", "shelf 'shelf' has no part 'back' (parts: top)"),
+        ("{displaced: {prop: box}}", "displaced", "give 'min', 'max' or both"),
+        ("{displaced: {prop: box, axis: w, min: 0.1}}", "axis: w", "'xyz', 'xy', 'x', 'y' or 'z'"),
+        ("{was_held: {prop: shelff}}", "prop: shelff", "unknown prop 'shelff'; did you mean 'shelf'?"),
+        ("{latched: {prop: wall}}", "prop: wall", "prop 'wall' is a wall; latched needs a door (scene: door)"),
+    ],
+)
+def test_the_manipulation_predicates_refuse_wrong_props_at_their_line(condition, needle, message):
+    text = SHELF_SCENE.replace("success: {lifted: {prop: box}}", f"success:\n  {condition}")
+    line, _, found = only(text)
+    assert line == line_of(text, needle) and message in found, found
+
+
+@pytest.mark.parametrize(
+    ("prop", "needle", "message"),
+    [
+        ("{type: shelf, lip_height: -0.01}", "lip_height", "lip_height"),
+        ("{type: shelf, height: 0.02}", "wall2:", "thickness (0.03) must be below height (0.02)"),
+        ("{type: shelf, size: [0.3, 0]}", "size", "greater than 0"),
+        ("{type: wall, hight: 2.0}", "hight", "did you mean 'height'?"),
+    ],
+)
+def test_shelf_and_wall_parameters_are_checked_at_their_line(prop, needle, message):
+    text = SHELF_SCENE.replace("  wall: {type: wall}\n", f"  wall2: {prop}\n  wall: {{type: wall}}\n")
+    line, _, found = only(text)
+    assert line == line_of(text, needle) and message in found, found
+
+
+def test_shelf_and_wall_parameters_can_be_randomised():
+    text = SHELF_SCENE.replace(
+        "action_size: 3\n",
+        "action_size: 3\nrandomize:\n  scene.shelf.height: {offset: [-0.1, 0.1]}\n"
+        "  scene.wall.position: {offset: [[-0.2, 0.0], [0.2, 0.0]]}\n",
+    )
+    assert problems_of(text) == []
+    wrong = text.replace("scene.shelf.height: {offset: [-0.1, 0.1]}", "scene.shelf.height: {offset: [-1.1, 0.1]}")
+    assert any("shelf" in message for _, _, message in problems_of(wrong))
