@@ -28,6 +28,9 @@ SCENE = {
     "table": {"type": "table", "position": [0.9, 0.0], "height": 0.7},
     "box": {"type": "box", "position": [0.9, 0.0, 0.8], "rests_on": "table", "size": [0.2, 0.2, 0.2]},
     "door": {"type": "door", "position": [0.9, 1.5]},
+    "shelf": {"type": "shelf", "position": [0.9, -1.2], "height": 0.9},
+    "parcel": {"type": "box", "position": [0.9, -1.2, 0.0], "rests_on": "shelf", "size": [0.15, 0.15, 0.15]},
+    "wall": {"type": "wall", "position": [2.5, 0.0]},
 }
 STAGES = {
     "posture": {"type": "posture", "joints_deg": {"left_elbow": -30.0}, "duration": 0.3},
