@@ -215,7 +215,7 @@ class TaskRunner:
         from locoman.sim.scene import make_simulation
         from locoman.wbc.controller import WholeBodyController
         from locoman.wbc.loop import ControlLoop
-        from locoman.wbc.stages import stance_frame
+        from locoman.wbc.stages import EpisodeMemory, stance_frame
 
         self.seed = seed
         task = sample_task(self.task, random.Random(seed)) if self.randomize else self.task
@@ -250,9 +250,10 @@ class TaskRunner:
             props=self._prop_reader(),
         )
         self.signals.start_frame = stance_frame(self.signals.frame_pose(feet.left), self.signals.frame_pose(feet.right))
+        self.signals.start_trunk = self.signals.in_start_frame(state.base_position)
         self.stage_name = task.initial_stage()
         self.stages_run = 0
-        self.memory: dict[str, Any] = {}
+        self.memory = EpisodeMemory()
         self.wall_start = time.perf_counter()
 
     def _body_of(self, frame: str) -> str:
@@ -466,7 +467,7 @@ class TaskRunner:
                     mujoco.mj_getState(self.sim.model, self.sim.data, state, kind)
                     records[name] = {
                         "state": state,
-                        "memory": dict(self.memory),
+                        "memory": self.memory.as_dict(),
                         "started": sorted(self.signals.stages_started),
                         "held_once": [[p, f, t] for (p, f), t in self.signals.held_once.items()],
                         "elapsed": self.sim.time - self.signals.episode_start,
@@ -495,7 +496,10 @@ class TaskRunner:
         rng = np.random.default_rng(seed)
         shift = rng.uniform(-max_shift, max_shift, 2)
         yaw = np.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
-        held = "grasp" in record["memory"]
+        from locoman.wbc.stages import EpisodeMemory
+
+        memory = EpisodeMemory.from_dict(record["memory"])
+        held = memory.grasp
         pivot = data.qpos[0:2].copy()
         for joint in range(model.njnt):
             if model.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
@@ -515,14 +519,14 @@ class TaskRunner:
         state = self.sim.state()
         self.controller.reset(state)
         self.controller.set_context(self.task.task)
-        self.memory = dict(record["memory"])
-        if held:  # keep squeezing: palms back to their targets inside the held object
+        self.memory = memory
+        if held is not None:  # keep squeezing: palms back to their targets inside the held object
             hands = self.controller.description.hands
             left = self.signals.frame_pose(hands.left)
             right = self.signals.frame_pose(hands.right)
             centre = (left[:3, 3] + right[:3, 3]) / 2
             lateral = (left[:3, 3] - right[:3, 3]) / np.linalg.norm(left[:3, 3] - right[:3, 3])
-            half = self.memory["grasp"]["half"]
+            half = held.half
             hand_poses: tuple[tuple[Side, np.ndarray, float], ...] = (("left", left, 1.0), ("right", right, -1.0))
             for side, T, sign in hand_poses:
                 target = T.copy()

@@ -105,9 +105,13 @@ class Signals:
 
     sim: Simulation
     controller: WholeBodyController
-    #: 4x4 pose of the episode's start frame (the robot frame at t = 0).
+    #: 4x4 pose of the episode's start frame: the robot frame at t = 0 (on the floor midway between
+    #: the feet, x along their mean heading).
     start_frame: np.ndarray
     episode_start: float
+    #: The trunk's position at t = 0 in the start frame (a few cm behind the feet's midpoint): `moved`
+    #: measures from it, so it reads 0 at the start.
+    start_trunk: np.ndarray = field(default_factory=lambda: np.zeros(3))
     stage: str = ""
     stage_start: float = 0.0
     stages_started: set[str] = field(default_factory=set)
@@ -377,7 +381,7 @@ def _stage_reached(p: StageReached, s: Signals) -> bool:
 
 
 def _moved_m(p: Moved, s: Signals) -> float:
-    return float(s.in_start_frame(s.state().base_position)["xy".index(p.axis)])
+    return float((s.in_start_frame(s.state().base_position) - s.start_trunk)["xy".index(p.axis)])
 
 
 def _turned_deg(s: Signals) -> float:

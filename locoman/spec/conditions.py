@@ -251,7 +251,7 @@ class Past(SpecModel):
 
 @register_predicate("moved", scopes=("stage", "task"))
 class Moved(SpecModel):
-    """The trunk has moved along an axis of the episode's start frame by at least `min` (m)."""
+    """The trunk has moved along an axis of the episode's start frame by at least `min` (m) since t = 0."""
 
     axis: Literal["x", "y"] = "x"
     min: Real | None = Field(None, description="m")

@@ -25,10 +25,9 @@ def _type_name(annotation: Any, metadata: tuple = ()) -> str:
     while hasattr(annotation, "__metadata__"):
         metadata = tuple(annotation.__metadata__) + tuple(metadata)
         annotation = get_args(annotation)[0]
-    lengths = [getattr(m, "min_length", None) for m in metadata] + [getattr(m, "max_length", None) for m in metadata]
-    for m in metadata:
-        lengths += [getattr(inner, "min_length", None) for inner in getattr(m, "metadata", [])]
-        lengths += [getattr(inner, "max_length", None) for inner in getattr(m, "metadata", [])]
+    constraints = [*metadata, *(inner for m in metadata for inner in getattr(m, "metadata", []))]
+    mins = {n for m in constraints if (n := getattr(m, "min_length", None)) is not None}
+    maxs = {n for m in constraints if (n := getattr(m, "max_length", None)) is not None}
     origin = get_origin(annotation)
     if origin is Literal:
         return " or ".join(repr(a) for a in get_args(annotation))
@@ -36,9 +35,14 @@ def _type_name(annotation: Any, metadata: tuple = ()) -> str:
         return " or ".join(_type_name(a) for a in get_args(annotation))
     if origin is list:
         (item,) = get_args(annotation)
-        sizes = {n for n in lengths if n is not None}
-        count = f"{sizes.pop()} " if len(sizes) == 1 else ""
-        return f"list of {count}{_type_name(item)}".replace("number", "numbers" if count else "number")
+        low, high = max(mins, default=None), min(maxs, default=None)
+        if low is not None and low == high:
+            count = f"{low} "
+        else:  # a bound alone is no length: `effectors` (at least 1) takes both hands
+            count = " ".join(filter(None, [f"at least {low}" if low else "", f"at most {high}" if high else ""]))
+            count = f"{count} " if count else ""
+        text = f"list of {count}{_type_name(item)}"
+        return text.replace("number", "numbers" if count and count != "1 " else "number")
     if origin is dict:
         return f"mapping of {_type_name(get_args(annotation)[1])}"
     names = {float: "number", int: "integer", str: "text", bool: "boolean", type(None): "null"}

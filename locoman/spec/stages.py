@@ -59,6 +59,11 @@ class Posture(StageType):
 
     type: Literal["posture"]
     joints_deg: JointAngles = Field(default_factory=dict)
+    hands: Literal["posture", "keep"] = Field(
+        "posture",
+        description="posture: a hand with a target (reach, grasp, release with let_go false) is let go and its "
+        "arm follows the posture too; keep: such a hand keeps its target",
+    )
     duration: PositiveReal = _duration(1.0)
     targets: ClassVar[tuple[str, ...]] = ("joints_deg",)
 
@@ -107,6 +112,25 @@ class Lift(StageType):
     offset: Vec3 = Field([0.0, 0.0, 0.1], description="m")
     duration: PositiveReal = _duration(1.5)
     targets: ClassVar[tuple[str, ...]] = ("offset",)
+
+
+@register_stage_type
+class Place(StageType):
+    """Put a grasped object down on a support, open the palms away from it, then raise them."""
+
+    type: Literal["place"]
+    center: Vec3 = Field(
+        description="object centre where it is put down, m (robot frame: z is the height above the floor; "
+        "on a support: its top plus half the object's height)"
+    )
+    open: PositiveReal = Field(0.05, description="each palm ends this far outside the face it squeezed, m")
+    lift: NonNegativeReal = Field(0.10, description="then the open palms rise by this, m")
+    duration: PositiveReal = _duration(1.5)
+    open_duration: PositiveReal = Field(0.8, description="seconds to open the palms, and again to raise them")
+    targets: ClassVar[tuple[str, ...]] = ("center", "open")
+
+    def default_duration(self) -> float:
+        return self.duration + 2 * self.open_duration
 
 
 @register_stage_type
@@ -182,10 +206,20 @@ class TurnHandle(StageType):
 
 @register_stage_type
 class Release(StageType):
-    """Move palms off what they hold or push (by an offset each), then out of the way."""
+    """Move palms off what they hold or push (outward, then by an offset each), then let go or keep them there."""
 
     type: Literal["release"]
-    effectors: list[HandRef] = Field(["left_hand", "right_hand"], min_length=1)
-    retreat: Vec3 = Field([-0.05, 0.0, 0.0], description="palm motion, m; the left palm's y is mirrored")
+    effectors: list[HandRef] = Field(["left_hand", "right_hand"], min_length=1, description="the palms that let go")
+    open: NonNegativeReal = Field(
+        0.0,
+        description="first each palm moves this far away from the other, m: after a grasp along its axis, to this "
+        "far outside the face it squeezed; else along the stage frame's y",
+    )
+    retreat: Vec3 = Field([-0.05, 0.0, 0.0], description="then this palm motion, m; the left palm's y is mirrored")
+    let_go: bool = Field(
+        True,
+        description="true: after the motion the hand is no longer controlled and its arm returns to the posture; "
+        "false: the hand stays controlled where the motion ended",
+    )
     duration: PositiveReal = _duration(1.0)
-    targets: ClassVar[tuple[str, ...]] = ("retreat",)
+    targets: ClassVar[tuple[str, ...]] = ("open", "retreat")

@@ -63,6 +63,18 @@ WEIGHTS = {
 ARM_RETURN_DURATION = 1.0
 
 
+@dataclass(frozen=True, slots=True)
+class HandGoal:
+    """A controlled hand's final target, as it was given to `set_hand_target`."""
+
+    #: 4x4 pose, in `frame`
+    pose: np.ndarray
+    #: "world": fixed in the world; "trunk": moves with the trunk (a carried load)
+    frame: Literal["world", "trunk"]
+    #: whether the hand's orientation is controlled (False: its position only)
+    orientation: bool
+
+
 @dataclass(slots=True)
 class TickResult:
     """One control period's output: joint targets (description order) or a failure reason.
@@ -330,6 +342,7 @@ class WholeBodyController:
         self._hands[side]["traj"] = MinJerkPose(T_now, goal, self.time, duration)
         self._hands[side]["in"] = frame
         self._hands[side]["given"] = given
+        self._hands[side]["orientation"] = orientation
 
     def _hand_reference(self, side: str, trunk: np.ndarray | None = None) -> np.ndarray:
         """The hand's current reference pose in the model's world (`trunk`: the model's trunk pose now)."""
@@ -364,6 +377,11 @@ class WholeBodyController:
     def hand_target(self, side: Side) -> np.ndarray | None:
         """The final target pose of a controlled hand (in the frame it was given in), or None."""
         return self._hands[side]["given"].copy() if side in self._hands else None
+
+    def hand_goal(self, side: Side) -> HandGoal | None:
+        """A controlled hand's final target with its frame and whether its orientation counts; None: free."""
+        h = self._hands.get(side)
+        return None if h is None else HandGoal(h["given"].copy(), h["in"], h["orientation"])
 
     def external_force(self) -> np.ndarray:
         """The momentum observer's estimate of the non-foot external force on the robot (world, N)."""

@@ -11,6 +11,7 @@ x forward along the feet's mean heading) or `world`. `StageContext.to_world` map
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from locoman.spec.stages import (
     Grasp,
     Hold,
     Lift,
+    Place,
     Posture,
     Push,
     Reach,
@@ -40,6 +42,49 @@ from locoman.spec.stages import (
 from locoman.wbc.controller import WholeBodyController, pose, rpy_matrix
 
 
+@dataclass(frozen=True)
+class Grasped:
+    """The object squeezed between the palms, from its `grasp` stage until it is let go."""
+
+    #: distance of each palm target from the object's centre plane, m (inside the face by `squeeze`)
+    half: float
+    #: object yaw in the frame of the stage using it, rad: the palms press the faces normal to it
+    yaw: float
+    #: distance between the faces the palms press, m
+    width: float
+    #: how far inside each face the palm targets are, m
+    squeeze: float
+
+
+@dataclass
+class EpisodeMemory:
+    """What stage programs keep between the stages of an episode (`StageContext.memory`)."""
+
+    #: the held object, or None when the palms hold nothing
+    grasp: Grasped | None = None
+    #: the controller's own hand-lead limit, before any stage raised it (m); None until the first stage
+    default_hand_lead: float | None = None
+    #: a plugin's own state between its stages, under keys it chooses (JSON values: mid-way
+    #: initialisation caches it on disk)
+    plugins: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON values (the mid-way cache keeps them with the recorded states)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeMemory:
+        """From `as_dict()`, or from the plain dict earlier versions recorded (`{"grasp": {"half", "yaw",
+        "frame"}, "default_hand_lead"}`)."""
+        grasp = data.get("grasp")
+        held = None
+        if grasp is not None:
+            squeeze = float(grasp.get("squeeze", 0.02))
+            width = grasp.get("width", 2 * (grasp["half"] + squeeze - PALM_OFFSET))
+            held = Grasped(half=float(grasp["half"]), yaw=float(grasp["yaw"]), width=float(width), squeeze=squeeze)
+        return cls(held, data.get("default_hand_lead"), dict(data.get("plugins", {})))
+
+
 @dataclass
 class StageContext:
     """What a stage program needs: the controller, the measured state and the stage's frame."""
@@ -50,8 +95,8 @@ class StageContext:
     frame: np.ndarray
     #: Palm poses read from physics, by frame name (for error measurement).
     measure: Callable[[str], np.ndarray]
-    #: Kept between the stages of an episode (the grasp in progress: its half-width, yaw).
-    memory: dict[str, Any] = field(default_factory=dict)
+    #: Kept between the stages of an episode (the grasp in progress, ...).
+    memory: EpisodeMemory = field(default_factory=EpisodeMemory)
 
     def to_world(self, position: ArrayLike) -> np.ndarray:
         return (self.frame @ np.r_[np.asarray(position, float), 1.0])[:3]
@@ -110,9 +155,11 @@ def start_stage(stage: StageType, ctx: StageContext) -> StageProgram:
         raise NotImplementedError(f"stage type {stage.type!r} has no controller program") from None
     # Each stage starts from the controller's own limit on how far a hand's reference may lead
     # the measured hand; programs that need more (a squeeze, a push) raise it for their stage.
-    ctl = ctx.controller
-    default = ctx.memory.setdefault("default_hand_lead", ctl.max_hand_lead)
-    ctl.max_hand_lead = max(default, GRASP_HAND_LEAD) if "grasp" in ctx.memory else default
+    ctl, memory = ctx.controller, ctx.memory
+    if memory.default_hand_lead is None:
+        memory.default_hand_lead = ctl.max_hand_lead
+    default = memory.default_hand_lead
+    ctl.max_hand_lead = max(default, GRASP_HAND_LEAD) if memory.grasp is not None else default
     return program(stage, ctx)
 
 
@@ -144,7 +191,12 @@ def _com_error(ctl: WholeBodyController, target: np.ndarray) -> Callable[[Any], 
 
 @stage_program("posture")
 def posture(stage: Posture, ctx: StageContext) -> StageProgram:
+    """All joints to the posture; with `hands: posture` a controlled hand is let go first, so its arm follows."""
     ctl = ctx.controller
+    if stage.hands == "posture" and any(ctl.hand_goal(side) is not None for side in HANDS):
+        for side in HANDS:
+            ctl.release_hand(side)  # the arm's posture now starts from where it is
+        ctx.memory.grasp = None
     angles = ctl.description.default_posture()
     angles.update({joint: math.radians(value) for joint, value in stage.joints_deg.items()})
     ctl.set_posture(angles, stage.duration)
@@ -193,17 +245,14 @@ def _walk(ctx: StageContext, stage: Walk | Step, dx: float, dy: float, dtheta: f
     ctl.walk_parameters.double_support_ratio = ratio / (1 - ratio)
     ctl.walk_parameters.foot_height = stage.step_height
     if stage.carry:
-        grasp = ctx.memory.get("grasp")
         for side in HANDS:
-            goal = ctl.hand_target(side)
+            goal = ctl.hand_goal(side)
             if goal is None:
                 continue
-            # keep the squeezing target (not where the blocked palm is) fixed to the trunk
-            if grasp is None or grasp.get("frame") != "trunk":
-                goal = np.linalg.inv(ctl.frame_pose("trunk")) @ goal
-            ctl.set_hand_target(side, goal, 0.01, frame="trunk")
-        if grasp is not None:
-            grasp["frame"] = "trunk"
+            # keep the target (a squeeze: not where the blocked palm is) fixed to the trunk, controlled as
+            # it was: forcing the orientation of a hand a `reach` placed by position turned its wrist at once
+            target = goal.pose if goal.frame == "trunk" else np.linalg.inv(ctl.frame_pose("trunk")) @ goal.pose
+            ctl.set_hand_target(side, target, 0.01, frame="trunk", orientation=goal.orientation)
     duration = ctl.walk(dx / steps, dy / steps, dtheta / steps, steps)
     return StageProgram(duration)
 
@@ -287,32 +336,36 @@ def grasp(stage: Grasp, ctx: StageContext) -> StageProgram:
         waypoint[:3, 3] = target[:3, 3] + ctx.frame[:3, :3] @ np.array([min(back[0], 0.0), back[1], 0.0])
         ctl.set_hand_target(side, waypoint, stage.duration / 2)
         program.schedule.append((stage.duration / 2, partial(ctl.set_hand_target, side, target, stage.duration / 2)))
-    ctx.memory["grasp"] = {"half": half, "yaw": yaw, "frame": "world"}
+    ctx.memory.grasp = Grasped(half=half, yaw=yaw, width=stage.width, squeeze=stage.squeeze)
     # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
     # by the squeeze depth plus the arm's compliance, more than a lever press may.
     ctl.max_hand_lead = max(ctl.max_hand_lead, GRASP_HAND_LEAD)
     return program
 
 
-def _grasp_memory(ctx: StageContext, stage: StageType) -> dict[str, Any]:
-    if "grasp" not in ctx.memory:
-        raise ValueError(f"a {stage.type} stage needs a grasp stage before it")
-    return ctx.memory["grasp"]
+def _grasp_memory(ctx: StageContext, stage: StageType) -> Grasped:
+    if ctx.memory.grasp is None:
+        raise ValueError(f"a {stage.type} stage needs a grasp stage before it (the palms hold nothing)")
+    return ctx.memory.grasp
+
+
+def _world_goal(ctl: WholeBodyController, side: Side, stage: StageType) -> np.ndarray:
+    """A controlled hand's final target as a world pose (a trunk-frame one where the trunk is now)."""
+    goal = ctl.hand_goal(side)  # the squeezing target, not where the compliant hand is
+    if goal is None:
+        raise ValueError(f"{stage.type}: the {side} hand holds nothing")
+    return ctl.frame_pose("trunk") @ goal.pose if goal.frame == "trunk" else goal.pose
 
 
 @stage_program("lift")
 def lift(stage: Lift, ctx: StageContext) -> StageProgram:
     """Both hands move by the offset, keeping the squeeze."""
     ctl = ctx.controller
-    memory = _grasp_memory(ctx, stage)
+    _grasp_memory(ctx, stage)
     offset = ctx.frame[:3, :3] @ np.asarray(stage.offset, float)
     goals = []
     for side in HANDS:
-        goal = ctl.hand_target(side)  # the squeezing target, not where the compliant hand is
-        if goal is None:
-            raise ValueError(f"lift: the {side} hand holds nothing")
-        if memory.get("frame") == "trunk":
-            goal = ctl.frame_pose("trunk") @ goal
+        goal = _world_goal(ctl, side, stage)
         goal[:3, 3] += offset
         ctl.set_hand_target(side, goal, stage.duration)
         goals.append(goal[:3, 3])
@@ -328,9 +381,8 @@ def hold(stage: Hold, ctx: StageContext) -> StageProgram:
     center = ctx.to_world(stage.center)
     if stage.frame == "robot":
         center[2] = stage.center[2]
-    for side, target in _grasp_targets(ctx, center, memory["half"], memory["yaw"]).items():
+    for side, target in _grasp_targets(ctx, center, memory.half, memory.yaw).items():
         ctl.set_hand_target(side, target, stage.duration)
-    memory["frame"] = "world"
     return StageProgram(stage.duration, extra_error=_midpoint_error(ctx, center))
 
 
@@ -378,9 +430,27 @@ def turn_handle(stage: TurnHandle, ctx: StageContext) -> StageProgram:
     return program
 
 
+def _outward(ctx: StageContext) -> np.ndarray:
+    """The left palm's outward direction (world; the right palm's is its opposite): the held
+    object's grasp axis, or without a grasp the stage frame's y."""
+    grasp = ctx.memory.grasp
+    yaw = 0.0 if grasp is None else grasp.yaw
+    return (ctx.frame[:3, :3] @ rpy_matrix(0.0, 0.0, yaw))[:, 1]
+
+
+def _move_hands(
+    ctl: WholeBodyController, moves: dict[Side, np.ndarray], duration: float, orientation: dict[Side, bool]
+) -> None:
+    for side, goal in moves.items():
+        ctl.set_hand_target(side, goal, duration, orientation=orientation[side])
+
+
 @stage_program("release")
 def release(stage: Release, ctx: StageContext) -> StageProgram:
-    """Each palm moves by `retreat` (the left's y mirrored, so +y opens both), then lets go."""
+    """Each palm moves `open` away from the other (after a grasp: to `open` outside the face it
+    squeezed), then by `retreat` (the left's y mirrored, so +y opens both), from where it is
+    commanded (a free hand: where it is); then it lets go, or with `let_go: false` stays controlled
+    there. A second release moves the palms again the same way."""
     ctl = ctx.controller
     sides: list[Side] = []
     for frame in stage.effectors:
@@ -388,17 +458,67 @@ def release(stage: Release, ctx: StageContext) -> StageProgram:
         if kind != "hand":
             raise ValueError(f"release: {frame!r} is not a hand")
         sides.append(side)
+    outward = _outward(ctx)
+    # after a grasp the commanded palm is `squeeze` inside the face it presses: `open` counts from the face
+    grasp = ctx.memory.grasp
+    opening = stage.open + (grasp.squeeze if grasp is not None and stage.open > 0 else 0.0)
+    opened: dict[Side, np.ndarray] = {}
+    retreated: dict[Side, np.ndarray] = {}
+    # a hand keeps its orientation control: dropping it while squeezing jerks the arm and the object
+    orientation: dict[Side, bool] = {}
+    for side in sides:
+        goal = ctl.hand_goal(side)
+        orientation[side] = goal is not None and goal.orientation
+        sign = 1.0 if side == "left" else -1.0
+        now = ctl.frame_pose(getattr(ctl.description.hands, side))[:3, 3]  # the commanded pose
+        opened[side] = now + sign * opening * outward
         retreat = np.asarray(stage.retreat, float) * ([1.0, -1.0, 1.0] if side == "left" else 1.0)
-        if ctl.hand_target(side) is None:
-            continue  # a free hand has nothing to let go of
-        goal = ctl.frame_pose(frame)[:3, 3] + ctx.frame[:3, :3] @ retreat  # from the commanded pose
-        ctl.set_hand_target(side, goal, stage.duration, orientation=False)
-    ctx.memory.pop("grasp", None)
+        retreated[side] = opened[side] + ctx.frame[:3, :3] @ retreat
+    ctx.memory.grasp = None
     program = StageProgram(stage.duration)
+    if stage.open > 0:  # outward first, then the retreat: a palm that rises while squeezing drags the object
+        _move_hands(ctl, opened, stage.duration / 2, orientation)
+        later = partial(_move_hands, ctl, retreated, stage.duration / 2, orientation)
+        program.schedule.append((stage.duration / 2, later))
+    else:
+        _move_hands(ctl, retreated, stage.duration, orientation)
+    if stage.let_go:
 
-    def let_go() -> None:
-        for side in sides:
-            ctl.release_hand(side)
+        def let_go() -> None:
+            for side in sides:
+                ctl.release_hand(side)
 
-    program.schedule.append((stage.duration, let_go))
+        program.schedule.append((stage.duration, let_go))
+    return program
+
+
+@stage_program("place")
+def place(stage: Place, ctx: StageContext) -> StageProgram:
+    """The held object down to `center` (palms still squeezing), then both palms straight out from
+    its faces to `open` outside them, then up by `lift`; the hands stay controlled there."""
+    ctl = ctx.controller
+    held = _grasp_memory(ctx, stage)
+    center = ctx.to_world(stage.center)
+    if stage.frame == "robot":
+        center[2] = stage.center[2]  # height above the floor
+    down = _grasp_targets(ctx, center, held.half, held.yaw)
+    opened = _grasp_targets(ctx, center, held.half + held.squeeze + stage.open, held.yaw)
+    raised = {side: T.copy() for side, T in opened.items()}
+    for T in raised.values():
+        T[2, 3] += stage.lift
+    for side, target in down.items():
+        ctl.set_hand_target(side, target, stage.duration)
+
+    def move(targets: dict[Side, np.ndarray]) -> None:
+        for side, target in targets.items():
+            ctl.set_hand_target(side, target, stage.open_duration)
+
+    hands = ctl.description.hands
+    program = StageProgram(
+        stage.duration + 2 * stage.open_duration,
+        tracked=[(hands.left, raised["left"][:3, 3]), (hands.right, raised["right"][:3, 3])],
+    )
+    program.schedule.append((stage.duration, partial(move, opened)))
+    program.schedule.append((stage.duration + stage.open_duration, partial(move, raised)))
+    ctx.memory.grasp = None  # once this stage has started the palms hold nothing for the stages after it
     return program
