@@ -3,6 +3,7 @@ a carrying walk after reach stages, and what `moved` reads at the start (task fi
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from locoman.env.episode import TaskRunner
 from locoman.env.signals import holds
 from locoman.spec.check import check_text, load_task
 from locoman.spec.task import TaskSpecBase as TaskSpec
-from locoman.wbc.stages import stance_frame
+from locoman.wbc.stages import PALM_OFFSET, EpisodeMemory, Grasped, stance_frame
 
 TASKS = Path(__file__).parent / "tasks"
 HANDS = ("left_hand", "right_hand")
@@ -200,3 +201,13 @@ def test_a_second_release_moves_free_hands_from_where_they_are():
     for frame in HANDS:  # before: a release of a free hand did nothing
         moved = runner.signals.in_start_frame(after[frame]) - runner.signals.in_start_frame(before[frame])
         assert np.linalg.norm(moved - [0.05, 0.0, 0.10]) < 0.02, (frame, moved)
+
+
+def test_the_grasp_memory_round_trips_and_reads_what_earlier_versions_recorded():
+    memory = EpisodeMemory(Grasped(half=0.103, yaw=0.1, width=0.2, squeeze=0.015), 0.025, {"waves": 2})
+    assert EpisodeMemory.from_dict(json.loads(json.dumps(memory.as_dict()))) == memory  # the mid-way cache is JSON
+    # a mid-way cache written before the memory was typed: {"grasp": {"half", "yaw", "frame"}, ...}
+    old = EpisodeMemory.from_dict({"grasp": {"half": 0.098, "yaw": 0.0, "frame": "trunk"}, "default_hand_lead": 0.025})
+    assert old.grasp is not None and old.grasp.half == 0.098 and old.grasp.squeeze == 0.02
+    assert old.grasp.width == pytest.approx(2 * (0.098 + 0.02 - PALM_OFFSET))
+    assert EpisodeMemory.from_dict({"default_hand_lead": 0.025}).grasp is None

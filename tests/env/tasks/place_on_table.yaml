@@ -35,4 +35,4 @@ stages:
   stand_up: {type: com_shift, position: [0.0, 0.0, 0.80], duration: 1.0}
   arms_in: {type: posture, duration: 1.5, done: {timeout: 2.0}, terminal: true}
 success: {not: fallen}
-failure: fallen
+failure: {any: [fallen, {dropped: {prop: box}}]}

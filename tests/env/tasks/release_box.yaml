@@ -30,4 +30,4 @@ stages:
   open_2: {base: open_up}
   wait: {type: posture, hands: keep, done: {timeout: 2.0}, terminal: true}
 success: {not: fallen}
-failure: fallen
+failure: {any: [fallen, {dropped: {prop: box}}]}
