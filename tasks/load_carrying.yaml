@@ -78,8 +78,8 @@ stages:
   pre_grasp:
     description: palms on both sides of the box, outside its faces
     type: grasp
-    center: [0.37, 0.0, 0.70]
-    width: 0.34
+    center: [0.32, 0.0, 0.70]        # after approach the box's centre is 0.35 m ahead of the feet: palm
+    width: 0.34                      # centres 3 cm behind it keep the wrists clear of its back face
     squeeze: 0.0
     duration: 1.5
     action:
@@ -126,7 +126,7 @@ stages:
   regrasp:
     description: the box slipped - put it down, squeeze harder, lift again
     type: grasp
-    center: [0.37, 0.0, 0.70]
+    center: [0.32, 0.0, 0.70]
     width: 0.20
     squeeze: 0.035
     duration: 1.5

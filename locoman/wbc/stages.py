@@ -310,7 +310,15 @@ def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], fl
 
 
 def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[Side, np.ndarray]:
-    R = ctx.frame[:3, :3] @ rpy_matrix(0.0, 0.0, yaw)
+    """Palm poses on the two faces normal to the object's y axis, fingers pointing forward.
+
+    The paddle continues the forearm, so the wrist and the forearm stay behind the object at the
+    palm's height. Hanging the paddle down from a wrist above the object (the zero posture's hand
+    orientation, this grasp before 2026-12-16) laid the forearms on a box's top edge: they took the
+    squeeze (~200 N each) instead of the palms, the wrists pitched to their limit, the first lift
+    pushed the box along the table and the box was carried tilted by ~40 degrees.
+    """
+    R = ctx.frame[:3, :3] @ rpy_matrix(0.0, 0.0, yaw) @ rpy_matrix(0.0, -math.pi / 2, 0.0)
     lateral = R[:, 1]
     return {"left": pose(center + half * lateral, R), "right": pose(center - half * lateral, R)}
 
