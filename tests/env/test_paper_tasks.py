@@ -42,8 +42,38 @@ def test_door_opens_and_the_robot_walks_through():
 
 @pytest.mark.slow
 def test_box_is_lifted_carried_and_taken_away():
-    runner, result = default_run("load_carrying")
+    """The default FSM: the palms (not the forearms) take the squeeze, the first lift lifts the box
+    without pushing it along the table, and the box rides level from there on.
+
+    With the paddle hanging from a wrist above the box (the grasp before 2026-12-16) the forearms
+    pressed the box's top edge with ~200 N each, the first lift pushed it 23 cm along the table and
+    turned it by 94°, and after a regrasp it was carried tilted by 30-44°.
+    """
+    from locoman.env.signals import contact_force, effector_geoms, target_geoms
+
+    runner = TaskRunner(load_task(TASKS / "load_carrying.yaml"), randomize=False)
+    squeeze: dict[str, float] = {}
+    tilt: list[float] = []
+
+    def watch(r: TaskRunner) -> None:
+        s = r.signals
+        if s.stage == "squeeze":
+            box = target_geoms(s, "box")
+            hands = effector_geoms(s, "left_hand") | effector_geoms(s, "right_hand")
+            forearms = effector_geoms(s, "left_forearm") | effector_geoms(s, "right_forearm")
+            squeeze["palms"] = contact_force(s, hands, box)
+            squeeze["forearms"] = contact_force(s, forearms - hands, box)
+        elif s.box("box").rise > 0.05:
+            tilt.append(s.box("box").tilt_deg)
+
+    runner.on_tick = watch
+    result = runner.run_episode(0)
     assert result.success, result.terminated_reason
+    stages = [o.stage for o in result.stages]
+    assert "regrasp" not in stages, stages
+    assert squeeze["palms"] >= 40.0 and squeeze["forearms"] < 5.0, squeeze
+    assert tilt and max(tilt) < 8.0, max(tilt)
+    assert abs(runner.signals.box("box").yaw_deg) > 150.0  # turned with the robot (two 90° turns), not in the palms
     box = runner.signals.prop("box")
     table = runner.signals.prop("table")
     assert box["rise"] >= 0.05  # above where it rested on the table
