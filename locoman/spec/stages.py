@@ -121,7 +121,8 @@ class Place(StageType):
     type: Literal["place"]
     center: Vec3 = Field(
         description="object centre where it is put down, m (robot frame: z is the height above the floor; "
-        "on a support: its top plus half the object's height)"
+        "on a support: its top plus half the object's height); lowering stops early where the support takes "
+        "the object's weight"
     )
     open: PositiveReal = Field(0.05, description="each palm ends this far outside the face it squeezed, m")
     lift: NonNegativeReal = Field(0.10, description="then the open palms rise by this, m")

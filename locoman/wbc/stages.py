@@ -117,8 +117,14 @@ class StageProgram:
     #: (seconds after the stage start, action) pairs: later phases of the stage (a push after
     #: the touch). The runner calls `update(elapsed)` every control tick.
     schedule: list[tuple[float, Callable[[], None]]] = field(default_factory=list)
+    #: Called every control tick with the seconds since the stage start, before the schedule: a
+    #: stage that reacts to what the robot senses (`place` stops lowering when the support takes the
+    #: load); it may rewrite `schedule` and `tracked`.
+    watch: Callable[[float], None] | None = None
 
     def update(self, elapsed: float) -> None:
+        if self.watch is not None:
+            self.watch(elapsed)
         while self.schedule and elapsed >= self.schedule[0][0] - 1e-9:
             self.schedule.pop(0)[1]()
 
@@ -502,31 +508,59 @@ def release(stage: Release, ctx: StageContext) -> StageProgram:
 
 @stage_program("place")
 def place(stage: Place, ctx: StageContext) -> StageProgram:
-    """The held object down to `center` (palms still squeezing), then both palms straight out from
-    its faces to `open` outside them, then up by `lift`; the hands stay controlled there."""
+    """The held object down towards `center` (palms still squeezing) until it gets there or the
+    support takes its weight; then both palms straight out from its faces, from where they are, to
+    `open` outside them; then up by `lift`. The hands stay controlled there.
+
+    Touchdown is sensed as the hands' load going (the momentum observer's vertical force on the
+    robot rising past half the held weight): a box that slipped down in the palms meets the table
+    above `center`, and palms lowered further pressed it into the table and pushed the robot over.
+    The palms open about where they are, not about `center`: palms that lag their targets (at the
+    edge of the reach) would otherwise drag the object towards it.
+    """
     ctl = ctx.controller
     held = _grasp_memory(ctx, stage)
     center = ctx.to_world(stage.center)
     if stage.frame == "robot":
         center[2] = stage.center[2]  # height above the floor
-    down = _grasp_targets(ctx, center, held.half, held.yaw)
-    opened = _grasp_targets(ctx, center, held.half + held.squeeze + stage.open, held.yaw)
-    raised = {side: T.copy() for side, T in opened.items()}
-    for T in raised.values():
-        T[2, 3] += stage.lift
-    for side, target in down.items():
+    for side, target in _grasp_targets(ctx, center, held.half, held.yaw).items():
         ctl.set_hand_target(side, target, stage.duration)
+    hands = ctl.description.hands
+    program = StageProgram(stage.duration + 2 * stage.open_duration)
+    outside = held.half + held.squeeze + stage.open  # the palm targets squeeze inside the faces
+
+    def raised(middle: np.ndarray) -> dict[Side, np.ndarray]:
+        targets = _grasp_targets(ctx, middle + [0.0, 0.0, stage.lift], outside, held.yaw)
+        program.tracked[:] = [(hands.left, targets["left"][:3, 3]), (hands.right, targets["right"][:3, 3])]
+        return targets
 
     def move(targets: dict[Side, np.ndarray]) -> None:
         for side, target in targets.items():
             ctl.set_hand_target(side, target, stage.open_duration)
 
-    hands = ctl.description.hands
-    program = StageProgram(
-        stage.duration + 2 * stage.open_duration,
-        tracked=[(hands.left, raised["left"][:3, 3]), (hands.right, raised["right"][:3, 3])],
-    )
-    program.schedule.append((stage.duration, partial(move, opened)))
-    program.schedule.append((stage.duration + stage.open_duration, partial(move, raised)))
+    def open_here(now: float) -> None:
+        middle = (ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2
+        move(_grasp_targets(ctx, middle, outside, held.yaw))
+        program.schedule[:] = [(now + stage.open_duration, partial(move, raised(middle)))]
+
+    raised(center)  # until the palms open: where they would end after lowering all the way
+    program.schedule.append((stage.duration, partial(open_here, stage.duration)))
+    load = -float(ctl.external_force()[2])  # N the hands carry (the observer sees the held weight)
+    lowering = load >= 5.0  # with no weight in the hands there is none to lose: lower all the way
+    supported_since: list[float] = []
+
+    def watch(elapsed: float) -> None:
+        nonlocal lowering
+        if not lowering or elapsed >= stage.duration:
+            return
+        if -float(ctl.external_force()[2]) > 0.5 * load:
+            supported_since.clear()
+            return
+        supported_since.append(elapsed)
+        if elapsed - supported_since[0] >= 0.02:  # for a few ticks: not a jolt of the lowering
+            lowering = False
+            open_here(elapsed)
+
+    program.watch = watch
     ctx.memory.grasp = None  # once this stage has started the palms hold nothing for the stages after it
     return program

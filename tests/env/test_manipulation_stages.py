@@ -211,3 +211,19 @@ def test_the_grasp_memory_round_trips_and_reads_what_earlier_versions_recorded()
     assert old.grasp is not None and old.grasp.half == 0.098 and old.grasp.squeeze == 0.02
     assert old.grasp.width == pytest.approx(2 * (0.098 + 0.02 - PALM_OFFSET))
     assert EpisodeMemory.from_dict({"default_hand_lead": 0.025}).grasp is None
+
+
+@pytest.mark.slow
+def test_a_box_carried_to_a_second_table_is_put_down_on_it():
+    # the box slips in the palms on the way: it meets the table above the place target, and the
+    # place stops lowering there (before, the palms pressed it into the table and the robot fell)
+    runner, recorder, result = episode(task("carry_to_second_table"))
+    assert result.success, result.terminated_reason  # rests_on second_table, standing
+    box, table = runner.signals.prop("box"), runner.signals.prop("second_table")
+    assert abs(box.bottom - table.height) < 0.005 and box.tilt_deg < 3.0
+    # carried 1.1 m, and not pushed along the table while the palms opened and drew back, the robot
+    # stepped away and its arms came down
+    assert np.linalg.norm(np.asarray(box.displacement)[:2]) > 1.0
+    later = ("back_off", "step_away", "stand_again", "arms_in")
+    assert np.linalg.norm(recorder.stage("arms_in")[-1][2] - recorder.stage("put_down")[-1][2]) < 0.01
+    assert not any(recorder.touched[name] for name in later)

@@ -11,7 +11,7 @@ stages:
   lean: {type: com_shift, position: [0.03, 0.0, 0.72], duration: 1.0}
   pre_grasp:
     type: grasp
-    center: [0.37, 0.0, 0.70]
+    center: [0.32, 0.0, 0.70]
     width: 0.34
     squeeze: 0.0
     duration: 1.5
@@ -28,7 +28,7 @@ stages:
   lift: {type: lift, offset: [0.0, 0.10, 0.10], duration: 1.5}
   put_down:
     type: place
-    center: [0.37, 0.10, 0.70]
+    center: [0.32, 0.10, 0.70]
     open: 0.05
     lift: 0.10
   back_off: {type: release, retreat: [-0.30, 0.0, 0.0], let_go: false, duration: 1.0}

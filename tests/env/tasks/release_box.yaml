@@ -12,7 +12,7 @@ stages:
   lean: {type: com_shift, position: [0.03, 0.0, 0.72], duration: 1.0}
   pre_grasp:
     type: grasp
-    center: [0.37, 0.0, 0.70]
+    center: [0.32, 0.0, 0.70]
     width: 0.34
     squeeze: 0.0
     duration: 1.5
