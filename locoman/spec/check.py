@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import UnionType
 from typing import Annotated, Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
@@ -191,7 +193,7 @@ def _model_fields_at(annotation: Any, loc: Path_) -> list[str] | None:
 
 def _strip_optional(annotation: Any) -> Any:
     origin = get_origin(annotation)
-    if origin is Union:
+    if origin in (Union, UnionType):  # `Reward | None` is a UnionType, `Optional[Reward]` a Union
         members = [a for a in get_args(annotation) if a is not type(None)]
         models = [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)]
         if len(models) == 1:
@@ -204,7 +206,7 @@ def _strip_optional(annotation: Any) -> Any:
 def _unwrap(annotation: Any, element: str | int) -> Any:
     annotation = _strip_annotated(annotation)
     origin = get_origin(annotation)
-    if origin is Union:
+    if origin in (Union, UnionType):
         members = [_strip_annotated(a) for a in get_args(annotation) if a is not type(None)]
         tagged = [
             m
@@ -322,7 +324,6 @@ def pydantic_problems(
         if loc and loc[-1] == "[key]":
             full = full[:-1]
         shown_path = dotted(_data_path(raw, full) if kind != "extra_forbidden" else full)
-        message = item["msg"]
         ctx = item.get("ctx") or {}
         if kind == "extra_forbidden":
             fields = _model_fields_at(annotation, loc[:-1]) or []
@@ -347,31 +348,18 @@ def pydantic_problems(
             text = f"{shown_path}: missing 'type' (one of: {', '.join(registry.names())})"
             position = locate(raw, full)
         else:
-            got = _describe_input(item.get("input"))
-            detail = message
-            if kind.startswith("value_error") or kind == "assertion_error":
-                detail = message.removeprefix("Value error, ")
-            if kind == "finite_number":
-                detail = "must be a finite number (NaN and infinity are not allowed)"
-            detail = _plain_detail(kind, detail, ctx)
-            got_text = ""
-            if (
-                kind not in ("value_error", "too_short", "too_long")
-                and "input" in item
-                and not isinstance(item.get("input"), (SourceMap, dict))
-            ):
-                got_text = f", got {got}"
-            text = f"{shown_path}: {detail}{got_text}"
+            expected, detail, got_text, hint = _worded(item)
+            text = f"{shown_path}: {detail}{got_text}{hint}"
             position = locate(raw, full)
-            if kind.endswith("_type") and detail.startswith("Input should be "):
-                expected = detail.removeprefix("Input should be ")
+            if expected is not None:
+                # union members that each reject the value: one line, "should be A or B"
                 earlier = alternatives.get((position, shown_path, got_text))
                 if earlier is not None:
                     index, expectations = earlier
                     if expected not in expectations:
                         expectations.append(expected)
                         problems[index] = Problem(
-                            file, position, f"{shown_path}: Input should be {' or '.join(expectations)}{got_text}"
+                            file, position, f"{shown_path}: should be {' or '.join(expectations)}{got_text}{hint}"
                         )
                     continue
                 alternatives[(position, shown_path, got_text)] = (len(problems), [expected])
@@ -383,9 +371,48 @@ def pydantic_problems(
     return problems
 
 
+#: What a type error's value should have been, in an author's words (pydantic: "Input should be
+#: a valid integer, unable to parse string as an integer").
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "a whole number",
+    "int_parsing": "a whole number",
+    "int_parsing_size": "a whole number",
+    "int_from_float": "a whole number",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "string_type": "text",
+    "list_type": "a list (`- item` lines or `[a, b]`)",
+    "tuple_type": "a list (`- item` lines or `[a, b]`)",
+    "model_type": "a mapping (`key: value` lines or `{key: value}`)",
+    "model_attributes_type": "a mapping (`key: value` lines or `{key: value}`)",
+    "dict_type": "a mapping (`key: value` lines or `{key: value}`)",
+}
+
+
+def _literal_choices(ctx: dict[str, Any]) -> list[str]:
+    """The allowed values of a literal or enum error (`'robot' or 'world'`), as text."""
+    return re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
+
+
+def _expected(kind: str, ctx: dict[str, Any]) -> str | None:
+    """What a value of the wrong kind should have been ("a whole number", "'robot' or 'world'"),
+    or None for errors that are not about the kind of value (ranges, lengths, validators)."""
+    if kind in _EXPECTED:
+        return _EXPECTED[kind]
+    if kind in ("literal_error", "enum"):
+        choices = [repr(c) for c in _literal_choices(ctx)]
+        return ", ".join(choices[:-1]) + f" or {choices[-1]}" if len(choices) > 1 else "".join(choices)
+    pattern = str(ctx.get("pattern", ""))
+    if kind == "string_pattern_mismatch" and re.fullmatch(r"\^\w+\$", pattern):
+        return repr(pattern[1:-1])  # a one-word pattern (`^default$`): that word
+    return None
+
+
 def _plain_detail(kind: str, detail: str, ctx: dict[str, Any]) -> str:
     """pydantic's wording where it is a library's ("List should have at least 3 items after
-    validation, not 2"), in an author's words."""
+    validation, not 2", "Input should be greater than or equal to 0"), in an author's words."""
 
     def count(n: object) -> str:
         entry = ("entry", "entries") if ctx.get("field_type") == "Dictionary" else ("value", "values")
@@ -395,11 +422,42 @@ def _plain_detail(kind: str, detail: str, ctx: dict[str, Any]) -> str:
         return f"needs at least {count(ctx.get('min_length'))}, got {ctx.get('actual_length')}"
     if kind == "too_long":
         return f"takes at most {count(ctx.get('max_length'))}, got {ctx.get('actual_length')}"
+    bounds = {"greater_than": ("gt", "greater than"), "greater_than_equal": ("ge", "at least")}
+    bounds |= {"less_than": ("lt", "less than"), "less_than_equal": ("le", "at most")}
+    if kind in bounds:
+        key, words = bounds[kind]
+        bound = ctx.get(key)
+        return f"should be {words} {bound:g}" if isinstance(bound, float) else f"should be {words} {bound}"
     if kind == "string_pattern_mismatch" and ctx.get("pattern") == IDENTIFIER_PATTERN:
         return "must be a name: letters, digits and '_', not starting with a digit"
-    if kind in ("model_type", "model_attributes_type", "dict_type"):
-        return "should be a mapping (`key: value` lines or `{key: value}`)"
+    if kind == "finite_number":
+        return "must be a finite number (NaN and infinity are not allowed)"
+    if kind.startswith("value_error") or kind == "assertion_error":
+        return detail.removeprefix("Value error, ").removeprefix("Assertion failed, ")
     return detail
+
+
+def _worded(item: ErrorDetails) -> tuple[str | None, str, str, str]:
+    """One pydantic error in an author's words: (what the value should have been, if the error is
+    about its kind; the detail; `, got ...`; a did-you-mean)."""
+    kind, ctx, value = item["type"], item.get("ctx") or {}, item.get("input")
+    expected = _expected(kind, ctx)
+    detail = _plain_detail(kind, item["msg"], ctx) if expected is None else f"should be {expected}"
+    got_text = ""
+    about_value = kind not in ("value_error", "assertion_error", "too_short", "too_long")
+    if "input" in item and about_value and (expected is not None or not isinstance(value, (SourceMap, dict))):
+        got_text = f", got {_describe_input(value)}"
+    hint = ""
+    if kind in ("literal_error", "enum") and isinstance(value, str):
+        hint = did_you_mean(value, _literal_choices(ctx))
+    return expected, detail, got_text, hint
+
+
+def plain_message(item: ErrorDetails) -> str:
+    """One pydantic error as the checker words it, without its position: `should be a whole
+    number, got 2.5` (for messages that report one error, such as `--config`)."""
+    _, detail, got_text, hint = _worded(item)
+    return f"{detail}{got_text}{hint}"
 
 
 # --- the checker -------------------------------------------------------------------------------
@@ -895,7 +953,7 @@ class _Checker:
             task_model().model_validate(trial)
         except ValidationError as error:
             first = error.errors(include_url=False)[0]
-            return f"{dotted(_data_path(trial, tuple(first['loc'])))}: {first['msg']}"
+            return f"{dotted(_data_path(trial, tuple(first['loc'])))}: {plain_message(first)}"
         return None
 
     # -- the graph --------------------------------------------------------------------------------

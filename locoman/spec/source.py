@@ -363,6 +363,32 @@ def yaml_reason(error: yaml.MarkedYAMLError) -> str:
         return f"a '[' is never closed with ']'{opened}"
     if "quoted scalar" in context and "end of stream" in problem:
         return f"a quoted text is never closed{opened}"
+    flow = re.fullmatch(r"expected ',' or '([}\]])', but got (.+)", problem)
+    if flow and "flow" in context:
+        close = flow.group(1)
+        what = _TOKENS.get(flow.group(2).strip("'"), _TOKENS.get(flow.group(2), flow.group(2)))
+        opening = "{" if close == "}" else "["
+        return (
+            f"found {what} inside a '{opening}'{opened} that is not closed: separate its entries "
+            f"with ',' and close it with '{close}'"
+        )
+    if "simple key" in context and "could not find expected ':'" in problem:
+        return "a key without ':' (write `key: value`; a list item starts with '- ')"
+    if problem.endswith("that cannot start any token"):
+        character = re.search(r"found character (.+) that", problem)
+        shown = character.group(1) if character else "this character"
+        return f"{shown} cannot start a value: put the value in quotes"
+    if ("anchor" in context or "alias" in context) and "expected alphabetic or numeric character" in problem:
+        return "'&' (an anchor) or '*' (an alias) needs a name right after it: quote a value starting with them"
+    alias = re.fullmatch(r"found undefined alias '(.+)'", problem)
+    if alias:
+        return f"the alias '*{alias.group(1)}' names no anchor ('&{alias.group(1)}') above it"
+    escape = re.search(r"found unknown escape character (.+)$", problem)
+    if escape:
+        return (
+            f"unknown escape \\{escape.group(1).strip(chr(39))} in double-quoted text: "
+            "double the backslash, or use single quotes"
+        )
     found = re.search(r"but found (.+)$", problem)
     if "block" in context and problem.startswith("expected <block end>") and found:
         token = found.group(1)
@@ -428,6 +454,8 @@ def load_yaml(data: bytes, file: str) -> tuple[Any, list[Problem]]:
         ]
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
+        if "simple key" in (error.context or "") and error.context_mark is not None:
+            mark = error.context_mark  # the key missing its ':', not the line after it
         position = _position(mark) if mark is not None else start
         return None, [Problem(file, position, f"YAML syntax error: {yaml_reason(error)}")]
     except yaml.YAMLError as error:

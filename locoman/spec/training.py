@@ -408,7 +408,9 @@ def validate_training(data: Any) -> TrainingSpec:
     try:
         return TrainingSpec.model_validate(data)
     except ValidationError as error:
-        first = error.errors()[0]
+        from locoman.spec.check import plain_message  # the checker imports this module
+
+        first = error.errors(include_url=False)[0]
         where = ".".join(str(part) for part in first["loc"]) or "training"
         more = f" (and {error.error_count() - 1} more)" if error.error_count() > 1 else ""
-        raise TrainingConfigError(f"{where}: {first['msg']}{more}") from None
+        raise TrainingConfigError(f"{where}: {plain_message(first)}{more}") from None

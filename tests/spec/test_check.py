@@ -43,7 +43,7 @@ def test_wrong_type_names_what_was_expected_and_got():
     text = MINIMAL.replace("dx: 0.2", 'dx: "0.2"')
     line, _column, message = only(text)
     assert line == line_of(text, 'dx: "0.2"')
-    assert "valid number" in message and "'0.2' (text)" in message
+    assert "should be a number" in message and "'0.2' (text)" in message
 
 
 @pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
@@ -271,3 +271,119 @@ def test_yaml_booleans_as_keys_stay_names():
     text = MINIMAL.replace("scene:\n  box: {type: box}", "scene:\n  box: {type: box, on: table}")
     _, _, message = only(text)
     assert "unknown key 'on'" in message  # not "Keys should be strings, got true"
+
+
+@pytest.mark.parametrize(
+    "old, new, needle, expected",
+    [
+        (
+            "    dx: 0.2\n",
+            "    dx: 0.2\n    frame: wrld\n",
+            "frame: wrld",
+            "stages.walk.frame: should be 'robot' or 'world', got 'wrld' (text); did you mean 'world'?",
+        ),
+        ("action_size: 3", "action_size: 3.5", "action_size", "action_size: should be a whole number, got 3.5"),
+        (
+            "action_size: 3",
+            "action_size: three",
+            "action_size",
+            "action_size: should be a whole number, got 'three' (text)",
+        ),
+        (
+            "terminal: true",
+            "terminal: maybe",
+            "terminal",
+            "stages.walk.terminal: should be true or false, got 'maybe' (text)",
+        ),
+        (
+            "    dx: 0.2\n",
+            "    dx: 0.2\n    reward: {time: {weight: big}}\n",
+            "reward",
+            "stages.walk.reward.time.weight: should be a number, got 'big' (text)",
+        ),
+        (
+            "dims: [0, 1, 2]",
+            "dims: [-1, 1, 2]",
+            "dims",
+            "stages.reach.action.position.dims[0]: should be at least 0, got -1",
+        ),
+        (
+            "dims: [0, 1, 2]",
+            "dims: a",
+            "dims",
+            "stages.reach.action.position.dims: should be a whole number or a list (`- item` lines or `[a, b]`), "
+            "got 'a' (text)",
+        ),
+        (
+            "success: {lifted: {prop: box}}",
+            "success: {lifted: {prop: box}}\nrobot: {start: {posture: upright}}",
+            "posture",
+            "robot.start.posture: should be 'default' or a mapping (`key: value` lines or `{key: value}`), "
+            "got 'upright' (text)",
+        ),
+        (
+            "success: {lifted: {prop: box}}",
+            "success: {lifted: {prop: box}}\ndisturbances: {at: 1.0}",
+            "disturbances",
+            "disturbances: should be a list (`- item` lines or `[a, b]`), got a mapping",
+        ),
+        (
+            "success: {lifted: {prop: box}}",
+            "success: {force: {effector: left_foot, axis: w}}",
+            "axis",
+            "success.force.axis: should be 'x', 'y', 'z' or 'norm', got 'w' (text)",
+        ),
+        (
+            "success: {lifted: {prop: box}}",
+            "success: {lifted: {prop: box}}\nrobot: {start: {positon: [0, 0]}}",
+            "positon",
+            "unknown key 'positon' in robot.start; did you mean 'position'?",
+        ),
+        (
+            "    dx: 0.2\n",
+            "    dx: 0.2\n    reward: {tme: {weight: 1}}\n",
+            "tme",
+            "unknown key 'tme' in stages.walk.reward; did you mean 'time'?",
+        ),
+    ],
+)
+def test_rarer_value_errors_are_worded_for_authors(old, new, needle, expected):
+    text = MINIMAL.replace(old, new)
+    line, _, message = only(text)
+    assert line == line_of(text, needle)
+    assert message == expected
+
+
+def test_no_message_is_pydantic_wording():
+    broken = [
+        MINIMAL.replace("action_size: 3", "action_size: 2.5"),
+        MINIMAL.replace("position: [0.3, -0.2, 1.0]", "position: [0.3, -0.2]"),
+        MINIMAL.replace("terminal: true", "terminal: 3"),
+        MINIMAL.replace("task: mini", "task: 3"),
+        MINIMAL + "episode: {max_stages: 0}\n",
+        MINIMAL + "training: {replay: {priority: fms}}\n",
+        MINIMAL + "randomize:\n  scene.box.mass: {offset: [-4, 1]}\n",
+    ]
+    for text in broken:
+        for _, _, message in problems_of(text):
+            for phrase in ("Input should", "String should", "List should", "after validation", "a valid "):
+                assert phrase not in message, message
+
+
+@pytest.mark.parametrize(
+    "text, line, expected",
+    [
+        ("task: {a: 1\nb: 2\n", 2, "found ':' inside a '{' (opened at line 1) that is not closed"),
+        ("task: [1, 2\nb: 2\n", 2, "found ':' inside a '[' (opened at line 1) that is not closed"),
+        ("task: x\nstages\n  a: 1\n", 2, "a key without ':' (write `key: value`"),
+        ("a: *nope\n", 1, "the alias '*nope' names no anchor ('&nope') above it"),
+        ("a: @x\n", 1, "'@' cannot start a value: put the value in quotes"),
+        ('a: "abc\\q"\n', 1, "unknown escape \\q in double-quoted text"),
+        ("a:\n  b: 1\n  - c\n", 3, "found '-' where the indented block above ends: the indentation is off"),
+    ],
+)
+def test_yaml_syntax_errors_are_worded_for_authors(text, line, expected):
+    ((found_line, _, message),) = problems_of(text)
+    assert found_line == line and message.startswith("YAML syntax error: ") and expected in message
+    for token in ("<block", "<flow", "simple key", "token", "scalar"):
+        assert token not in message, message

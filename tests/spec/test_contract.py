@@ -102,7 +102,7 @@ def test_a_template_value_every_stage_overrides_is_still_checked():
     ).replace("    type: reach\n    effector: right_hand\n", "    base: r\n")
     line, _, message = only(text)
     assert line == line_of(text, "[abc")
-    assert message == "templates.r.position[0]: Input should be a valid number, got 'abc' (text)"
+    assert message == "templates.r.position[0]: should be a number, got 'abc' (text)"
 
 
 def test_a_template_without_type_is_checked_as_its_users_type():
@@ -110,7 +110,7 @@ def test_a_template_without_type_is_checked_as_its_users_type():
         "    type: reach\n    effector: right_hand\n", "    base: r\n    type: reach\n"
     )
     messages = [m for _, _, m in problems_of(text)]
-    assert any("duration: Input should be greater than 0" in m for m in messages), messages
+    assert any("duration: should be greater than 0, got -1" in m for m in messages), messages
 
 
 def test_misspelt_key_in_a_transition_says_did_you_mean():

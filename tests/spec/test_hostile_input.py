@@ -47,7 +47,7 @@ def test_exponents_without_a_dot_are_numbers():
 def test_a_large_exponent_is_a_number_and_reported_as_one():
     text = MINIMAL.replace("action_size: 3", "action_size: 1e308")
     _, _, message = _only(text)
-    assert "valid integer" in message and "1e+308" in message and "(text)" not in message
+    assert "should be a whole number" in message and "1e+308" in message and "(text)" not in message
     _, _, message = _only(MINIMAL.replace("dx: 0.2", "dx: 1e400"))
     assert "finite" in message
 
@@ -90,7 +90,7 @@ def test_a_value_rejected_by_both_forms_of_a_shorthand_is_reported_once():
     # `timeout: x` is tried as `{seconds: x}` and as a bare number: one problem, not two.
     text = MINIMAL.replace("    terminal: true\n", "    terminal: true\n    done: {timeout: x}\n")
     line, _, message = _only(text)
-    assert line == line_of(text, "timeout") and "valid number" in message and "'x' (text)" in message
+    assert line == line_of(text, "timeout") and "should be a number" in message and "'x' (text)" in message
     text = MINIMAL.replace("    terminal: true\n", "    terminal: true\n    done: {timeout: {seconds: x}}\n")
     _, _, message = _only(text)
     assert "timeout.seconds" in message
@@ -99,7 +99,7 @@ def test_a_value_rejected_by_both_forms_of_a_shorthand_is_reported_once():
 def test_a_value_that_fits_no_member_of_a_union_is_one_line():
     text = MINIMAL + "randomize:\n  scene.box.mass: {offset: [a, 1.0]}\n"
     _, _, message = _only(text)
-    assert "valid number or a valid list" in message and "'a' (text)" in message
+    assert "should be a number or a list" in message and "'a' (text)" in message
 
 
 def test_config_values_read_numbers_as_task_files_do():
@@ -109,6 +109,20 @@ def test_config_values_read_numbers_as_task_files_do():
         with pytest.raises(TrainingConfigError) as error:
             apply_overrides(TrainingSpec(), [override])
         assert hint in str(error.value) and override in str(error.value) and "\n" not in str(error.value)
+
+
+def test_config_value_errors_are_worded_as_the_checker_words_them():
+    for override, message in (
+        ("steps=many", "steps: should be a whole number, got 'many' (text)"),
+        (
+            "replay.priority=fms",
+            "replay.priority: should be 'uniform', 'td' or 'fsm', got 'fms' (text); did you mean 'fsm'?",
+        ),
+        ("batch_size=-3", "batch_size: should be at least 1, got -3"),
+    ):
+        with pytest.raises(TrainingConfigError) as error:
+            apply_overrides(TrainingSpec(), [override])
+        assert str(error.value) == message
 
 
 def test_config_values_never_construct_objects():
