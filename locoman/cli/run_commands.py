@@ -121,8 +121,14 @@ def run(
     with _sigterm_interrupts():
         try:
             spec = checked_task(task, "nothing run")
-            _policy(policy)  # a bad --policy is a usage error before anything runs
+            act = _policy(policy)  # a bad --policy is a usage error before anything runs
             from locoman.env.episode import TaskNotExecutable
+
+            if act is not None:
+                try:
+                    act.check_task(spec)  # trained for another observation or action: refused, one line
+                except TaskNotExecutable as error:
+                    raise Refused(f"--policy {error}") from None
         except KeyboardInterrupt as interrupt:
             stopped_by = _signal_name(interrupt)
             click.echo(f"{task}: interrupted by {stopped_by} before any episode ran", err=True)

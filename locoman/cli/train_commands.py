@@ -181,6 +181,7 @@ def train(
     target = _shipped(target)
     try:
         from locoman.rl.envs import TargetError, make_env
+        from locoman.rl.learner import learner_device
         from locoman.rl.train import BackendError, TrainingError, check_backend, open_run_dir, read_run_config
         from locoman.rl.train import train as run_training
     except ImportError as error:
@@ -220,6 +221,7 @@ def train(
                 )
             backend = backend or "local"
             check_backend(backend, spec.actors if actors is None else actors, address)  # e.g. is Ray installed?
+            learner_device(spec.device)  # e.g. cuda on a machine without it
             if not resume:
                 held.enter_context(open_run_dir(out, resume=False))
         except (TrainingConfigError, TargetError, TrainingError) as error:
@@ -295,13 +297,15 @@ def eval_(target: str, run: Path, episodes: int, seed: int, which: str, as_json:
         from locoman.rl.actor import evaluate
         from locoman.rl.checkpoint import CheckpointError
         from locoman.rl.envs import TargetError, make_env, observation_layout
-        from locoman.rl.policy import load_policy
+        from locoman.rl.policy import ObservationMismatch, load_policy
     except ImportError as error:
         _fail(f"evaluation needs torch and gymnasium: {error}", 1)
     try:
-        _task(target)  # an invalid task file is its first problem
+        task = _task(target)  # an invalid task file is its first problem
         policy = load_policy(run, which=which)
-    except (CheckpointError, TrainingConfigError) as error:
+        if task is not None:
+            policy.check_task(task)  # in the task file's words, before an environment is built
+    except (CheckpointError, TrainingConfigError, ObservationMismatch) as error:
         _fail(str(error), 2)
     except Exception as error:  # noqa: BLE001 - e.g. an unreadable file
         _fail(f"{run}: cannot load the policy ({type(error).__name__}: {str(error).strip()})", 2)

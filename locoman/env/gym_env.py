@@ -82,17 +82,14 @@ class TaskEnv(gym.Env):
         self.distance = self.spec_task.stage_graph().distance_to_goal()
         observation = self.spec_task.observation
         self.depth_spec = observation.depth
-        spaces_: dict[str, spaces.Space] = {}
-        if self.depth_spec is not None:
-            height, width = self.depth_spec.size
-            high = max(self.depth_spec.max_range, self.depth_spec.fill)
-            spaces_["depth"] = spaces.Box(0.0, np.float32(high), (height, width), np.float32)
-        spaces_["proprio"] = spaces.Box(-np.inf, np.inf, (observation.proprio_size(),), np.float32)
-        if observation.stage_onehot:
-            spaces_["stage"] = spaces.Box(0.0, 1.0, (len(self.stage_names),), np.float32)
-        if observation.clock:
-            spaces_["clock"] = spaces.Box(0.0, np.inf, (2,), np.float32)
-        self.observation_space = spaces.Dict(spaces_)
+        depth_high = 0.0 if self.depth_spec is None else max(self.depth_spec.max_range, self.depth_spec.fill)
+        bounds = {"depth": (0.0, depth_high), "proprio": (-np.inf, np.inf), "stage": (0.0, 1.0), "clock": (0.0, np.inf)}
+        self.observation_space = spaces.Dict(
+            {
+                key: spaces.Box(np.float32(bounds[key][0]), np.float32(bounds[key][1]), shape, np.float32)
+                for key, shape in observation.shapes(len(self.stage_names)).items()
+            }
+        )
         # A task without action components still takes a one-element action (ignored).
         self.action_space = spaces.Box(-1.0, 1.0, (max(1, self.spec_task.action_size),), np.float32)
         self.render_mode = render_mode

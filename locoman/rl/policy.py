@@ -42,6 +42,31 @@ def _layout_text(layout: dict) -> str:
     return "{" + ", ".join(f"{key}: {tuple(shape)}" for key, shape in sorted(layout.items())) + "}"
 
 
+def _difference(key: str, trained: tuple, given: tuple | None, task: Any) -> str:
+    """How one observation entry of a task differs from what the policy reads, naming the field."""
+    observation = task.observation
+    if key == "proprio" and given is not None:
+        return (
+            f"observation.proprio: the task's {len(observation.proprio)} terms give {given[0]} values, "
+            f"the policy reads {trained[0]}"
+        )
+    if key == "depth":
+        wanted = "x".join(str(n) for n in trained)
+        if given is None:
+            return f"observation.depth: the task has none, the policy reads {wanted} images"
+        return f"observation.depth.size: the task's is {list(given)}, the policy reads {wanted} images"
+    if key == "stage":
+        if given is None:
+            return f"observation.stage_onehot: false in the task, the policy reads a one-hot of {trained[0]} stages"
+        return f"stages: the task has {given[0]} (its stage one-hot), the policy reads {trained[0]}"
+    if key == "clock" and given is None:
+        return "observation.clock: false in the task, the policy reads the clock"
+    if given is None:
+        entries = ", ".join(observation.shapes(len(task.stages)))
+        return f"{key}: the task's observation has no such entry (it has {entries}), the policy reads {trained}"
+    return f"{key}: the task gives {given}, the policy reads {trained}"
+
+
 class LoadedPolicy:
     """Deterministic pi_theta(s), mapped onto the environment's action bounds."""
 
@@ -84,6 +109,27 @@ class LoadedPolicy:
             f"{self.source} was trained on observations {_layout_text(self.layout)} (target {self.target}), "
             f"the environment gives {_layout_text(layout)}: {'; '.join(differences)}"
         )
+
+    @property
+    def action_size(self) -> int:
+        return len(self.scaler.low)
+
+    def check_task(self, task: Any) -> None:
+        """ObservationMismatch (one line) unless the validated task gives every observation entry
+        the policy reads, in its shape, and takes the policy's action size: said before an episode
+        runs, in the task file's words, not as a tensor shape error."""
+        shapes = task.observation.shapes(len(task.stages))
+        differences = [
+            _difference(key, self.layout[key], shapes.get(key), task)
+            for key in sorted(self.layout)
+            if shapes.get(key) != self.layout[key]
+        ]
+        if max(1, task.action_size) != self.action_size:
+            differences.append(f"action_size: the task's is {task.action_size}, the policy gives {self.action_size}")
+        if differences:
+            raise ObservationMismatch(
+                f"{self.source} (trained on {self.target}) does not fit: {'; '.join(differences)}"
+            )
 
     def normalized(self, obs: Any) -> np.ndarray:
         """The action in [-1, 1]^d (the network's output)."""

@@ -101,3 +101,15 @@ class Observation(SpecModel):
 
     def proprio_size(self) -> int:
         return sum(proprio_terms.get(t).size for t in self.proprio if t in proprio_terms)
+
+    def shapes(self, stages: int) -> dict[str, tuple[int, ...]]:
+        """key -> shape of the observation a task with `stages` stages gives (docs/env.md, Spaces)."""
+        shapes: dict[str, tuple[int, ...]] = {}
+        if self.depth is not None:
+            shapes["depth"] = (self.depth.size[0], self.depth.size[1])
+        shapes["proprio"] = (self.proprio_size(),)
+        if self.stage_onehot:
+            shapes["stage"] = (stages,)
+        if self.clock:
+            shapes["clock"] = (2,)
+        return shapes

@@ -348,8 +348,9 @@ def test_a_policy_of_another_environment_names_the_keys_that_differ(run):
         policy.check_layout({"obs": (2,)})
 
     result = run_cli("run", TASK, "--policy", run, "--jobs", "1")  # a Pendulum policy on a task file
-    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
-    assert "only the policy has ['obs']" in result.stderr and "lacks" not in result.stderr
+    assert_one_line_error(
+        result, 2, "obs: the task's observation has no such entry (it has depth, proprio, stage, clock)"
+    )
     evaluated = run_cli("eval", "gym:MountainCarContinuous-v0", run)
     assert_one_line_error(evaluated, 2, "other shapes: obs (3,) vs (2,)")
 

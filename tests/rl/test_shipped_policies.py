@@ -35,3 +35,39 @@ def test_a_shipped_policy_is_complete_and_acts_on_its_task(folder):
     obs, _ = env.reset(seed=0)
     action = policy(obs)
     assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1.0)
+
+
+@pytest.mark.parametrize(
+    "old, new, reason",
+    [
+        (
+            "com_position, com_velocity, trunk_orientation",
+            "com_position, trunk_orientation",
+            "observation.proprio: the task's 11 terms give 44 values, the policy reads 47",
+        ),
+        ("size: [64, 64]", "size: [32, 32]", "observation.depth.size: the task's is [32, 32], the policy reads 64x64"),
+        ("action_size: 5", "action_size: 6", "action_size: the task's is 6, the policy gives 5"),
+        (
+            "stage_onehot: true",
+            "stage_onehot: false",
+            "observation.stage_onehot: false in the task, the policy reads a one-hot of 12 stages",
+        ),
+    ],
+)
+def test_a_task_the_policy_was_not_trained_for_is_refused_in_one_line_naming_the_field(tmp_path, old, new, reason):
+    import subprocess
+    import sys
+
+    source = (PROJECT_ROOT / "tasks" / "load_carrying.yaml").read_text()
+    assert old in source
+    task = tmp_path / "changed.yaml"
+    task.write_text(source.replace(old, new, 1))
+    policy = PROJECT_ROOT / "policies" / "load_carrying"
+    for command in (["run", task, "--policy", policy, "--jobs", "1"], ["eval", task, policy, "--episodes", "1"]):
+        result = subprocess.run(
+            [sys.executable, "-m", "locoman", *map(str, command)], capture_output=True, text=True, timeout=120
+        )
+        assert result.returncode == 2, result.stderr  # refused before any episode (docs/cli.md)
+        assert result.stdout == "" and "Traceback" not in result.stderr
+        (line,) = result.stderr.strip().splitlines()
+        assert reason in line and str(policy) in line, line
