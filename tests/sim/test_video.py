@@ -56,24 +56,148 @@ print(json.dumps({"frames": recorder.frames_written, "sim_time_s": info["sim_tim
 """
 
 
-def _record(tmp_path):
-    """Run RECORD with MUJOCO_GL=egl, then osmesa; skip when neither opens a context."""
+def _in_fresh_process(script: str, *args: str) -> dict:
+    """Run `script` with MUJOCO_GL=egl, then osmesa, and read the JSON on its last line.
+
+    Skips when neither opens a context (the script exits 3).
+    """
     failures = []
     for backend in ("egl", "osmesa"):
-        video = tmp_path / f"{backend}.mp4"
         env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
         run = subprocess.run(
-            [sys.executable, "-c", RECORD, str(APPROACH), str(video)],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
+            [sys.executable, "-c", script, *args], env=env, capture_output=True, text=True, timeout=300
         )
         if run.returncode == 0:
-            return json.loads(run.stdout.strip().splitlines()[-1]), video
+            return json.loads(run.stdout.strip().splitlines()[-1])
         assert run.returncode == 3, f"MUJOCO_GL={backend}: {run.stderr[-2000:]}"
         failures.append(f"{backend}: {run.stderr.strip().splitlines()[-1] if run.stderr.strip() else 'no context'}")
     pytest.skip("no headless OpenGL (MUJOCO_GL=egl, osmesa): " + "; ".join(failures))
+
+
+def _record(tmp_path):
+    video = tmp_path / "episode.mp4"
+    return _in_fresh_process(RECORD, str(APPROACH), str(video)), video
+
+
+# Six states of the approach scene (the robot 0.15 m further each time), each captured by one
+# recorder whose drawing thread runs behind the simulation, and each drawn alone by a recorder closed
+# straight after it; also a frame with the floor drawn as MuJoCo draws planes (pretty=True is that
+# and shadows too, so the flat floor is compared within one context), and a write that fails.
+FRAMES = r"""
+import json, sys
+import numpy as np
+from pathlib import Path
+import mujoco
+from locoman.sim import video
+from locoman.sim.scene import make_simulation
+from locoman.spec.check import load_task
+
+class Runner:
+    def __init__(self, sim):
+        self.sim = sim
+
+def recorder(name, frames):
+    rec = video.VideoRecorder(Path(sys.argv[2]) / name, fps=30, width=160, height=120)
+    rec.write = lambda frame: frames.append(frame.copy())  # what the encoder would get, losslessly
+    return rec
+
+sim = make_simulation(load_task(Path(sys.argv[1])))
+runner = Runner(sim)
+start = sim.data.qpos.copy()
+
+def state(k):
+    sim.data.qpos[:] = start
+    sim.data.qpos[0] += 0.15 * k
+    sim.data.time = k / 30
+    mujoco.mj_forward(sim.model, sim.data)
+
+try:
+    behind = []
+    rec = recorder("behind.mp4", behind)
+    for k in range(6):
+        state(k)
+        rec.capture(runner)  # the state changes straight after: a late drawing would show the next one
+    rec.close()
+    alone = []
+    for k in range(6):
+        state(k)
+        with recorder(f"alone{k}.mp4", alone) as one:
+            one.capture(runner)
+
+    # the same frame with MuJoCo's plane and with the flat box that stands for it
+    gl, context = video._video_context(sim.model, 160, 120, pretty=False)
+    scene = mujoco.MjvScene(sim.model, maxgeom=1000)
+    camera = video.VideoRecorder._camera(rec, sim.model)
+    rect = mujoco.MjrRect(0, 0, 160, 120)
+    pixels = {}
+    for flat in (False, True):
+        mujoco.mjv_updateScene(sim.model, sim.data, mujoco.MjvOption(), None, camera, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        if flat:
+            video._planes_as_boxes(sim.model, scene)
+        mujoco.mjr_render(rect, scene, context)
+        image = np.empty((120, 160, 3), np.uint8)
+        mujoco.mjr_readPixels(image, None, rect, context)
+        pixels[flat] = image.astype(int)
+    planes_left = sum(scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_PLANE for i in range(scene.ngeom))
+    context.free()
+    gl.free()
+
+    failing = video.VideoRecorder(Path(sys.argv[2]) / "failing.mp4", fps=30, width=160, height=120)
+    def full_disk(frame):
+        raise OSError("No space left on device")
+    failing.write = full_disk
+    raised = []
+    for k in range(6):
+        state(k)
+        try:
+            failing.capture(runner)
+        except OSError as error:
+            raised.append(f"capture {k}: {error}")
+    try:
+        failing.close()
+    except OSError as error:
+        raised.append(f"close: {error}")
+except Exception as error:
+    if "OpenGL" in str(error) or "gl" in type(error).__name__.lower():
+        sys.exit(3)  # no GL context: the caller skips
+    raise
+print(json.dumps({
+    "behind": [f.tolist() for f in behind],
+    "alone": [f.tolist() for f in alone],
+    "floor_difference": np.abs(pixels[True] - pixels[False]).max(axis=-1).tolist(),
+    "planes_left": int(planes_left),
+    "raised": raised,
+}))
+"""
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    return _in_fresh_process(FRAMES, str(APPROACH), str(tmp_path_factory.mktemp("frames")))
+
+
+def test_each_frame_shows_the_state_at_its_capture_though_drawn_on_another_thread(frames):
+    import numpy as np
+
+    behind, alone = np.array(frames["behind"]), np.array(frames["alone"])
+    assert behind.shape == (6, 120, 160, 3)
+    assert (behind == alone).all()  # frame k is state k, not a later one
+    assert all((alone[k] != alone[k + 1]).any() for k in range(5))  # (the states look different)
+    assert behind[:, 60:].std() > 5  # not a black picture
+
+
+def test_the_floor_drawn_as_a_box_looks_like_mujocos_plane(frames):
+    import numpy as np
+
+    difference = np.array(frames["floor_difference"])
+    assert frames["planes_left"] == 0
+    # the same picture but for a few pixels where the far edge meets the background
+    assert (difference > 10).mean() < 0.01, (difference > 10).sum()
+
+
+def test_a_failing_encoder_is_raised_once_and_the_recording_does_not_hang(frames):
+    assert frames["raised"] and len(frames["raised"]) == 1, frames["raised"]
+    assert frames["raised"][0].endswith("No space left on device")
 
 
 def test_an_episode_streams_to_a_valid_mp4_with_a_frame_per_30th_of_a_second(tmp_path):
