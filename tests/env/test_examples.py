@@ -63,6 +63,19 @@ def test_reach_each_hand_within_two_centimetres(seed):
     assert runner.sim.state().base_position[2] > runner.start_height - 0.05
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_box_to_shelf_puts_the_box_level_on_the_shelf(seed):
+    runner, result = run("box_to_shelf", seed)
+    assert result.success, result.terminated_reason
+    assert result.sim_time_s < 30.0
+    box = runner.signals.box("box")
+    shelf = runner.episode_task.scene["shelf"]
+    assert abs(box.bottom - shelf.height) < 0.01  # on the board, not on the table (0.6) or the floor
+    assert abs(box.position[1] - shelf.position[1]) < shelf.size[1] / 2 - 0.1  # carried 0.75 m to the left
+    assert box.tilt_deg < 5.0
+    assert runner.sim.state().base_position[2] > runner.start_height - 0.05  # standing
+
+
 def test_run_json_report_shape():
     result = CliRunner().invoke(main, ["run", str(EXAMPLES / "reach.yaml"), "--episodes", "2", "--seed", "3", "--json"])
     assert result.exit_code == 0, result.output
