@@ -4,11 +4,16 @@ For each task: the default episode (file parameters, zero action, seed 0) run by
 simulated s per wall s, stage-steps/s, and its wall time split into physics (`mj_step`), solve
 (PlaCo: kinematics update and QP), conditions/signals (the stage's done and failure checks, with
 the readouts they make) and the rest (controller, stage programs and loop in Python), each as a
-ratio to physics + solve; then the Gymnasium environment (observations included) over randomised
-episodes: stage-steps/s, episodes/min, simulated s per wall s, and the cost of `reset` with and
-without mid-way initialisation. `--jobs J` adds the speed-up of `locoman run --jobs J`.
+ratio to physics + solve; the cost of a 640x480, 30 fps video of the same episode (its wall time
+against the plain run's, `locoman run --video`'s recorder); then the Gymnasium environment
+(observations included) over randomised episodes: stage-steps/s, episodes/min, simulated s per
+wall s, and the cost of `reset` with and without mid-way initialisation; and the speed-up of
+`locoman run TASK --episodes 2J --jobs J` over `--jobs 1` (J = `--jobs`, 2 by default; 0 skips it).
 
-    taskset -c 1 python benchmarks/env_throughput.py [--episodes 2] [--tasks tasks/load_carrying.yaml ...]
+    python benchmarks/env_throughput.py [--episodes 2] [--jobs 2] [--tasks tasks/load_carrying.yaml ...]
+
+Pin it to one core (`taskset -c 1`) for the per-core figures; the `--jobs` and video figures then
+have one core too (llvmpipe and ffmpeg included), so run it unpinned for those.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+os.environ.setdefault("MUJOCO_GL", "egl")  # read when MuJoCo is imported: the video's headless OpenGL
+
 import mujoco
 import numpy as np
 import torch
@@ -30,8 +37,8 @@ from locoman.paths import PROJECT_ROOT
 from locoman.spec.check import load_task
 
 
-def default_episode(task: str) -> None:
-    """The default episode twice: plain (the speed), then with timers (the split)."""
+def default_episode(task: str) -> float:
+    """The default episode twice: plain (the speed), then with timers (the split); the plain wall time."""
     spec = load_task(Path(task))
     runner = episode.TaskRunner(spec, randomize=False)
     plain = runner.run_episode(0)
@@ -77,6 +84,28 @@ def default_episode(task: str) -> None:
         f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
         f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "
         f"framework {(timed.wall_time_s - base) / base:.2f}"
+    )
+    return plain.wall_time_s
+
+
+def video_cost(task: str, plain_wall_s: float) -> None:
+    """The default episode recorded as `locoman run --video` records it, against its plain wall time."""
+    from locoman.sim.video import VideoRecorder
+
+    spec = load_task(Path(task))
+    runner = episode.TaskRunner(spec, randomize=False)
+    with tempfile.TemporaryDirectory() as folder:
+        recorder = VideoRecorder(Path(folder) / "episode.mp4")
+        runner.on_tick = recorder.capture
+        started = time.perf_counter()
+        try:
+            runner.run_episode(0)
+        finally:
+            recorder.close()
+        wall = time.perf_counter() - started
+    print(
+        f"{spec.task}: video (640x480, 30 fps, MUJOCO_GL={os.environ['MUJOCO_GL']}) {recorder.frames_written} "
+        f"frames in {wall:.2f} s: {wall / plain_wall_s:.2f}x the plain run ({plain_wall_s:.2f} s)"
     )
 
 
@@ -139,7 +168,8 @@ def main() -> None:
         nargs="*",
         default=[str(PROJECT_ROOT / "tasks" / "load_carrying.yaml"), str(PROJECT_ROOT / "tasks" / "door_opening.yaml")],
     )
-    parser.add_argument("--jobs", type=int, default=0, help="also time `locoman run --jobs JOBS` (0: skip)")
+    parser.add_argument("--jobs", type=int, default=2, help="time `locoman run --jobs JOBS` against --jobs 1 (0: skip)")
+    parser.add_argument("--no-video", action="store_true", help="skip the video's cost")
     args = parser.parse_args()
     torch.set_num_threads(1)
     os.environ.setdefault("LOCOMAN_CACHE", tempfile.mkdtemp(prefix="locoman-bench-"))
@@ -148,7 +178,9 @@ def main() -> None:
         f"{time.strftime('%Y-%m-%d %H:%M')}"
     )
     for task in args.tasks:
-        default_episode(task)
+        plain_wall_s = default_episode(task)
+        if not args.no_video:
+            video_cost(task, plain_wall_s)
     for task in args.tasks:
         if args.episodes:
             environment(task, args.episodes)
