@@ -14,10 +14,11 @@ from pydantic_core import PydanticUndefined
 
 from locoman.spec.base import reference_of
 from locoman.spec.conditions import predicates
-from locoman.spec.observation import proprio_terms
+from locoman.spec.observation import Depth, DepthNoise, Observation, proprio_terms
 from locoman.spec.rewards import RewardTerm, reward_terms
 from locoman.spec.scene import prop_types
 from locoman.spec.stages import stage_types
+from locoman.spec.task import Distribution, Disturbance, Episode, RobotSpec, RobotStart, task_model
 
 
 def _type_name(annotation: Any, metadata: tuple = ()) -> str:
@@ -41,8 +42,12 @@ def _type_name(annotation: Any, metadata: tuple = ()) -> str:
         else:  # a bound alone is no length: `effectors` (at least 1) takes both hands
             count = " ".join(filter(None, [f"at least {low}" if low else "", f"at most {high}" if high else ""]))
             count = f"{count} " if count else ""
-        text = f"list of {count}{_type_name(item)}"
-        return text.replace("number", "numbers" if count and count != "1 " else "number")
+        name = _type_name(item)
+        if name in ("number", "integer") and count != "1 ":
+            name += "s"
+        elif " or " in name:
+            name = f"({name})"
+        return f"list of {count}{name}"
     if origin is dict:
         return f"mapping of {_type_name(get_args(annotation)[1])}"
     names = {float: "number", int: "integer", str: "text", bool: "boolean", type(None): "null"}
@@ -65,21 +70,61 @@ def _default(info: Any) -> str:
     return f"`{value!r}`".replace("|", "\\|")
 
 
-def _fields_table(model: type[BaseModel], skip: tuple[str, ...] = ()) -> list[str]:
+def _fields_table(model: type[BaseModel], skip: tuple[str, ...] = (), types: dict[str, str] | None = None) -> list[str]:
     rows = ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
     for name, info in model.model_fields.items():
         if name in skip:
             continue
+        shown = (types or {}).get(name) or _type_name(info.annotation, tuple(info.metadata))
         key = info.alias or name
         description = info.description or ""
         reference = reference_of(info.annotation, info.metadata)
         if reference is not None and reference[1] is not None:
             description += f" ({reference[1].phrase()})"
         description = description.replace("|", "\\|")
-        rows.append(
-            f"| `{key}` | {_type_name(info.annotation, tuple(info.metadata))} | {_default(info)} | {description} |"
-        )
+        rows.append(f"| `{key}` | {shown} | {_default(info)} | {description} |")
     return rows
+
+
+def _file_sections() -> list[str]:
+    """The top-level keys and the fixed models under them (the registries' entries follow)."""
+    out = ["## The file", "", "Top-level keys:", ""]
+    types = {
+        "scene": "mapping of props ([below](#scene-props))",
+        "stages": "mapping of stages ([below](#stage-types))",
+        "templates": "mapping of partial stages",
+        "success": "condition ([predicates](#predicates))",
+        "failure": "condition",
+        "training": "mapping",
+        "robot": "mapping ([below](#robot))",
+        "randomize": "mapping of distributions ([below](#randomize))",
+        "observation": "mapping ([below](#observation))",
+        "disturbances": "list of pushes ([below](#disturbances))",
+        "episode": "mapping ([below](#episode))",
+    }
+    out += _fields_table(task_model(), types=types) + [""]
+    nested: list[tuple[str, type[BaseModel], str]] = [
+        ("robot", RobotSpec, ""),
+        ("robot.start", RobotStart, ""),
+        ("randomize", Distribution, "Each entry, keyed by a dotted parameter path (`scene.box.mass`):"),
+        ("observation", Observation, ""),
+        ("observation.depth", Depth, ""),
+        ("observation.depth.noise", DepthNoise, ""),
+        ("disturbances", Disturbance, "Each item of the list:"),
+        ("episode", Episode, ""),
+    ]
+    links = {
+        "start": "mapping ([below](#robotstart))",
+        "depth": "mapping or null ([below](#observationdepth))",
+        "noise": "mapping ([below](#observationdepthnoise))",
+    }
+    for key, model, intro in nested:
+        doc = (model.__doc__ or "").strip() if model.__doc__ != BaseModel.__doc__ else ""
+        out += [f"### `{key}`", ""]
+        out += [" ".join(filter(None, [doc, intro])), ""] if doc or intro else []
+        out += _fields_table(model, types=links) + [""]
+    out += ["`training` (D4PG settings): [training.md](training.md).", ""]
+    return out
 
 
 def render_reference() -> str:
@@ -89,6 +134,7 @@ def render_reference() -> str:
         "Generated from the registries by `python -m locoman.spec.reference`; do not edit by hand.",
         "The guide is [task-language.md](task-language.md).",
         "",
+        *_file_sections(),
         "## Stage types",
         "",
         "Every stage also has the FSM keys `base`, `description`, `action`, `done`, `next`, "

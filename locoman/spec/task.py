@@ -61,8 +61,12 @@ class ActionTerm(SpecModel):
 
 
 class RobotStart(SpecModel):
-    position: Vec2 = Field([0.0, 0.0], description="feet midpoint on the floor, x y, m")
-    yaw_deg: Real = 0.0
+    position: Vec2 = Field(
+        [0.0, 0.0],
+        description="where the trunk (pelvis) stands, x y on the floor, m; the feet's midpoint, the start "
+        "frame's origin, is a few cm ahead of it (bhr10: 4 cm)",
+    )
+    yaw_deg: Real = Field(0.0, description="heading, degrees (0: facing +x)")
     posture: Annotated[str, Field(pattern="^default$")] | JointAngles = Field(
         "default", description="'default' (the robot's) or joint angles in degrees"
     )
@@ -70,7 +74,7 @@ class RobotStart(SpecModel):
 
 class RobotSpec(SpecModel):
     name: Identifier = Field("bhr10", description="a folder under robots/ (or $LOCOMAN_ROBOT_PATH)")
-    start: RobotStart = RobotStart()
+    start: RobotStart = Field(RobotStart(), description="where and how the robot stands at t = 0")
 
 
 class Distribution(SpecModel):
@@ -167,14 +171,14 @@ def task_model() -> type[SpecModel]:
     stage: Any = stage_union()
     fields: dict[str, Any] = {
         "task": (Identifier, Field(description="task name")),
-        "description": (str, ""),
-        "robot": (RobotSpec, RobotSpec()),
+        "description": (str, Field("", description="free text")),
+        "robot": (RobotSpec, Field(RobotSpec(), description="the robot and where it starts")),
         "scene": (dict[Identifier, prop], Field(default_factory=dict, description="props by name")),
         "randomize": (
             dict[str, Distribution],
             Field(default_factory=dict, description="dotted parameter path (`scene.box.mass`) -> distribution"),
         ),
-        "observation": (Observation, Observation()),
+        "observation": (Observation, Field(Observation(), description="what the policy sees after each stage")),
         "action_size": (
             Annotated[int, Field(ge=0, le=256)],
             Field(0, description="length of the policy's action vector"),
@@ -195,9 +199,12 @@ def task_model() -> type[SpecModel]:
                 {"fallen": {}}, validate_default=True, description="the episode ends in failure as soon as this holds"
             ),
         ),
-        "disturbances": (list[Disturbance], Field(default_factory=list, description="external pushes")),
-        "episode": (Episode, Episode()),
-        "training": (TrainingSpec, Field(default_factory=TrainingSpec)),
+        "disturbances": (
+            list[Disturbance],
+            Field(default_factory=list, description="external pushes on the robot during the episode"),
+        ),
+        "episode": (Episode, Field(Episode(), description="truncation limits")),
+        "training": (TrainingSpec, Field(default_factory=TrainingSpec, description="D4PG settings (training.md)")),
     }
     model = create_model("TaskSpec", __base__=TaskSpecBase, **fields)
     model.__doc__ = "A locoman task: a humanoid loco-manipulation FSM."

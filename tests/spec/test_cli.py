@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from locoman.cli import main
 from locoman.paths import PROJECT_ROOT
-from tests.spec.conftest import MINIMAL
+from tests.spec.conftest import MINIMAL, SHIPPED
 
 DOOR = PROJECT_ROOT / "tasks" / "door_opening.yaml"
 BOX = PROJECT_ROOT / "tasks" / "load_carrying.yaml"
@@ -127,5 +127,5 @@ def test_python_dash_m_locoman():
 def test_validate_a_folder_checks_every_task_file_below_it(tmp_path):
     result = run("validate", str(PROJECT_ROOT / "tasks"))
     assert result.exit_code == 0, result.output
-    assert result.output.count(": ok:") == 7  # the two paper tasks and the five examples
+    assert result.output.count(": ok:") == len(SHIPPED) == 8  # the two paper tasks and the six examples
     assert run("validate", str(tmp_path)).exit_code == 2  # nothing to check

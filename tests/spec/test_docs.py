@@ -39,3 +39,23 @@ def test_tutorial_typo_message_is_what_validate_prints(tmp_path):
     tutorial = (DOCS / "tutorial.md").read_text()
     expected = re.search(r"reach_box\.yaml:(\d+):(\d+): error: (.*)", tutorial)
     assert f"{path}:{expected.group(1)}:{expected.group(2)}: error: {expected.group(3)}" in result.output
+
+
+def test_manipulation_tutorial_shows_what_validate_prints_for_the_shipped_example(tmp_path):
+    from click.testing import CliRunner
+
+    from locoman.cli import main
+
+    tutorial = (DOCS / "tutorial-manipulation.md").read_text()
+    shipped = PROJECT_ROOT / "tasks" / "examples" / "box_to_shelf.yaml"
+    path = tmp_path / "box_to_shelf.yaml"
+    path.write_text(shipped.read_text())
+    result = CliRunner().invoke(main, ["validate", str(path)])
+    assert result.exit_code == 0
+    final = result.output.strip().replace(str(path), "box_to_shelf.yaml")
+    assert final in tutorial  # the file the tutorial ends with is the one shipped
+    path.write_text(shipped.read_text().replace("on: shelf}", "on: shlef}"))
+    result = CliRunner().invoke(main, ["validate", str(path)])
+    assert result.exit_code == 1
+    message = re.search(r"error: (.*)", result.output).group(1)
+    assert message == "unknown prop 'shlef'; did you mean 'shelf'?" and f"error: {message}" in tutorial
