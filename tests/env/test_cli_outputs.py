@@ -160,7 +160,7 @@ def test_a_video_that_fails_while_recording_keeps_the_results_then_says_why(tmp_
     from locoman.sim.video import VideoRecorder
 
     # frames without OpenGL: what fails here is the disk, as it would in a long episode
-    monkeypatch.setattr(VideoRecorder, "_render", lambda self, sim: np.zeros((120, 160, 3), np.uint8))
+    monkeypatch.setattr(VideoRecorder, "_render", lambda self, sim: self.write(np.zeros((120, 160, 3), np.uint8)))
     video = tmp_path / "full.mp4"
     video.symlink_to("/dev/full")
     result = CliRunner().invoke(
