@@ -15,10 +15,10 @@ DOOR = load_task(PROJECT_ROOT / "tasks" / "door_opening.yaml")
 def test_plus_one_moves_by_the_scale():
     stage = BOX.stages["pre_grasp"]
     moved = adjust_targets(stage, [1.0, 0.0, -1.0, 1.0, 0.5])
-    assert moved.center == pytest.approx([0.37 + 0.04, 0.0, 0.70 - 0.04])
+    assert moved.center == pytest.approx([0.32 + 0.04, 0.0, 0.70 - 0.04])
     assert moved.width == pytest.approx(0.34 + 0.10)
     assert moved.yaw_deg == pytest.approx(10.0)
-    assert stage.center == [0.37, 0.0, 0.70]  # w0 untouched
+    assert stage.center == [0.32, 0.0, 0.70]  # w0 untouched
 
 
 def test_per_component_scale_and_clip():
