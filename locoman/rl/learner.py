@@ -65,13 +65,15 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator | No
     x = images.unsqueeze(1) if squeeze else images  # (B, C, H, W)
     batch, channels, height, width = x.shape
     padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
-    dy = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
-    dx = torch.randint(0, 2 * pad + 1, (batch,), generator=generator)
-    rows = (dy[:, None] + torch.arange(height)[None, :])[:, None, :, None].expand(
+    dy = torch.randint(0, 2 * pad + 1, (batch,), generator=generator).to(x.device)
+    dx = torch.randint(0, 2 * pad + 1, (batch,), generator=generator).to(x.device)
+    rows = (dy[:, None] + torch.arange(height, device=x.device)[None, :])[:, None, :, None].expand(
         batch, channels, height, width + 2 * pad
     )
     cropped = padded.gather(2, rows)
-    cols = (dx[:, None] + torch.arange(width)[None, :])[:, None, None, :].expand(batch, channels, height, width)
+    cols = (dx[:, None] + torch.arange(width, device=x.device)[None, :])[:, None, None, :].expand(
+        batch, channels, height, width
+    )
     out = cropped.gather(3, cols)
     return out.squeeze(1) if squeeze else out
 
@@ -80,11 +82,11 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator | No
 PRIVILEGED = "privileged"
 
 
-def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Replay fields ("obs/depth", "action", ...) as tensors; obs and next_obs as dicts."""
+def to_tensors(batch: dict[str, np.ndarray], device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Replay fields ("obs/depth", "action", ...) as tensors on `device`; obs and next_obs as dicts."""
     out: dict[str, Any] = {"obs": {}, "next_obs": {}}
     for name, array in batch.items():
-        tensor = torch.from_numpy(np.ascontiguousarray(array))
+        tensor = torch.from_numpy(np.ascontiguousarray(array)).to(device)
         group, _, key = name.partition("/")
         if key:
             out[group][key] = tensor.float()
@@ -93,18 +95,36 @@ def to_tensors(batch: dict[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
+class LearnerDeviceError(ValueError):
+    """The training's `device` is not one this machine has."""
+
+
+def learner_device(name: str) -> torch.device:
+    """The torch device of `training.device`, checked: a CUDA device this torch build and machine have."""
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            build = f"torch {torch.__version__}" + (" (a CPU-only build)" if torch.version.cuda is None else "")
+            raise LearnerDeviceError(f"training.device {name!r}: no CUDA device is available to {build}; use 'cpu'")
+        count = torch.cuda.device_count()
+        if device.index is not None and device.index >= count:
+            raise LearnerDeviceError(f"training.device {name!r}: this machine has {count} CUDA device(s)")
+    return device
+
+
 class D4PGLearner:
-    """Networks, target networks, optimiser and the update of Algorithm 1."""
+    """Networks, target networks, optimiser and the update of Algorithm 1, on `spec.device`."""
 
     def __init__(self, layout: ObservationLayout, action_dim: int, spec: TrainingSpec, aux_size: int = 0):
         self.spec = spec
+        self.device = learner_device(spec.device)
         torch.manual_seed(spec.seed)
         aux_size = aux_size if spec.aux_weight > 0 else 0
-        self.net = ActorCritic(
-            layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic
+        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic).to(
+            self.device
         )  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
-        self.atoms = torch.linspace(*spec.support(), spec.atoms)
+        self.atoms = torch.linspace(*spec.support(), spec.atoms, device=self.device)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
         self.groups = {
             "encoder": list(encoder.parameters()),
@@ -126,6 +146,7 @@ class D4PGLearner:
 
     def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:
         """Standardise the vector inputs (and the auxiliary targets) with these observations' statistics."""
+        obs = {key: value.to(self.device) for key, value in obs.items()}
         self.net.policy.encoder.fit_normalization(obs)
         self.target.policy.encoder.standardize.load_state_dict(self.net.policy.encoder.standardize.state_dict())
         if self.net.aux_target is not None and PRIVILEGED in obs:
@@ -190,7 +211,7 @@ class D4PGLearner:
             actor_loss = -scale * q_policy.mean() + policy_action.pow(2).mean()
 
         # Auxiliary: the encoder's features must tell where the props are (paper Table 1).
-        aux_loss, aux_error = torch.zeros(()), None
+        aux_loss, aux_error = torch.zeros((), device=self.device), None
         aux_target = self.net.aux_target  # there with the estimate (aux_size > 0)
         if estimate is not None and aux_target is not None and PRIVILEGED in obs:
             target = aux_target(obs[PRIVILEGED])
@@ -225,8 +246,9 @@ class D4PGLearner:
         return self.steps >= self.spec.actor_delay
 
     def update(self, batch: dict[str, Any], weights: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
-        """One learner step (lines 7-10). Returns metrics and the TD errors of the batch."""
-        losses = self.losses(batch, weights)
+        """One learner step (lines 7-10) on a batch of `to_tensors(..., self.device)`. Returns metrics
+        and the TD errors of the batch (on the CPU)."""
+        losses = self.losses(batch, weights.to(self.device))
 
         # Line 9: theta <- theta + alpha_t delta_theta, w <- w + beta_t delta_w (Adam); one backward pass.
         self.optimizer.zero_grad(set_to_none=True)
@@ -257,7 +279,7 @@ class D4PGLearner:
         if self.net.aux_target is not None:
             metrics["aux_loss"] = losses["aux_loss"].item()  # MSE in standard deviations of the targets
         self._last = losses
-        return metrics, losses["td_error"].numpy()
+        return metrics, losses["td_error"].cpu().numpy()
 
     @torch.no_grad()
     def diagnostics(self, stage: torch.Tensor | None = None) -> dict[str, Any]:

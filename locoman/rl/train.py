@@ -345,7 +345,7 @@ class Trainer:
     def _payload(self) -> dict[str, Any]:
         return {
             "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
-            "policy": self.learner.net.policy.state_dict(),
+            "policy": {key: value.cpu() for key, value in self.learner.net.policy.state_dict().items()},
         }
 
     def save_checkpoint(self) -> None:
@@ -457,7 +457,7 @@ class Trainer:
             self._fit_normalization()
             push()  # the actors act with the standardised inputs from now on
         index, fields, weights = self.replay.sample(spec.batch_size, self.state.learner_steps)  # line 6
-        batch = to_tensors(fields)
+        batch = to_tensors(fields, self.learner.device)
         metrics, td_error = self.learner.update(batch, torch.from_numpy(weights))  # lines 7-10
         self.replay.update_td(index, td_error)
         self.state.learner_steps = step = self.learner.steps
@@ -476,7 +476,7 @@ class Trainer:
 
     def evaluate(self) -> dict[str, Any]:
         """Evaluate the current policy here (in the learner process) and record it."""
-        policy = self.learner.net.policy
+        policy = self._acting_policy()
         policy.eval()
         result = evaluate(policy, self.eval_env, self.spec.eval_episodes, self.spec.seed + EVAL_SEED_OFFSET)
         policy.train()
@@ -596,7 +596,15 @@ class Trainer:
             pool.close()
 
     def _policy_vector(self) -> torch.Tensor:
-        return torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach()
+        return torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach().cpu()
+
+    def _acting_policy(self) -> torch.nn.Module:
+        """The learner's policy where it acts on the CPU's observations: itself, or a CPU copy of a GPU learner's."""
+        if self.learner.device.type == "cpu":
+            return self.learner.net.policy
+        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        policy.load_state_dict(self.learner.net.policy.state_dict())
+        return policy
 
     # -- what the actor pool reports (PoolHost) ---------------------------------------------------
     def received(self, transitions: list[Transition], episode: Episode | None) -> None:

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from locoman.spec.source import YamlProblem, printable, read_value
 
@@ -176,6 +177,22 @@ class TrainingSpec(BaseModel):
         ),
     )
     seed: int = Field(0, ge=0, description="Seed of networks, exploration and environments.")
+    device: str = Field(
+        "cpu",
+        pattern=r"^(cpu|cuda(:[0-9]+)?)$",
+        description=(
+            "Where the learner's networks, target networks and batches live: cpu, cuda or cuda:N (a torch device). "
+            "Actors and evaluation always act on the CPU with a copy of the policy (docs/scaling.md)."
+        ),
+    )
+
+    @field_validator("device", mode="before")
+    @classmethod
+    def _torch_device(cls, value: object) -> object:
+        if isinstance(value, str) and not re.fullmatch(r"cpu|cuda(:[0-9]+)?", value):
+            raise ValueError(f"{value!r} is not a device the learner can use: cpu, cuda or cuda:N")
+        return value
+
     discount: float = Field(0.99, gt=0, le=1, description="Discount gamma per environment (stage) step.")
     n_step: int = Field(5, ge=1, le=100, description="N of the N-step return (Algorithm 1 line 7).")
     batch_size: int = Field(256, ge=1, le=65536, description="Transitions per learner step (M).")

@@ -132,6 +132,19 @@ def test_bad_config_key_is_a_usage_error_with_a_suggestion(tmp_path):
     _assert_one_line_error(result, 2, "did you mean 'replay.priority'?")
 
 
+def test_a_learner_device_this_machine_lacks_is_a_usage_error_before_anything_is_written(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: device=cuda is valid here")
+    result = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path / "r"), "--config", "device=cuda")
+    _assert_one_line_error(result, 2, "training.device 'cuda': no CUDA device is available")
+    assert not (tmp_path / "r").exists()
+    bad = run_cli("train", "gym:Pendulum-v1", "--out", str(tmp_path / "r"), "--config", "device=gpu")
+    _assert_one_line_error(bad, 2, "device")
+    assert not (tmp_path / "r").exists()
+
+
 def test_task_file_target_without_the_task_environment_is_a_clear_error(tmp_path, monkeypatch):
     import locoman.env
     from locoman.rl.envs import TargetError, make_env
