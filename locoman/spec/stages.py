@@ -185,7 +185,10 @@ class Push(StageType):
 
     type: Literal["push"]
     effector: HandRef
-    position: Vec3 = Field(description="where the palm touches, m")
+    position: Vec3 = Field(
+        description="where the paddle's leading edge touches, m (the hand frame stops 5 cm behind it, against "
+        "the push direction; only the hand's position is controlled)"
+    )
     direction: Vec3 = Field([1.0, 0.0, 0.0], description="push direction (normalised)")
     distance: NonNegativeReal = Field(0.15, description="travel past the touch point, m")
     max_speed: PositiveReal = Field(0.2, description="m/s: pushing faster than this flings doors")
