@@ -93,7 +93,7 @@ class Reach(StageType):
 
 @register_stage_type
 class Grasp(StageType):
-    """Squeeze an object between both palms: the hold comes from contact friction."""
+    """Squeeze an object between both palms, fingers forward: the hold comes from contact friction."""
 
     type: Literal["grasp"]
     center: Vec3 = Field(description="object centre, m")
