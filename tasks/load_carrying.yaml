@@ -187,10 +187,10 @@ training:
   actors: 1                    # the second core runs the evaluator and the learner
   samples_per_insert: 512      # two learner steps per stage: data, not the learner, is scarce
   min_replay: 300
-  sigma: 0.2
+  sigma: 0.3                   # a narrow box needs the whole width range: 0.2 (with alpha 1) hardly explored it
   policy_lr: 1.0e-4
   actor_delay: 300             # critic burn-in: the policy stays at the default FSM meanwhile
-  residual_alpha: 1.0          # TD3+BC towards the zero residual (the default FSM)
+  residual_alpha: 2.5          # TD3+BC (its alpha) towards the zero residual (the default FSM)
   twin_critic: true            # clipped double Q against the critic's errors
   aux_weight: 1.0              # estimate the box pose and size from depth (paper Table 1)
   depth_shift: 4               # DrQ random shift
