@@ -58,11 +58,26 @@ def _reason(error: BaseException) -> str:
     return text.splitlines()[0] if text else type(error).__name__
 
 
+#: The first bytes of torch.save's zip format, the only one locoman writes.
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
 def _torch_load(path: Path) -> Any:
+    try:
+        with open(path, "rb") as file:
+            head = file.read(len(_ZIP_MAGIC))
+    except OSError as error:
+        raise CheckpointError(f"{path}: {_reason(error)}") from None
+    if not head:
+        raise CheckpointError(f"{path}: truncated or damaged (an empty file)")
+    if head != _ZIP_MAGIC:  # unpickling arbitrary bytes fails in any way at all (IndexError, ...)
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint (or a damaged one)")
     try:
         return torch.load(path, weights_only=True, map_location="cpu")
     except _UNREADABLE as error:
         raise CheckpointError(f"{path}: {_reason(error)}") from None
+    except Exception:  # noqa: BLE001 - a damaged archive's pickle can fail in any way
+        raise CheckpointError(f"{path}: truncated or damaged (not a complete PyTorch file)") from None
 
 
 def _read_sidecar(path: Path, step: bool) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import re
 import shutil
 import signal
@@ -284,7 +285,9 @@ class _Exploit:
 
 def _bad_policy_files(folder: Path, run: Path) -> dict[str, Path]:
     files = {
-        "garbage": os.urandom(3000),
+        "garbage": random.Random(0).randbytes(3000),
+        # past the zip check into torch's reader: random bytes there failed with IndexError, ...
+        "zip_garbage": b"PK\x03\x04" + random.Random(1).randbytes(3000),
         "truncated": (run / "checkpoints" / "best.pt").read_bytes()[:2000],
         "empty": b"",
     }
@@ -307,6 +310,7 @@ def test_a_damaged_or_foreign_policy_file_is_one_line_naming_it(run, tmp_path):
     reasons = {
         "garbage": "not a PyTorch checkpoint",
         "truncated": "truncated or damaged",
+        "zip_garbage": "truncated or damaged",
         "empty": "truncated",
         "code": "other than tensors",
         "foreign": "not a locoman policy checkpoint",
