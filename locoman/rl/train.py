@@ -541,7 +541,7 @@ class Trainer:
 
     def _run_in_process(self) -> None:
         """`actors: 0`: one actor interleaved with the learner by the same rate limit (reproducible)."""
-        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        policy = self._new_policy()
         policy.load_state_dict(self.learner.net.policy.state_dict())
         seed = actor_seed(self.spec, 0, self.state.generations[0])
         loop = ActorLoop(self.target, self.spec, 0, seed, policy)
@@ -598,11 +598,15 @@ class Trainer:
     def _policy_vector(self) -> torch.Tensor:
         return torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach().cpu()
 
+    def _new_policy(self) -> Policy:
+        """A policy network of this run's shape, on the CPU, with fresh weights."""
+        return Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+
     def _acting_policy(self) -> torch.nn.Module:
         """The learner's policy where it acts on the CPU's observations: itself, or a CPU copy of a GPU learner's."""
         if self.learner.device.type == "cpu":
             return self.learner.net.policy
-        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        policy = self._new_policy()
         policy.load_state_dict(self.learner.net.policy.state_dict())
         return policy
 
@@ -614,7 +618,7 @@ class Trainer:
             self._on_episode(episode)
 
     def evaluated(self, step: int, result: dict[str, Any], weights: np.ndarray) -> None:
-        policy = Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        policy = self._new_policy()
         torch.nn.utils.vector_to_parameters(torch.from_numpy(weights), policy.parameters())
         payload = {
             "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),

@@ -162,6 +162,10 @@ class NetworkSpec(BaseModel):
         return self
 
 
+#: The learner devices `training.device` accepts (torch's names).
+DEVICE_PATTERN = r"cpu|cuda(:[0-9]+)?"
+
+
 class TrainingSpec(BaseModel):
     """D4PG settings: the `training:` section of a task file, overridable with `--config key=value`."""
 
@@ -179,7 +183,7 @@ class TrainingSpec(BaseModel):
     seed: int = Field(0, ge=0, description="Seed of networks, exploration and environments.")
     device: str = Field(
         "cpu",
-        pattern=r"^(cpu|cuda(:[0-9]+)?)$",
+        pattern=f"^({DEVICE_PATTERN})$",
         description=(
             "Where the learner's networks, target networks and batches live: cpu, cuda or cuda:N (a torch device). "
             "Actors and evaluation always act on the CPU with a copy of the policy (docs/scaling.md)."
@@ -189,7 +193,7 @@ class TrainingSpec(BaseModel):
     @field_validator("device", mode="before")
     @classmethod
     def _torch_device(cls, value: object) -> object:
-        if isinstance(value, str) and not re.fullmatch(r"cpu|cuda(:[0-9]+)?", value):
+        if isinstance(value, str) and not re.fullmatch(DEVICE_PATTERN, value):
             raise ValueError(f"{value!r} is not a device the learner can use: cpu, cuda or cuda:N")
         return value
 
