@@ -24,6 +24,19 @@ from locoman.robot.description import RobotDescription, load_robot_description
 #: never with each other (MuJoCo filters only parent-child pairs by itself, DESIGN 3).
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 
+#: MuJoCo's no-slip pass after the main solver (`opt.noslip_iterations`). Its soft contacts let a
+#: tangentially loaded contact creep: with elliptic cones and impratio 10 a box squeezed at 100-150 N
+#: still slid 4 cm down the palms and pitched 15-45° in 20 s of carrying, moving its load onto the
+#: paddles' edges until it fell (docs/robot.md, "Contacts"). Five iterations stop the creep.
+NOSLIP_ITERATIONS = 5
+
+
+def contact_options(option: mujoco.MjOption | mujoco.MjsOption) -> None:
+    """Every model's contact settings: elliptic friction cones, impratio 10, the no-slip pass."""
+    option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # the pyramidal cone lets a squeezed box creep (DESIGN 5b)
+    option.impratio = 10.0
+    option.noslip_iterations = NOSLIP_ITERATIONS
+
 
 @contextlib.contextmanager
 def _quiet_stdout():
@@ -122,9 +135,8 @@ def build_mjspec(
     opt = spec.option
     opt.timestep = timestep
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stiff servos' damping, implicitly
-    if elliptic_cones:  # the pyramidal cone lets a squeezed box creep (DESIGN 5b)
-        opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-        opt.impratio = 10.0
+    if elliptic_cones:
+        contact_options(opt)
     trunk = spec.body("trunk")
     trunk.add_freejoint(name="root")
     if floor:

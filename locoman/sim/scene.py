@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from locoman.robot.description import RobotDescription, load_robot_description
-from locoman.robot.models import ROBOT_CONTYPE, build_mjspec
+from locoman.robot.models import ROBOT_CONTYPE, build_mjspec, contact_options
 from locoman.sim.props import (
     BoxState,
     PropState,
@@ -68,8 +68,7 @@ def build_scene(task: Any, *, timestep: float = 0.001) -> mujoco.MjSpec:
     spec = _robot_spec(task.robot.name, timestep).copy()
     spec.modelname = task.task
     spec.compiler.degree = False  # the robot's spec is in radians; props convert the file's degrees
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # a squeezed box creeps in a pyramidal cone (DESIGN 5b)
-    spec.option.impratio = 10.0
+    contact_options(spec.option)
     for name, prop in task.scene.items():
         add_prop(spec, name, prop, task.scene)
     spec.body("trunk").add_camera(
@@ -105,8 +104,7 @@ def build_props_scene(scene: dict[str, Any], *, timestep: float = 0.001) -> mujo
     spec.compiler.degree = False
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
+    contact_options(spec.option)
     spec.worldbody.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,

@@ -314,7 +314,7 @@ def test_the_shelf_lip_stops_a_box_slid_to_the_back(lip, stays):
     back_inside = 0.6 + 0.35 / 2 - (0.015 if lip else 0.0)  # the lip's inner face
     if stays:
         assert end["position"][0] + 0.075 == pytest.approx(back_inside, abs=0.003)  # against the lip
-        assert abs(end["bottom"] - 1.0) < 0.002 and end["tilt_deg"] < 1.0
+        assert abs(end["bottom"] - 1.0) < 0.002 and end["tilt_deg"] < 2.0  # may lean ~1° on the lip
     else:
         assert end["bottom"] < 0.2  # fell off the back onto the floor
 

@@ -84,3 +84,30 @@ def test_carries_a_box_while_turning_and_stepping_back():
     assert min(lowest) > BOX_Z + 0.03  # never dropped
     assert np.degrees(sim.state().yaw) > 45.0
     assert np.allclose(wbc.external_force(), [0.0, 0.0, -29.4], atol=3.0)
+
+
+@pytest.mark.slow
+def test_a_held_box_does_not_creep_down_the_palms():
+    """A heavy box squeezed and held still stays where the palms hold it. Without MuJoCo's no-slip
+    pass the soft contacts let it creep (here 3.4 mm and 0.3° of pitch in 10 s, ~2 mm/s in a
+    randomised carry, where it fell after 20 s); with it, 0.2 mm and 0.07°."""
+    sim = box_scene(5.0, 0.10)
+    wbc = WholeBodyController()
+    wbc.reset(sim.reset())
+    loop = ControlLoop(sim, wbc)
+    box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
+    wbc.shift_com([-0.02, 0.0, -0.05], 1.0)
+    for inward, lift, duration in ((-0.06, 0.02, 1.5), (0.02, 0.02, 1.0), (0.02, 0.12, 1.5)):  # open, squeeze, lift
+        hands_to(wbc, 0.10, inward=inward, z=BOX_Z + lift, duration=duration)
+        assert loop.run(0.3, until_idle=True).ok
+
+    def below_palms_and_tilt() -> tuple[float, float]:
+        palms = np.mean([wbc.frame_pose(f"{side}_hand")[2, 3] for side in ("left", "right")])
+        up = sim.data.xmat[box].reshape(3, 3)[:, 2]
+        return palms - sim.data.xpos[box][2], np.degrees(np.arccos(min(1.0, up[2])))
+
+    below, tilt = below_palms_and_tilt()
+    assert loop.run(10.0).ok
+    below_after, tilt_after = below_palms_and_tilt()
+    assert below_after - below < 0.001, f"the box slid {1000 * (below_after - below):.1f} mm down the palms in 10 s"
+    assert abs(tilt_after - tilt) < 0.2, f"the box pitched {tilt_after - tilt:.2f}° in the palms in 10 s"
