@@ -32,6 +32,20 @@ def hands_to(controller, half: float, inward: float, z: float, duration: float) 
         controller.set_hand_target(side, pose([BOX_X, sign * (half + PALM_TO_HAND - inward), z], R), duration)
 
 
+def lifted_box(mass: float):
+    """A 0.2 m box of `mass` squeezed 2 cm deep and lifted 10 cm off the pedestal: (sim, wbc, loop, box body)."""
+    sim = box_scene(mass, 0.10)
+    wbc = WholeBodyController()
+    wbc.reset(sim.reset())
+    loop = ControlLoop(sim, wbc)
+    box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
+    wbc.shift_com([-0.02, 0.0, -0.05], 1.0)
+    for inward, lift, duration in ((-0.06, 0.02, 1.5), (0.02, 0.02, 1.0), (0.02, 0.12, 1.5)):  # open, squeeze, lift
+        hands_to(wbc, 0.10, inward=inward, z=BOX_Z + lift, duration=duration)
+        assert loop.run(0.3, until_idle=True).ok
+    return sim, wbc, loop, box
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("mass, half", [(1.0, 0.10), (5.0, 0.10), (3.0, 0.05)])  # paper: 3 ± 2 kg, 0.2 ± 0.1 m
 def test_palms_squeeze_and_lift_a_box(mass, half):
@@ -63,15 +77,7 @@ def test_palms_squeeze_and_lift_a_box(mass, half):
 
 @pytest.mark.slow
 def test_carries_a_box_while_turning_and_stepping_back():
-    sim = box_scene(3.0, 0.10)
-    wbc = WholeBodyController()
-    wbc.reset(sim.reset())
-    loop = ControlLoop(sim, wbc)
-    box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
-    wbc.shift_com([-0.02, 0.0, -0.05], 1.0)
-    for inward, lift, duration in ((-0.06, 0.02, 1.5), (0.02, 0.02, 1.0), (0.02, 0.12, 1.5)):  # open, squeeze, lift
-        hands_to(wbc, 0.10, inward=inward, z=BOX_Z + lift, duration=duration)
-        assert loop.run(0.3, until_idle=True).ok
+    sim, wbc, loop, box = lifted_box(3.0)
     for side in ("left", "right"):  # carry: the palms follow the trunk
         T = np.linalg.inv(wbc.frame_pose("trunk")) @ wbc.frame_pose(f"{side}_hand")
         wbc.set_hand_target(side, T, 0.01, frame="trunk")
@@ -91,15 +97,7 @@ def test_a_held_box_does_not_creep_down_the_palms():
     """A heavy box squeezed and held still stays where the palms hold it. Without MuJoCo's no-slip
     pass the soft contacts let it creep (here 3.4 mm and 0.3° of pitch in 10 s, ~2 mm/s in a
     randomised carry, where it fell after 20 s); with it, 0.2 mm and 0.07°."""
-    sim = box_scene(5.0, 0.10)
-    wbc = WholeBodyController()
-    wbc.reset(sim.reset())
-    loop = ControlLoop(sim, wbc)
-    box = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "box")
-    wbc.shift_com([-0.02, 0.0, -0.05], 1.0)
-    for inward, lift, duration in ((-0.06, 0.02, 1.5), (0.02, 0.02, 1.0), (0.02, 0.12, 1.5)):  # open, squeeze, lift
-        hands_to(wbc, 0.10, inward=inward, z=BOX_Z + lift, duration=duration)
-        assert loop.run(0.3, until_idle=True).ok
+    sim, wbc, loop, box = lifted_box(5.0)
 
     def below_palms_and_tilt() -> tuple[float, float]:
         palms = np.mean([wbc.frame_pose(f"{side}_hand")[2, 3] for side in ("left", "right")])
