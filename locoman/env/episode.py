@@ -138,7 +138,7 @@ class EpisodeResult:
 
 
 class _CachedSignals(Signals):
-    """Signals that read the measured state, and each prop, once per control tick.
+    """Signals that read the measured state, each prop and the contacts once per control tick.
 
     The snapshot taken after a tick's physics steps is also the next tick's controller input
     (nothing moves the physics in between), so one `Simulation.state()` serves both.
@@ -147,9 +147,10 @@ class _CachedSignals(Signals):
     _time: float = -1.0  # simulated time of the readouts below
     _state: RobotState | None
     _props: dict[str, PropState]
+    _contacts: list[list[int]] | None
 
     def _at(self, now: float) -> None:
-        self._time, self._state, self._props = now, None, {}
+        self._time, self._state, self._props, self._contacts = now, None, {}, None
 
     def forget(self) -> None:
         """Drop the readouts: the physics state was set without time moving on (`restore`)."""
@@ -171,6 +172,14 @@ class _CachedSignals(Signals):
         if readout is None:
             readout = self._props[name] = super().prop(name)
         return readout
+
+    def contact_pairs(self) -> list[list[int]]:
+        now = self.sim.time
+        if self._time != now:
+            self._at(now)
+        if self._contacts is None:
+            self._contacts = super().contact_pairs()
+        return self._contacts
 
 
 class TaskRunner:

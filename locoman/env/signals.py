@@ -8,7 +8,7 @@ same name: a small function of (params, signals).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any, TypedDict, TypeVar, overload
@@ -135,12 +135,18 @@ class Signals:
         return self.sim.state()
 
     def frame_pose(self, frame: str) -> np.ndarray:
-        from locoman.robot.models import mujoco_frame_pose
+        import locoman.robot.models as models  # not `from ... import`: the tracking error reads it every tick
 
-        return mujoco_frame_pose(self.sim.model, self.sim.data, frame)
+        return models.mujoco_frame_pose(self.sim.model, self.sim.data, frame)
 
     def in_start_frame(self, point: ArrayLike) -> np.ndarray:
         return (np.linalg.inv(self.start_frame) @ np.r_[np.asarray(point, float)[:3], 1.0])[:3]
+
+    def contact_pairs(self) -> list[list[int]]:
+        """The two geoms of each contact MuJoCo found, in its order: `contact_force` scans them."""
+        data = self.sim.data
+        # the pairs in one read: `data.contact[i]` builds a wrapper object per contact
+        return data.contact.geom.tolist() if data.ncon else []
 
     def prop(self, name: str) -> PropState:
         """The readout of prop `name`: its type's `PropState` (`BoxState`, `DoorState`, ...)."""
@@ -156,14 +162,14 @@ class Signals:
         return state
 
     def box(self, name: str) -> BoxState:
-        from locoman.sim.props import BoxState
+        import locoman.sim.props as props  # a third of `from ... import`'s cost: this runs every control tick
 
-        return self.prop_as(name, BoxState)
+        return self.prop_as(name, props.BoxState)
 
     def door(self, name: str) -> DoorState:
-        from locoman.sim.props import DoorState
+        import locoman.sim.props as props  # a third of `from ... import`'s cost: this runs every control tick
 
-        return self.prop_as(name, DoorState)
+        return self.prop_as(name, props.DoorState)
 
 
 class StageEnd(TypedDict, total=False):
@@ -268,14 +274,32 @@ def compile_condition(condition: Any) -> Check:
     value = condition_value(condition)
     if key in ("all", "any"):
         children = tuple(compile_condition(c) for c in value)
-        if key == "all":
-            return lambda s: all(child(s) for child in children)
-        return lambda s: any(child(s) for child in children)
+        return _all_of(children) if key == "all" else _any_of(children)
     if key == "not":
         inner = compile_condition(value)
         return lambda s: not inner(s)
     function = predicate_functions[key]
     return lambda s: bool(function(value, s))
+
+
+def _all_of(children: tuple[Check, ...]) -> Check:
+    def check(s: Signals) -> bool:
+        for child in children:  # noqa: SIM110 - all() over a generator costs more, every control tick
+            if not child(s):
+                return False
+        return True
+
+    return check
+
+
+def _any_of(children: tuple[Check, ...]) -> Check:
+    def check(s: Signals) -> bool:
+        for child in children:  # noqa: SIM110 - any() over a generator costs more, every control tick
+            if child(s):
+                return True
+        return False
+
+    return check
 
 
 def holds(condition: Any, signals: Signals) -> bool:
@@ -540,15 +564,31 @@ def target_geoms(s: Signals, ref: str | None) -> set[int] | None:
 
 def contact_force(s: Signals, geoms: set[int], others: set[int] | None) -> float:
     """Total normal force (N) of the contacts between `geoms` and `others` (None: anything else)."""
+    total = 0.0
+    for force in contact_normals(s, geoms, others):
+        total += force
+    return total
+
+
+def touching(s: Signals, geoms: set[int], others: set[int] | None, more_than: float) -> bool:
+    """Whether `contact_force(s, geoms, others) > more_than`, summed only until the total passes it
+    (a held box touches the palms at eight points: the first one usually decides)."""
+    total = 0.0
+    for force in contact_normals(s, geoms, others):
+        total += force  # the same sums in the same order: a partial sum never exceeds the whole
+        if total > more_than:
+            return True
+    return False
+
+
+def contact_normals(s: Signals, geoms: set[int], others: set[int] | None) -> Iterator[float]:
+    """The normal force (N) of each contact between `geoms` and `others` (None: anything else),
+    in MuJoCo's order of the contacts."""
     import mujoco
 
     model, data = s.sim.model, s.sim.data
-    if not data.ncon:
-        return 0.0
-    total = 0.0
     wrench = np.zeros(6)
-    # the geom pairs in one read: `data.contact[i]` builds a wrapper object per contact
-    for index, (a, b) in enumerate(data.contact.geom.tolist()):
+    for index, (a, b) in enumerate(s.contact_pairs()):
         if a in geoms:
             other = b
         elif b in geoms:
@@ -557,8 +597,7 @@ def contact_force(s: Signals, geoms: set[int], others: set[int] | None) -> float
             continue
         if (others is None and other not in geoms) or (others is not None and other in others):
             mujoco.mj_contactForce(model, data, index, wrench)
-            total += abs(float(wrench[0]))
-    return total
+            yield abs(float(wrench[0]))
 
 
 def prop_position(s: Signals, ref: str) -> np.ndarray:
@@ -578,10 +617,10 @@ def _contact(p: Contact, s: Signals) -> bool:
 
 
 def robot_geoms(s: Signals) -> set[int]:
-    from locoman.robot.models import ROBOT_CONTYPE
-
     cache = s.__dict__
     if "_robot_geoms" not in cache:
+        from locoman.robot.models import ROBOT_CONTYPE  # an import statement costs a µs: once
+
         cache["_robot_geoms"] = {int(g) for g in np.flatnonzero(s.sim.model.geom_contype == ROBOT_CONTYPE)}
     return cache["_robot_geoms"]
 
@@ -628,7 +667,7 @@ def _lifted(p: Lifted, s: Signals) -> bool:
 def _commanded_palms_height(s: Signals) -> float:
     """Mean height of the palms in the controller's model: where the robot means them to be."""
     hands = s.controller.description.hands
-    return float(s.controller.frame_pose(hands.left)[2, 3] + s.controller.frame_pose(hands.right)[2, 3]) / 2
+    return float(s.controller.frame_position(hands.left)[2] + s.controller.frame_position(hands.right)[2]) / 2
 
 
 #: A prop that never rose this far (m) was never lifted: nothing to drop.
@@ -653,10 +692,10 @@ def _dropped(p: Dropped, s: Signals) -> bool:
     if watch.peak < LIFTED_AT:
         return False
     geoms = target_geoms(s, p.prop)
-    if contact_force(s, geoms, world_geoms(s)) > 1.0:
+    if touching(s, geoms, world_geoms(s), 1.0):
         watch.reason = f"{p.prop} on the floor"
     else:
-        if contact_force(s, geoms, robot_geoms(s)) > 1.0:  # a deliberate lowering moves the palms down
+        if touching(s, geoms, robot_geoms(s), 1.0):  # a deliberate lowering moves the palms down
             watch.lowered = max(0.0, watch.hands_at_peak - _commanded_palms_height(s))
         fall = watch.peak - rise
         if fall > p.max_drop + watch.lowered:

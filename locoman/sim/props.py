@@ -348,13 +348,14 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState
             int(model.jnt_dofadr[jid]),
             gid,
             model.geom_size[gid],
-            model.qpos0[adr : adr + 3].copy(),
+            model.qpos0[adr : adr + 3].tolist(),
         )
     adr, dof, gid, size, start = where
-    pose = data.qpos[adr : adr + 7].tolist()
+    pose = data.qpos[adr : adr + 7].tolist()  # plain floats: this runs every control tick
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
     bottom = float(data.geom_xpos[gid, 2] - up @ size)
     w, x, y, z = pose[3:]
+    rise = pose[2] - start[2]
     return BoxState(
         position=pose[:3],
         quat_wxyz=pose[3:],
@@ -363,8 +364,8 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState
         velocity=data.qvel[dof : dof + 3].tolist(),
         height=pose[2],
         bottom=bottom,
-        rise=pose[2] - float(start[2]),
-        displacement=(data.qpos[adr : adr + 3] - start).tolist(),
+        rise=rise,
+        displacement=[pose[0] - start[0], pose[1] - start[1], rise],
     )
 
 

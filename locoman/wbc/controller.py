@@ -578,7 +578,7 @@ class WholeBodyController:
         else:
             support = ("left", "right")
             com_ref, com_vel_ref = self._com_traj.sample(t)
-            omega = float(np.sqrt(GRAVITY / max(com_ref[2], 0.1)))
+            omega = math.sqrt(GRAVITY / max(com_ref[2], 0.1))  # np.sqrt's value (both round correctly)
             dcm_ref = com_ref + com_vel_ref / omega
             ref, dcm = com_ref.tolist(), dcm_ref.tolist()
             self._trunk_task.R_world_frame = self._trunk_traj.sample(t)[:3, :3]
@@ -707,6 +707,10 @@ class WholeBodyController:
         T = self._model_pose(frame)
         T[:3, 3] += self._drift
         return T
+
+    def frame_position(self, frame: str) -> np.ndarray:
+        """The translation of `frame_pose(frame)`, without building the pose."""
+        return self.robot.get_T_world_frame(frame)[:3, 3] + self._drift
 
     def _model_pose(self, frame: str) -> np.ndarray:
         return np.array(self.robot.get_T_world_frame(frame))

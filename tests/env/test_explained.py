@@ -77,8 +77,10 @@ def _watch(monkeypatch, rises, palms, touched=True, floor=False):
     monkeypatch.setattr(signals_module, "robot_geoms", lambda s: {2})
     monkeypatch.setattr(
         signals_module,
-        "contact_force",
-        lambda s, geoms, others: (10.0 if floor else 0.0) if others == {0} else (10.0 if touched else 0.0),
+        "touching",
+        lambda s, geoms, others, more_than: (
+            ((10.0 if floor else 0.0) if others == {0} else (10.0 if touched else 0.0)) > more_than
+        ),
     )
     fake = SimpleNamespace(drops={}, box=lambda name: SimpleNamespace(rise=state["rise"]))
     fired = []
