@@ -189,7 +189,7 @@ episode: {max_time: 120.0, max_stages: 40}
 # D4PG, the paper's method 1 (eq. 6 priorities, mid-way init), sized for one actor on a 2-core
 # machine (docs/training.md, "Training the paper's tasks"; docs/results.md has the run).
 training:
-  steps: 4500                  # stages (~14 per episode; the shipped run: 3000, resumed to 4500)
+  steps: 4500                  # stages (~14 per episode; the shipped run: 4500, 40 min)
   actors: 1                    # the second core runs the evaluator and the learner
   samples_per_insert: 512      # two learner steps per stage: data, not the learner, is scarce
   min_replay: 300
