@@ -26,8 +26,8 @@ ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 
 #: MuJoCo's no-slip pass after the main solver (`opt.noslip_iterations`). Its soft contacts let a
 #: tangentially loaded contact creep: with elliptic cones and impratio 10 a box squeezed at 100-150 N
-#: still slid 4 cm down the palms and pitched 15-45° in 20 s of carrying, moving its load onto the
-#: paddles' edges until it fell (docs/robot.md, "Contacts"). Five iterations stop the creep.
+#: still slid 4 cm down the palms and pitched by 15° in 20 s of carrying, moving its load onto the
+#: paddles' edges until it fell while the robot turned (docs/robot.md). Five iterations stop the creep.
 NOSLIP_ITERATIONS = 5
 
 
@@ -135,7 +135,7 @@ def build_mjspec(
     opt = spec.option
     opt.timestep = timestep
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # stiff servos' damping, implicitly
-    if elliptic_cones:
+    if elliptic_cones:  # False: MuJoCo's defaults (pyramidal cone, impratio 1, no no-slip pass)
         contact_options(opt)
     trunk = spec.body("trunk")
     trunk.add_freejoint(name="root")
