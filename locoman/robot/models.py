@@ -26,7 +26,7 @@ ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 
 #: MuJoCo's no-slip pass after the main solver (`opt.noslip_iterations`). Its soft contacts let a
 #: tangentially loaded contact creep: with elliptic cones and impratio 10 a box squeezed at 100-150 N
-#: still slid 4 cm down the palms and pitched by 15° in 20 s of carrying, moving its load onto the
+#: still slid 4 cm down the palms and pitched by 18° in 18 s of carrying, moving its load onto the
 #: paddles' edges until it fell while the robot turned (docs/robot.md). Five iterations stop the creep.
 NOSLIP_ITERATIONS = 5
 

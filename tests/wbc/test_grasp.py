@@ -95,8 +95,8 @@ def test_carries_a_box_while_turning_and_stepping_back():
 @pytest.mark.slow
 def test_a_held_box_does_not_creep_down_the_palms():
     """A heavy box squeezed and held still stays where the palms hold it. Without MuJoCo's no-slip
-    pass the soft contacts let it creep (here 3.4 mm and 0.3° of pitch in 10 s, ~2 mm/s in a
-    randomised carry, where it fell after 20 s); with it, 0.2 mm and 0.07°."""
+    pass the soft contacts let it creep (here 4.6 mm and 0.34° of pitch in 10 s, ~2 mm/s in a
+    randomised carry, where it fell after 20 s); with it, 0.04 mm and 0.14°."""
     sim, wbc, loop, box = lifted_box(5.0)
 
     def below_palms_and_tilt() -> tuple[float, float]:
