@@ -6,7 +6,10 @@ written to a temporary name, fsync'ed and renamed; the `.json` comes last, so a 
 it, or whose checksums do not match, is incomplete or corrupt and is skipped in favour of the one
 before. Loading uses `torch.load(weights_only=True)`: a checkpoint cannot execute code.
 
-`best.pt`/`best.json` hold the policy that scored the highest evaluation return.
+`best.pt`/`best.json` hold the policy that scored the highest evaluation return, or, with
+`selection.candidates` set, the candidate chosen by re-evaluation at the end of the run. The
+candidates are `candidates/step-000001234.pt` + `.json`: the policies of the highest evaluation
+returns, with their evaluation (and, once re-evaluated, their `selection` result) in the sidecar.
 
 Every failure to read a checkpoint is a `CheckpointError` whose message is one line naming the file
 (never torch's multi-line text, never its advice to load with `weights_only=False`).
@@ -170,6 +173,50 @@ def save_best(run_dir: Path, payload: dict, info: dict) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     digest = _save_torch(folder / "best.pt", {"format": FORMAT, **payload})
     _write_json(folder / "best.json", {"format": FORMAT, "sha256": {"pt": digest}, **info})
+
+
+def save_candidate(run_dir: Path, learner_step: int, payload: dict, info: dict, keep: int) -> bool:
+    """Keep the policy of an evaluation among the `keep` of the highest `eval_return`; False if it is not one."""
+    folder = Path(run_dir) / "checkpoints" / "candidates"
+    held = candidates(run_dir)
+    ranked = sorted([*held, (info["eval_return"], None)], key=lambda item: item[0], reverse=True)
+    if all(path is not None for _, path in ranked[:keep]):
+        return False
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = f"step-{learner_step:09d}"
+    digest = _save_torch(folder / f"{stem}.pt", {"format": FORMAT, **payload})
+    _write_json(folder / f"{stem}.json", {"format": FORMAT, "learner_step": learner_step, "sha256": {"pt": digest}, **info})
+    for _, path in ranked[keep:]:
+        if path is not None and path.stem != stem:
+            path.unlink(missing_ok=True)  # the sidecar first: a half-deleted candidate is not listed
+            path.with_suffix(".pt").unlink(missing_ok=True)
+    return True
+
+
+def candidates(run_dir: Path) -> list[tuple[float, Path]]:
+    """(evaluation return, sidecar) of each kept candidate policy whose sidecar is readable."""
+    folder = Path(run_dir) / "checkpoints" / "candidates"
+    found = []
+    for sidecar in sorted(folder.glob("step-*.json")) if folder.is_dir() else []:
+        try:
+            value = _read_sidecar(sidecar, step=True).get("eval_return")
+        except CheckpointError:
+            continue
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            found.append((float(value), sidecar))
+    return found
+
+
+def load_candidate(sidecar: Path) -> tuple[dict, dict]:
+    """(payload, info) of a candidate whose checksum matches; a CheckpointError otherwise."""
+    payload, _, info = _verified(sidecar, with_replay=False)
+    return payload, info
+
+
+def note_selection(sidecar: Path, result: dict) -> None:
+    """Add a candidate's re-evaluation to its sidecar (so a resumed selection does not repeat it)."""
+    info = _read_sidecar(sidecar, step=True)
+    _write_json(sidecar, {**info, "selection": result})
 
 
 def complete_checkpoints(run_dir: Path) -> list[Path]:

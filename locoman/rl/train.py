@@ -490,6 +490,15 @@ class Trainer:
         self.state.last_eval_success = result["success_rate"]
         self.state.last_eval_step = step
         self._record("eval", step, **result)
+        if self.spec.selection.candidates:
+            info = {key: result[key] for key in ("mean_return", "success_rate", "fall_rate")}
+            checkpoint.save_candidate(
+                self.run_dir,
+                step,
+                payload,
+                {"eval_return": result["mean_return"], "env_steps": self.state.env_steps, "eval": info},
+                keep=self.spec.selection.candidates,
+            )
         if self.state.best_return is None or result["mean_return"] > self.state.best_return:
             self.state.best_return = result["mean_return"]
             checkpoint.save_best(
@@ -520,6 +529,8 @@ class Trainer:
                 self.evaluate()  # the final policy, always
             self.save_checkpoint()
             self._progress(force=True)
+            if self.spec.selection.candidates:
+                self._select()
             summary = {
                 "learner_steps": self.state.learner_steps,
                 "env_steps": self.state.env_steps,
@@ -533,6 +544,43 @@ class Trainer:
         finally:
             self.metrics.close()
             self.eval_env.close()
+
+    def _select(self) -> None:
+        """best.pt := the candidate that scores highest on the selection episodes (`locoman.rl.selection`)."""
+        from locoman.rl.selection import SELECT_SEED_OFFSET, select
+
+        chosen = select(
+            self.run_dir,
+            self.target,
+            self.spec.selection.episodes,
+            self.spec.seed + SELECT_SEED_OFFSET,
+            jobs=default_actors(),
+            say=self.warn,
+        )
+        if chosen is None:
+            return
+        payload, info = chosen
+        selection = info["selection"]
+        best = {
+            "learner_step": info["learner_step"],
+            "env_steps": info.get("env_steps"),
+            "eval_return": info["eval_return"],
+            "success_rate": (info.get("eval") or {}).get("success_rate"),
+            "target": self.target,
+            "selection": {key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")},
+        }
+        checkpoint.save_best(self.run_dir, payload, best)
+        self._record(
+            "selection",
+            info["learner_step"],
+            **{key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")},
+            candidates=len(checkpoint.candidates(self.run_dir)),
+        )
+        success = "" if selection["success_rate"] is None else f", success {100 * selection['success_rate']:.0f}%"
+        self.warn(
+            f"selection: best.pt is the policy of learner step {info['learner_step']} "
+            f"(mean return {selection['mean_return']:.2f}{success} on {selection['episodes']} episodes)"
+        )
 
     def _interrupted(self) -> None:
         """Checkpoint the learner at an interrupt, once (a checkpoint of this very step may exist)."""

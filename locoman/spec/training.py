@@ -111,6 +111,30 @@ class MidwayInitSpec(BaseModel):
         return self
 
 
+class SelectionSpec(BaseModel):
+    """Which policy a run ships as best.pt: the evaluation that scored highest, or a re-evaluation of the top few.
+
+    A 10-episode evaluation is noisy (a 90 % policy scores 70-100 %), and the highest of thirty such
+    scores is mostly luck. With `candidates` > 0 the policies of the `candidates` highest evaluation
+    returns are kept, and at the end of the run each is evaluated again on `episodes` episodes of
+    seeds that neither exploration nor the evaluations use (seed + 2 * 10^6, ...); best.pt becomes the
+    one with the highest success rate there (then the highest mean return).
+    """
+
+    model_config = _FINITE
+
+    candidates: int = Field(
+        0,
+        ge=0,
+        le=100,
+        description=(
+            "Policies (those of the highest evaluation returns) re-evaluated at the end of the run. "
+            "0: best.pt is the policy of the highest evaluation return."
+        ),
+    )
+    episodes: int = Field(30, ge=1, le=10000, description="Episodes of each candidate's re-evaluation.")
+
+
 class NetworkSpec(BaseModel):
     """Layer sizes. Dict observations with a depth image use the paper's Fig. 4 encoder."""
 
@@ -344,6 +368,9 @@ class TrainingSpec(BaseModel):
         100, ge=1, description="Learner steps between loss records in metrics.jsonl and TensorBoard."
     )
     replay: ReplaySpec = Field(default_factory=ReplaySpec, description="Replay capacity and priority mode.")
+    selection: SelectionSpec = Field(
+        default_factory=SelectionSpec, description="Choosing best.pt at the end of the run: re-evaluate the top candidates."
+    )
     midway_init: MidwayInitSpec = Field(
         default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2)."
     )
