@@ -247,8 +247,14 @@ def _video_context(model: Any, width: int, height: int, *, pretty: bool) -> tupl
 
     The model is left as it was.
     """
+    import os
+
     import mujoco
 
+    # Mesa's software renderer (llvmpipe) spreads a frame over as many threads as there are cores,
+    # read when the first context is made; with the physics on one core and the encoder beside it,
+    # fewer threads fight less (docs/scenes.md). A setting of the user's own is kept.
+    os.environ.setdefault("LP_NUM_THREADS", str(max(1, len(os.sched_getaffinity(0)) - 2)))
     gl = mujoco.GLContext(width, height)
     gl.make_current()
     vis = model.vis
@@ -328,9 +334,11 @@ class _Ffmpeg:
                 "-loop",
                 "0",
             ]
-        else:  # H.264 (even sizes: yuv420p); veryfast: ~2x cheaper than the default preset, as small here;
-            # one thread: a quarter less CPU than x264's frame threads, the same file (the frames come one by one)
-            encode = ["-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-preset", "veryfast", "-threads", "1"]
+        else:  # H.264 (even sizes: yuv420p). ultrafast: the encoder shares a core with the drawing, and
+            # against veryfast it took a door video from 3.2-3.5x to 2.6-2.9x the plain run's wall time
+            # (docs/scenes.md) for a file ~4x larger (3.4 MB for 48 s); one thread: a quarter less CPU
+            # than x264's frame threads, the same file (the frames come one by one)
+            encode = ["-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-preset", "ultrafast", "-threads", "1"]
             if width % 2 or height % 2:
                 encode += ["-vf", f"scale={width + width % 2}:{height + height % 2}"]
         command = [
