@@ -185,7 +185,9 @@ def save_candidate(run_dir: Path, learner_step: int, payload: dict, info: dict, 
     folder.mkdir(parents=True, exist_ok=True)
     stem = f"step-{learner_step:09d}"
     digest = _save_torch(folder / f"{stem}.pt", {"format": FORMAT, **payload})
-    _write_json(folder / f"{stem}.json", {"format": FORMAT, "learner_step": learner_step, "sha256": {"pt": digest}, **info})
+    _write_json(
+        folder / f"{stem}.json", {"format": FORMAT, "learner_step": learner_step, "sha256": {"pt": digest}, **info}
+    )
     for _, path in ranked[keep:]:
         if path is not None and path.stem != stem:
             path.unlink(missing_ok=True)  # the sidecar first: a half-deleted candidate is not listed

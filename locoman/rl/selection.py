@@ -76,7 +76,9 @@ def _evaluate_all(target: str, sidecars: list[Path], episodes: int, seed: int, j
     """(sidecar, evaluate()-like result) of each candidate as its last episode finishes."""
     if not sidecars:
         return
-    tasks = [(target, str(sidecar.with_suffix(".pt")), seed + index) for sidecar in sidecars for index in range(episodes)]
+    tasks = [
+        (target, str(sidecar.with_suffix(".pt")), seed + index) for sidecar in sidecars for index in range(episodes)
+    ]
     workers = max(1, min(jobs, len(tasks)))
     if workers == 1:
         try:
@@ -104,12 +106,15 @@ def _collected(finished, sidecars: list[Path], episodes: int):
         if len(episodes_of[path]) == episodes:
             ordered = [episodes_of[path][key] for key in sorted(episodes_of[path])]
             known = [item["success"] for item in ordered if item["success"] is not None]
-            yield by_path[path], {
-                "mean_return": float(np.mean([item["return"] for item in ordered])),
-                "success_rate": float(np.mean(known)) if known else None,
-                "fall_rate": float(np.mean([item["fell"] for item in ordered])),
-                "returns": [item["return"] for item in ordered],
-            }
+            yield (
+                by_path[path],
+                {
+                    "mean_return": float(np.mean([item["return"] for item in ordered])),
+                    "success_rate": float(np.mean(known)) if known else None,
+                    "fall_rate": float(np.mean([item["fell"] for item in ordered])),
+                    "returns": [item["return"] for item in ordered],
+                },
+            )
 
 
 _worker: dict[str, Any] = {}  # this process's environment and the target it was built for
@@ -141,11 +146,15 @@ def _episode(task: tuple[str, str, int]) -> tuple[str, int, dict]:
     result = evaluate(_policy(path).network, _env(target), 1, episode_seed)
     assert result is not None  # only a stop event ends an evaluation early
     success = result["success_rate"]
-    return path, episode_seed, {
-        "return": result["returns"][0],
-        "success": None if success is None else bool(success),
-        "fell": bool(result["fall_rate"]),
-    }
+    return (
+        path,
+        episode_seed,
+        {
+            "return": result["returns"][0],
+            "success": None if success is None else bool(success),
+            "fell": bool(result["fall_rate"]),
+        },
+    )
 
 
 @functools.lru_cache(maxsize=2)  # a worker mostly takes one candidate's episodes after another

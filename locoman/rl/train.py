@@ -567,7 +567,9 @@ class Trainer:
             "eval_return": info["eval_return"],
             "success_rate": (info.get("eval") or {}).get("success_rate"),
             "target": self.target,
-            "selection": {key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")},
+            "selection": {
+                key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")
+            },
         }
         checkpoint.save_best(self.run_dir, payload, best)
         self._record(

@@ -338,7 +338,18 @@ class _Ffmpeg:
             # against veryfast it took a door video from 3.2-3.5x to 2.6-2.9x the plain run's wall time
             # (docs/scenes.md) for a file ~4x larger (3.4 MB for 48 s); one thread: a quarter less CPU
             # than x264's frame threads, the same file (the frames come one by one)
-            encode = ["-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-preset", "ultrafast", "-threads", "1"]
+            encode = [
+                "-vcodec",
+                "libx264",
+                "-pix_fmt",
+                "yuv420p",
+                "-crf",
+                "25",
+                "-preset",
+                "ultrafast",
+                "-threads",
+                "1",
+            ]
             if width % 2 or height % 2:
                 encode += ["-vf", f"scale={width + width % 2}:{height + height % 2}"]
         command = [

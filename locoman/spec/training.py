@@ -369,7 +369,8 @@ class TrainingSpec(BaseModel):
     )
     replay: ReplaySpec = Field(default_factory=ReplaySpec, description="Replay capacity and priority mode.")
     selection: SelectionSpec = Field(
-        default_factory=SelectionSpec, description="Choosing best.pt at the end of the run: re-evaluate the top candidates."
+        default_factory=SelectionSpec,
+        description="Choosing best.pt at the end of the run: re-evaluate the top candidates.",
     )
     midway_init: MidwayInitSpec = Field(
         default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2)."
