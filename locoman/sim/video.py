@@ -254,7 +254,8 @@ def _video_context(model: Any, width: int, height: int, *, pretty: bool) -> tupl
     # Mesa's software renderer (llvmpipe) spreads a frame over as many threads as there are cores,
     # read when the first context is made; with the physics on one core and the encoder beside it,
     # fewer threads fight less (docs/scenes.md). A setting of the user's own is kept.
-    os.environ.setdefault("LP_NUM_THREADS", str(max(1, len(os.sched_getaffinity(0)) - 2)))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    os.environ.setdefault("LP_NUM_THREADS", str(max(1, cores - 2)))
     gl = mujoco.GLContext(width, height)
     gl.make_current()
     vis = model.vis
