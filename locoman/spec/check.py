@@ -607,8 +607,8 @@ class _Checker:
                 else {
                     stages[user].get("type")
                     for user in self.template_users.get(name, ())
-                    if isinstance(stages.get(user), SourceMap)
-                }
+                    if isinstance(stages.get(user), SourceMap) and isinstance(stages[user].get("type"), str)
+                }  # a stage's type that is not a string (a list, a map) is its own problem, reported elsewhere
             )
             for stage_type in sorted(k for k in kinds if isinstance(k, str) and k in models):
                 model = models[stage_type]

@@ -68,6 +68,19 @@ def test_unknown_stage_type_suggests_the_registered_one():
     assert "unknown type 'wlak'" in message and "did you mean 'walk'?" in message
 
 
+def test_a_list_as_the_type_of_a_stage_built_on_a_template_is_reported_not_a_crash():
+    # found by tests/spec/test_fuzz.py: the template check collected the users' types in a set
+    text = """task: t
+robot: {name: bhr10}
+templates:
+  step: {dx: 0.1}
+stages:
+  a: {base: step, type: [], terminal: true}
+"""
+    found = problems_of(text)
+    assert any(line == line_of(text, "type: []") and "unknown type" in message for line, _, message in found), found
+
+
 def test_missing_required_target():
     text = MINIMAL.replace("    position: [0.3, -0.2, 1.0]\n", "")
     line, _, message = only(text)
