@@ -15,6 +15,8 @@ from pathlib import Path
 
 import click
 
+from locoman import usable_cores
+
 
 @click.command()
 @click.argument("task", type=click.Path(path_type=Path))
@@ -291,7 +293,7 @@ def format_stage_trace(stage: dict) -> str:
 
 def default_jobs() -> int:
     """The cores this process may run on."""
-    return len(os.sched_getaffinity(0))
+    return usable_cores()
 
 
 def run_episodes(

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import torch
 
-from locoman import __version__
+from locoman import __version__, usable_cores
 from locoman.rl import checkpoint
 from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, evaluate
 from locoman.rl.actor_pool import (
@@ -68,7 +68,7 @@ BACKENDS: tuple[Backend, ...] = ("local", "ray")
 
 
 def default_actors() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    return usable_cores()
 
 
 @dataclass
@@ -491,12 +491,12 @@ class Trainer:
         self.state.last_eval_step = step
         self._record("eval", step, **result)
         if self.spec.selection.candidates:
-            info = {key: result[key] for key in ("mean_return", "success_rate", "fall_rate")}
+            rates = {key: result[key] for key in ("success_rate", "fall_rate")}
             checkpoint.save_candidate(
                 self.run_dir,
                 step,
                 payload,
-                {"eval_return": result["mean_return"], "env_steps": self.state.env_steps, "eval": info},
+                {"eval_return": result["mean_return"], "env_steps": self.state.env_steps, "eval": rates},
                 keep=self.spec.selection.candidates,
             )
         if self.state.best_return is None or result["mean_return"] > self.state.best_return:
@@ -560,22 +560,22 @@ class Trainer:
         if chosen is None:
             return
         payload, info = chosen
-        selection = info["selection"]
+        selection = {
+            key: info["selection"][key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")
+        }
         best = {
             "learner_step": info["learner_step"],
             "env_steps": info.get("env_steps"),
             "eval_return": info["eval_return"],
             "success_rate": (info.get("eval") or {}).get("success_rate"),
             "target": self.target,
-            "selection": {
-                key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")
-            },
+            "selection": selection,
         }
         checkpoint.save_best(self.run_dir, payload, best)
         self._record(
             "selection",
             info["learner_step"],
-            **{key: selection[key] for key in ("episodes", "seed", "mean_return", "success_rate", "fall_rate")},
+            **selection,
             candidates=len(checkpoint.candidates(self.run_dir)),
         )
         success = "" if selection["success_rate"] is None else f", success {100 * selection['success_rate']:.0f}%"

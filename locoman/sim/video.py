@@ -17,6 +17,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from locoman import usable_cores
+
 
 def check_writable(path: Path) -> None:
     """Create `path` (and its folder) now, so an unwritable path fails before the episode, not after.
@@ -254,8 +256,7 @@ def _video_context(model: Any, width: int, height: int, *, pretty: bool) -> tupl
     # Mesa's software renderer (llvmpipe) spreads a frame over as many threads as there are cores,
     # read when the first context is made; with the physics on one core and the encoder beside it,
     # fewer threads fight less (docs/scenes.md). A setting of the user's own is kept.
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    os.environ.setdefault("LP_NUM_THREADS", str(max(1, cores - 2)))
+    os.environ.setdefault("LP_NUM_THREADS", str(max(1, usable_cores() - 2)))
     gl = mujoco.GLContext(width, height)
     gl.make_current()
     vis = model.vis
