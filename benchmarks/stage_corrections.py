@@ -7,11 +7,16 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
 - load carrying, `width`: `pre_grasp` opens the palms 14 cm wider than the box's true width and
   `squeeze` closes them `--margin` m inside it (the default FSM uses 0.34 m and 0.20 m for every box);
 - door opening, `approach`: the approach step undoes the spawn pose (turns by minus the spawn yaw
-  and walks to where the unrandomised robot stands), everything after it as the default FSM.
+  and walks to where the unrandomised robot stands), everything after it as the default FSM;
+- either task, `fixed`: not an oracle but one action per stage for every episode, whatever the
+  state (`--fixed STAGE=a0,a1,...`, repeated; the stages not named get the zero action): what a
+  state-independent correction, the simplest thing a policy can learn, reaches.
 
     python benchmarks/stage_corrections.py --task load_carrying --oracle width --episodes 30
     python benchmarks/stage_corrections.py --task door_opening --oracle approach --episodes 30
     python benchmarks/stage_corrections.py --task door_opening --oracle zero --episodes 30
+    python benchmarks/stage_corrections.py --task load_carrying --oracle fixed \
+        --fixed pre_grasp=0,0,0,0.5,0 --fixed squeeze=0,0,0,-0.8,0 --fixed regrasp=0,0,0,-0.5,0
 
 Prints how the episodes ended and the success and fall rates. Seeds start at --seed (default
 9000, the seeds of docs/results.md's 100-episode comparison).
@@ -35,7 +40,7 @@ from locoman.env.gym_env import make_env
 from locoman.paths import PROJECT_ROOT
 from locoman.wbc.stages import stance_frame
 
-ORACLES = {"load_carrying": ("zero", "width"), "door_opening": ("zero", "approach")}
+ORACLES = {"load_carrying": ("zero", "width", "fixed"), "door_opening": ("zero", "approach", "fixed")}
 
 
 def _stance(env) -> tuple[float, float, float]:
@@ -89,6 +94,28 @@ class DoorApproach:
         return np.clip(action, -1.0, 1.0)
 
 
+class Fixed:
+    """The same action at a stage in every episode, whatever the state."""
+
+    def __init__(self, env, fixed: list[str]):
+        self.actions: dict[str, np.ndarray] = {}
+        for item in fixed:
+            stage, _, values = item.partition("=")
+            if stage not in env.spec_task.stages:
+                raise SystemExit(f"--fixed {item}: no stage {stage!r} (stages: {', '.join(env.spec_task.stages)})")
+            try:
+                action = np.array([float(v) for v in values.split(",")])
+            except ValueError:
+                raise SystemExit(f"--fixed {item}: the action is comma-separated numbers") from None
+            if action.shape != env.action_space.shape or np.abs(action).max() > 1.0:
+                raise SystemExit(f"--fixed {item}: the action is {env.action_space.shape[0]} numbers in [-1, 1]")
+            self.actions[stage] = action
+        self.zero = np.zeros(env.action_space.shape)
+
+    def __call__(self, env, info) -> np.ndarray:
+        return self.actions.get(info["stage"], self.zero)
+
+
 def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
     from locoman.rl.policy import load_policy
 
@@ -118,7 +145,12 @@ def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", choices=sorted(ORACLES), default="load_carrying")
-    parser.add_argument("--oracle", default=None, help="zero, width (load carrying) or approach (door opening)")
+    parser.add_argument(
+        "--oracle", default=None, help="zero, width (load carrying), approach (door opening) or fixed (either)"
+    )
+    parser.add_argument(
+        "--fixed", action="append", default=[], metavar="STAGE=a0,a1,...", help="--oracle fixed: a stage's action"
+    )
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=9000)
     parser.add_argument("--margin", type=float, default=0.03, help="squeeze: palms this far inside the box (m)")
@@ -127,11 +159,14 @@ def main() -> None:
     oracle_name = args.oracle or ORACLES[args.task][1]
     if oracle_name not in ORACLES[args.task]:
         parser.error(f"--oracle for {args.task}: one of {', '.join(ORACLES[args.task])}")
+    if (oracle_name == "fixed") != bool(args.fixed):
+        parser.error("--oracle fixed takes its actions from --fixed STAGE=a0,a1,... (and only it does)")
     env = make_env(PROJECT_ROOT / "tasks" / f"{args.task}.yaml")
     oracle = {
         "zero": lambda env, info: np.zeros(env.action_space.shape),
         "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
         "approach": DoorApproach(env) if args.task == "door_opening" else None,
+        "fixed": Fixed(env, args.fixed) if oracle_name == "fixed" else None,
     }[oracle_name]
     if args.compare:
         compare(env, oracle, args.compare, args.episodes, args.seed)
