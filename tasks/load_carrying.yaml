@@ -190,7 +190,7 @@ training:
   sigma: 0.3                   # a narrow box needs the whole width range: 0.2 (with alpha 1) hardly explored it
   policy_lr: 1.0e-4
   actor_delay: 300             # critic burn-in: the policy stays at the default FSM meanwhile
-  residual_alpha: 2.5          # TD3+BC (its alpha) towards the zero residual (the default FSM)
+  residual_alpha: 10.0         # TD3+BC towards the zero residual; 2.5 held the grasp width near zero (results.md)
   twin_critic: true            # clipped double Q against the critic's errors
   aux_weight: 1.0              # estimate the box pose and size from depth (paper Table 1)
   depth_shift: 4               # DrQ random shift
