@@ -10,7 +10,8 @@ bash scripts/setup.sh
 . .venv/bin/activate
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p out
-EPISODES=${QUICKSTART_EPISODES:-8}   # randomised episodes per task and policy (seeds 9000, 9001, ...)
+EPISODES=${QUICKSTART_EPISODES:-20}  # randomised episodes per task and policy (seeds 9000, 9001, ...):
+                                     # a success rate within ~±10 % (8 episodes: ±15 %)
 SEED=9000                            # never used by the training runs or their evaluations
 
 locoman validate tasks/door_opening.yaml tasks/load_carrying.yaml
