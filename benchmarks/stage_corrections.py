@@ -162,12 +162,12 @@ def main() -> None:
     if (oracle_name == "fixed") != bool(args.fixed):
         parser.error("--oracle fixed takes its actions from --fixed STAGE=a0,a1,... (and only it does)")
     env = make_env(PROJECT_ROOT / "tasks" / f"{args.task}.yaml")
-    oracle = {
-        "zero": lambda env, info: np.zeros(env.action_space.shape),
-        "width": BoxWidth(env, args.margin) if args.task == "load_carrying" else None,
-        "approach": DoorApproach(env) if args.task == "door_opening" else None,
-        "fixed": Fixed(env, args.fixed) if oracle_name == "fixed" else None,
-    }[oracle_name]
+    oracle = {  # only the chosen one is built: DoorApproach steps an environment of its own
+        "zero": lambda: lambda env, info: np.zeros(env.action_space.shape),
+        "width": lambda: BoxWidth(env, args.margin),
+        "approach": lambda: DoorApproach(env),
+        "fixed": lambda: Fixed(env, args.fixed),
+    }[oracle_name]()
     if args.compare:
         compare(env, oracle, args.compare, args.episodes, args.seed)
         return

@@ -608,9 +608,9 @@ class _Checker:
                     stages[user].get("type")
                     for user in self.template_users.get(name, ())
                     if isinstance(stages.get(user), SourceMap) and isinstance(stages[user].get("type"), str)
-                }  # a stage's type that is not a string (a list, a map) is its own problem, reported elsewhere
+                }  # only strings: a type that is a list or a map is its own problem, reported elsewhere
             )
-            for stage_type in sorted(k for k in kinds if isinstance(k, str) and k in models):
+            for stage_type in sorted(k for k in kinds if k in models):
                 model = models[stage_type]
                 data = dict(resolved)
                 data["type"] = stage_type
