@@ -169,6 +169,10 @@ class D4PGLearner:
         with torch.no_grad():
             next_features = self.target.policy.features(next_obs)[0]
             next_action = self.target.policy.head(next_features)
+            if self.spec.target_noise > 0:  # target policy smoothing (TD3)
+                clip = self.spec.target_noise_clip
+                noise = (torch.randn_like(next_action) * self.spec.target_noise).clamp(-clip, clip)
+                next_action = (next_action + noise).clamp(-1.0, 1.0)
             next_features = self.critic_features(next_features, next_obs)
             next_probs = F.softmax(self.target.critic(next_features, next_action), dim=1)
             # clipped double Q (TD3): per transition, the distribution with the lower mean

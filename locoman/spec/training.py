@@ -272,6 +272,19 @@ class TrainingSpec(BaseModel):
             "data is scarce."
         ),
     )
+    target_noise: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description=(
+            "Target policy smoothing (TD3, Fujimoto et al. 2018): the std of the Gaussian noise added to the target "
+            "policy's action in the critic's target, so the critic cannot rate one action far above its neighbours "
+            "(a narrow peak the actor would climb). In [-1, 1] action units; TD3 uses 0.2. 0: off."
+        ),
+    )
+    target_noise_clip: float = Field(
+        0.5, gt=0, le=2, description="The bound on each component of the target policy's noise (TD3: 0.5)."
+    )
     actor_delay: int = Field(
         0,
         ge=0,

@@ -168,3 +168,24 @@ def test_hard_target_update_copies_every_period_and_soft_moves_by_tau():
     soft.update(batch, torch.ones(16))
     for old, online, new in zip(target_before, soft.net.parameters(), soft.target.parameters()):
         assert torch.allclose(new, old + 0.25 * (online - old), atol=1e-6)
+
+
+@pytest.mark.parametrize("noise", [0.0, 1.0])
+def test_target_policy_smoothing_moves_the_target_action_by_at_most_the_clip(noise):
+    """TD3's smoothing: the critic's target reads the target policy's action plus clipped noise."""
+    spec = TrainingSpec(target_noise=noise, target_noise_clip=0.1, seed=1)
+    learner = D4PGLearner({"obs": (1,)}, 1, spec)
+    seen: list[torch.Tensor] = []
+    learner.target.critic.register_forward_hook(lambda module, args, out: seen.append(args[1].detach()))
+    batch = _batch(64, 0.5, 0.1, 1.0, 0.9)
+    batch["obs"] = batch["next_obs"] = {"obs": torch.randn(64, 1, generator=torch.Generator().manual_seed(2))}
+    learner.losses(batch, torch.ones(64))
+    with torch.no_grad():
+        clean = learner.target.policy(batch["next_obs"])
+    moved = (seen[0] - clean).abs()
+    assert moved.max() <= 0.1 + 1e-6
+    assert seen[0].abs().max() <= 1.0
+    if noise:
+        assert moved.min() > 0 and moved.mean() > 0.05  # noise of std 1 clipped at 0.1: mostly at the clip
+    else:
+        assert torch.equal(seen[0], clean)
