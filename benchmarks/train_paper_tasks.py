@@ -31,8 +31,13 @@ from locoman.paths import PROJECT_ROOT
 TASKS = ("load_carrying", "door_opening")
 
 
-def locoman(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "locoman", *args], cwd=PROJECT_ROOT, stdout=subprocess.PIPE, text=True)
+def locoman(*args: str, capture: bool = True) -> str:
+    """`locoman ARGS` in the project root; its stdout when captured. A failure ends the benchmark."""
+    stdout = subprocess.PIPE if capture else None
+    done = subprocess.run([sys.executable, "-m", "locoman", *args], cwd=PROJECT_ROOT, stdout=stdout, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"locoman {' '.join(args)} failed (exit status {done.returncode})")
+    return done.stdout or ""
 
 
 def train(task: str, run_dir: Path, seed: int, config: list[str]) -> float:
@@ -42,14 +47,14 @@ def train(task: str, run_dir: Path, seed: int, config: list[str]) -> float:
     if (run_dir / "checkpoints").is_dir():
         args.append("--resume")
     started = time.monotonic()
-    done = subprocess.run([sys.executable, "-m", "locoman", *args], cwd=PROJECT_ROOT)
-    if done.returncode != 0:
-        raise SystemExit(f"locoman {' '.join(args)} failed (exit status {done.returncode})")
+    locoman(*args, capture=False)
     return time.monotonic() - started
 
 
 def run_summary(run_dir: Path) -> dict:
     """The run's end record (metrics.jsonl): learner steps, stages, episodes, its own wall time."""
+    if not (run_dir / "metrics.jsonl").is_file():
+        raise SystemExit(f"{run_dir}: no training run there (no metrics.jsonl)")
     end = None
     with open(run_dir / "metrics.jsonl") as lines:
         for line in lines:
@@ -62,11 +67,8 @@ def run_summary(run_dir: Path) -> dict:
 
 
 def measure(task: str, policy: str, episodes: int, seed: int, jobs: int) -> dict:
-    args = ["run", f"tasks/{task}.yaml", "--policy", policy, "--episodes", str(episodes)]
-    done = locoman(*args, "--seed", str(seed), "--json", "--jobs", str(jobs))
-    if done.returncode != 0:
-        raise SystemExit(f"locoman {' '.join(args)} failed (exit status {done.returncode})")
-    return json.loads(done.stdout)
+    args = ["run", f"tasks/{task}.yaml", "--policy", policy, "--episodes", str(episodes), "--seed", str(seed)]
+    return json.loads(locoman(*args, "--json", "--jobs", str(jobs)))
 
 
 def main() -> None:
