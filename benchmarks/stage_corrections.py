@@ -6,6 +6,10 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
 
 - load carrying, `width`: `pre_grasp` opens the palms 14 cm wider than the box's true width and
   `squeeze` closes them `--margin` m inside it (the default FSM uses 0.34 m and 0.20 m for every box);
+- load carrying, `grasp`: every grasp stage (`pre_grasp`, `squeeze`, `regrasp`) puts the palms
+  where the true box is: centred on it 3 cm behind its centre, at its centre's height but with the
+  palm pads (0.12 m high) `--clearance` m above the table top, turned to its yaw, the width as in
+  `width`; what perception could add to the grasp at best, within the action ranges;
 - door opening, `approach`: the approach step undoes the spawn pose (turns by minus the spawn yaw
   and walks to where the unrandomised robot stands), everything after it as the default FSM;
 - either task, `fixed`: not an oracle but one action per stage for every episode, whatever the
@@ -13,6 +17,7 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
   state-independent correction, the simplest thing a policy can learn, reaches.
 
     python benchmarks/stage_corrections.py --task load_carrying --oracle width --episodes 30
+    python benchmarks/stage_corrections.py --task load_carrying --oracle grasp --episodes 100 --seed 5000000
     python benchmarks/stage_corrections.py --task door_opening --oracle approach --episodes 30
     python benchmarks/stage_corrections.py --task door_opening --oracle zero --episodes 30
     python benchmarks/stage_corrections.py --task load_carrying --oracle fixed \
@@ -24,7 +29,8 @@ Prints how the episodes ended and the success and fall rates. Seeds start at --s
     python benchmarks/stage_corrections.py --task door_opening --compare policies/door_opening
 
 `--compare POLICY`: no episodes; on --episodes fresh spawns, the policy's deterministic action at
-the first stage the oracle corrects against the oracle's, per action component (correlation and
+the first stage the oracle corrects (`pre_grasp` for the box, `approach` for the door) against the
+oracle's, per action component (correlation and
 RMS distance, the zero action's RMS distance for scale): does the policy learn the correction?
 """
 
@@ -40,7 +46,7 @@ from locoman.env.gym_env import make_env
 from locoman.paths import PROJECT_ROOT
 from locoman.wbc.stages import stance_frame
 
-ORACLES = {"load_carrying": ("zero", "width", "fixed"), "door_opening": ("zero", "approach", "fixed")}
+ORACLES = {"load_carrying": ("zero", "width", "grasp", "fixed"), "door_opening": ("zero", "approach", "fixed")}
 
 
 def _stance(env) -> tuple[float, float, float]:
@@ -52,6 +58,8 @@ def _stance(env) -> tuple[float, float, float]:
 
 class BoxWidth:
     """Palm separation from the box's true width (its size across the palms, privileged[4])."""
+
+    first_stage = "pre_grasp"
 
     def __init__(self, env, margin: float):
         stages = env.spec_task.stages
@@ -67,6 +75,40 @@ class BoxWidth:
         if info["stage"] in targets:
             (nominal, term), wanted = targets[info["stage"]]
             action[term.dims] = (wanted - nominal) / term.scale
+        return np.clip(action, -1.0, 1.0)
+
+
+class BoxGrasp:
+    """Every grasp stage's targets from the true box: position, height over the table, yaw, width.
+
+    `info["privileged"]` holds the box (position in the stance frame, size, sin and cos of 4 x its
+    relative yaw) and then the table's top centre, in the frame the next stage starts in.
+    """
+
+    first_stage = "pre_grasp"
+    PAD_HALF_HEIGHT = 0.06  # the palm pad is 0.12 m along the vertical (docs/robot.md)
+
+    def __init__(self, env, margin: float, clearance: float):
+        self.stages = {name: env.spec_task.stages[name] for name in ("pre_grasp", "squeeze", "regrasp")}
+        self.margin, self.clearance = margin, clearance
+        self.open = self.stages["pre_grasp"].width - self.stages["squeeze"].width
+
+    def __call__(self, env, info) -> np.ndarray:
+        action = np.zeros(env.action_space.shape)
+        stage = self.stages.get(info["stage"])
+        if stage is None:
+            return action
+        p = np.asarray(info["privileged"], float)
+        box, size, table_top = p[0:3], p[3:6], p[10]
+        height = max(box[2], table_top + self.PAD_HALF_HEIGHT + self.clearance)
+        wanted = {
+            "center": np.array([box[0] - 0.03, box[1], height]),
+            "width": size[1] + (self.open if info["stage"] == "pre_grasp" else -self.margin),
+            "yaw_deg": math.degrees(math.atan2(p[6], p[7]) / 4),
+        }
+        nominal = {"center": np.asarray(stage.center, float), "width": stage.width, "yaw_deg": stage.yaw_deg}
+        for name, term in stage.action.items():
+            action[term.dims] = (wanted[name] - nominal[name]) / term.scale
         return np.clip(action, -1.0, 1.0)
 
 
@@ -120,7 +162,7 @@ def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
     from locoman.rl.policy import load_policy
 
     policy = load_policy(policy_path)
-    first = "approach" if "approach" in env.spec_task.stages else "pre_grasp"
+    first = getattr(oracle, "first_stage", "approach")  # the first stage the oracle corrects
     stage = env.spec_task.stages[first]
     policy_actions, oracle_actions = [], []
     for episode in range(episodes):
@@ -146,7 +188,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", choices=sorted(ORACLES), default="load_carrying")
     parser.add_argument(
-        "--oracle", default=None, help="zero, width (load carrying), approach (door opening) or fixed (either)"
+        "--oracle", default=None, help="zero, width or grasp (load carrying), approach (door opening) or fixed (either)"
     )
     parser.add_argument(
         "--fixed", action="append", default=[], metavar="STAGE=a0,a1,...", help="--oracle fixed: a stage's action"
@@ -154,6 +196,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=9000)
     parser.add_argument("--margin", type=float, default=0.03, help="squeeze: palms this far inside the box (m)")
+    parser.add_argument(
+        "--clearance", type=float, default=0.015, help="grasp: the palm pads' lower edge over the table top (m)"
+    )
     parser.add_argument("--compare", default=None, metavar="POLICY", help="a run directory or checkpoint")
     args = parser.parse_args()
     oracle_name = args.oracle or ORACLES[args.task][1]
@@ -165,6 +210,7 @@ def main() -> None:
     oracle = {  # only the chosen one is built: DoorApproach steps an environment of its own
         "zero": lambda: lambda env, info: np.zeros(env.action_space.shape),
         "width": lambda: BoxWidth(env, args.margin),
+        "grasp": lambda: BoxGrasp(env, args.margin, args.clearance),
         "approach": lambda: DoorApproach(env),
         "fixed": lambda: Fixed(env, args.fixed),
     }[oracle_name]()

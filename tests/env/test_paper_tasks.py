@@ -166,3 +166,34 @@ def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
     assert env.runner.signals.prop("door")["angle_deg"] >= 50.0
     upright(env.runner)
     assert peak < 250.0
+
+
+@pytest.mark.slow
+def test_a_narrow_box_needs_the_grasp_correction_and_the_action_ranges_allow_it():
+    """Seed 5000003 draws a box 0.105 m across the palms: the default FSM's squeeze (palms 0.20 m
+    apart) never grips it and the lift <-> regrasp loop runs out; the benchmark's `grasp` oracle,
+    which corrects the grasp stages from the true box within the task's action ranges, carries it
+    away (docs/results.md, "What stage corrections can reach")."""
+    import importlib.util
+
+    import locoman.env
+
+    spec = importlib.util.spec_from_file_location("stage_corrections", PROJECT_ROOT / "benchmarks/stage_corrections.py")
+    assert spec is not None and spec.loader is not None
+    benchmark = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(benchmark)
+    env = locoman.env.make_env(TASKS / "load_carrying.yaml")
+    oracle = benchmark.BoxGrasp(env, margin=0.04, clearance=0.015)
+    ends = []
+    for act in (lambda info: np.zeros(env.action_space.shape), lambda info: oracle(env, info)):
+        _, info = env.reset(seed=5000003)
+        width = float(info["privileged"][4])
+        done = False
+        while not done:
+            _, _, done, _, info = env.step(act(info))
+        ends.append(info)
+    assert width < 0.11
+    zero, corrected = ends
+    assert not zero["success"] and zero["completed_stage"] in ("lift", "regrasp")
+    assert corrected["success"], corrected["failure_reason"]
+    assert env.runner.signals.box("box").rise >= 0.05  # the box is carried, not pushed
