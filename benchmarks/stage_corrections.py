@@ -17,7 +17,8 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
   state-independent correction, the simplest thing a policy can learn, reaches.
 
     python benchmarks/stage_corrections.py --task load_carrying --oracle width --episodes 30
-    python benchmarks/stage_corrections.py --task load_carrying --oracle grasp --episodes 100 --seed 5000000
+    python benchmarks/stage_corrections.py --task load_carrying --oracle grasp --margin 0.04 \
+        --episodes 100 --seed 5000000
     python benchmarks/stage_corrections.py --task door_opening --oracle approach --episodes 30
     python benchmarks/stage_corrections.py --task door_opening --oracle zero --episodes 30
     python benchmarks/stage_corrections.py --task load_carrying --oracle fixed \
