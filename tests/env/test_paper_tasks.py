@@ -173,7 +173,7 @@ def test_a_narrow_box_needs_the_grasp_correction_and_the_action_ranges_allow_it(
     """Seed 5000003 draws a box 0.105 m across the palms: the default FSM's squeeze (palms 0.20 m
     apart) never grips it and the lift <-> regrasp loop runs out; the benchmark's `grasp` oracle,
     which corrects the grasp stages from the true box within the task's action ranges, carries it
-    away (docs/results.md, "What stage corrections can reach")."""
+    away (docs/results.md, "Where the box policies fail: narrow boxes")."""
     import importlib.util
 
     import locoman.env
