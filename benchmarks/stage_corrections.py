@@ -69,30 +69,33 @@ class BoxWidth:
         self.squeeze = (stages["squeeze"].width, stages["squeeze"].action["width"])
         self.open = stages["pre_grasp"].width - stages["squeeze"].width  # 0.14 m wider than the squeeze
 
+    def wanted_width(self, stage: str, box_width: float) -> float:
+        """`pre_grasp` opens `open` wider than the box; the grasps after it close `margin` inside it."""
+        return box_width + self.open if stage == "pre_grasp" else box_width - self.margin
+
     def __call__(self, env, info) -> np.ndarray:
         action = np.zeros(env.action_space.shape)
-        width = float(info["privileged"][4])
-        targets = {"pre_grasp": (self.pre_grasp, width + self.open), "squeeze": (self.squeeze, width - self.margin)}
+        targets = {"pre_grasp": self.pre_grasp, "squeeze": self.squeeze}
         if info["stage"] in targets:
-            (nominal, term), wanted = targets[info["stage"]]
+            nominal, term = targets[info["stage"]]
+            wanted = self.wanted_width(info["stage"], float(info["privileged"][4]))
             action[term.dims] = (wanted - nominal) / term.scale
         return np.clip(action, -1.0, 1.0)
 
 
-class BoxGrasp:
+class BoxGrasp(BoxWidth):
     """Every grasp stage's targets from the true box: position, height over the table, yaw, width.
 
     `info["privileged"]` holds the box (position in the stance frame, size, sin and cos of 4 x its
     relative yaw) and then the table's top centre, in the frame the next stage starts in.
     """
 
-    first_stage = "pre_grasp"
     PAD_HALF_HEIGHT = 0.06  # the palm pad is 0.12 m along the vertical (docs/robot.md)
 
     def __init__(self, env, margin: float, clearance: float):
+        super().__init__(env, margin)
         self.stages = {name: env.spec_task.stages[name] for name in ("pre_grasp", "squeeze", "regrasp")}
-        self.margin, self.clearance = margin, clearance
-        self.open = self.stages["pre_grasp"].width - self.stages["squeeze"].width
+        self.clearance = clearance
 
     def __call__(self, env, info) -> np.ndarray:
         action = np.zeros(env.action_space.shape)
@@ -104,7 +107,7 @@ class BoxGrasp:
         height = max(box[2], table_top + self.PAD_HALF_HEIGHT + self.clearance)
         wanted = {
             "center": np.array([box[0] - 0.03, box[1], height]),
-            "width": size[1] + (self.open if info["stage"] == "pre_grasp" else -self.margin),
+            "width": self.wanted_width(info["stage"], size[1]),
             "yaw_deg": math.degrees(math.atan2(p[6], p[7]) / 4),
         }
         nominal = {"center": np.asarray(stage.center, float), "width": stage.width, "yaw_deg": stage.yaw_deg}
