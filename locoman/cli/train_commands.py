@@ -189,7 +189,9 @@ def train(
     with contextlib.ExitStack() as held:  # the run directory's lock, held until the command ends
         try:
             base = _base_spec(target)  # an invalid task file is its first problem, before any environment
-            make_env(target).close()  # a bad TARGET is a usage error, before any process starts
+            probe = make_env(target)  # a bad TARGET is a usage error, before any process starts
+            action_size = probe.action_space.shape[0]
+            probe.close()
             if resume:
                 held.enter_context(open_run_dir(out, resume=True))
                 config = read_run_config(out)
@@ -211,6 +213,7 @@ def train(
             stored = spec
             spec = apply_overrides(spec, list(overrides))
             steps = steps or spec.steps or DEFAULT_STEPS
+            spec.check_action_size(action_size, target)
             if resume and (
                 spec.network != stored.network or spec.atoms != stored.atoms or spec.support() != stored.support()
             ):

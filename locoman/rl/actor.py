@@ -93,7 +93,7 @@ class ActorLoop:
         with torch.no_grad():
             batch = {key: torch.from_numpy(value)[None] for key, value in obs.items()}
             action = self.policy(batch)[0].numpy().astype(np.float64)
-        noise = self.spec.sigma * self.rng.standard_normal(action.shape)  # actor line 3
+        noise = np.asarray(self.spec.sigma) * self.rng.standard_normal(action.shape)  # actor line 3
         return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
 
     def step(self, learner_steps: int) -> tuple[list[Transition], Episode | None]:

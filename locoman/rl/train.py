@@ -247,6 +247,7 @@ class Trainer:
         self.eval_env = make_env(target)
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
+        spec.check_action_size(self.action_space.shape[0], target)
         self.aux_size = aux_size(self.eval_env, spec)
         self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size)
         self.replay = Replay(spec.replay, seed=spec.seed)

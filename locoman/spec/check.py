@@ -654,6 +654,7 @@ class _Checker:
                 self._check_condition(getattr(spec, section), (section,), "task")
         if spec.observation is not None:
             self._check_observation(spec)
+        self._check_training(spec)
         if complete:
             self._check_randomize(spec)
             self._check_graph(spec)
@@ -887,6 +888,15 @@ class _Checker:
                         else f"action index {dim} is outside the action vector (action_size is 0: "
                         "set 'action_size' at the top level)",
                     )
+
+    def _check_training(self, spec: Any) -> None:
+        sigma = spec.training.sigma
+        if isinstance(sigma, list) and len(sigma) != spec.action_size:
+            self.error(
+                ("training", "sigma"),
+                f"'sigma' lists {len(sigma)} values for an action of {spec.action_size} (action_size); "
+                "give one std per action index, or one number for all",
+            )
 
     def _check_observation(self, spec: Any) -> None:
         for index, term in enumerate(spec.observation.proprio):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -188,6 +188,7 @@ class NetworkSpec(BaseModel):
 
 #: The learner devices `training.device` accepts (torch's names).
 DEVICE_PATTERN = r"cpu|cuda(:[0-9]+)?"
+_Std = Annotated[float, Field(ge=0, le=10)]
 
 
 class TrainingSpec(BaseModel):
@@ -213,6 +214,28 @@ class TrainingSpec(BaseModel):
             "Actors and evaluation always act on the CPU with a copy of the policy (docs/scaling.md)."
         ),
     )
+
+    def check_action_size(self, size: int, target: str) -> None:
+        """Refuse a per-index `sigma` that does not fit `target`'s action of `size` values."""
+        if isinstance(self.sigma, list) and len(self.sigma) != size:
+            raise TrainingConfigError(
+                f"sigma lists {len(self.sigma)} values for {target}'s action of {size}; "
+                "give one std per action index, or one number for all"
+            )
+
+    @field_validator("sigma", mode="before")
+    @classmethod
+    def _one_std_or_one_per_index(cls, value: Any) -> Any:
+        """One message for a bad `sigma`, instead of one per branch of its union."""
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise ValueError("the list is empty: give one std per action index, or one number for all")
+        for item in values:
+            if isinstance(item, bool) or not isinstance(item, int | float):
+                raise ValueError(f"expected a number or a list of numbers (one per action index), got {item!r}")
+            if not 0 <= item <= 10:
+                raise ValueError(f"each std must lie in [0, 10], got {item}")
+        return value
 
     @field_validator("device", mode="before")
     @classmethod
@@ -260,8 +283,12 @@ class TrainingSpec(BaseModel):
         gt=0,
         description="Rewards are multiplied by this before learning (Pendulum learned with 0.1, DESIGN.md §6).",
     )
-    sigma: float = Field(
-        0.3, ge=0, le=10, description="Std of the Gaussian exploration noise on the [-1, 1] action (Acme)."
+    sigma: _Std | Annotated[list[_Std], Field(min_length=1)] = Field(
+        0.3,
+        description=(
+            "Std of the Gaussian exploration noise on the [-1, 1] action (Acme). A list gives one std per action "
+            "index (action_size values), e.g. more exploration on the one index that a stage's hard correction uses."
+        ),
     )
     twin_critic: bool = Field(
         False,
