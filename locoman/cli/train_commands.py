@@ -180,7 +180,7 @@ def train(
     out = out or Path("runs") / target.replace("gym:", "gym-").replace("/", "_")
     target = _shipped(target)
     try:
-        from locoman.rl.envs import TargetError, make_env
+        from locoman.rl.envs import TargetError, check_fits, make_env
         from locoman.rl.learner import learner_device
         from locoman.rl.train import BackendError, TrainingError, check_backend, open_run_dir, read_run_config
         from locoman.rl.train import train as run_training
@@ -190,8 +190,6 @@ def train(
         try:
             base = _base_spec(target)  # an invalid task file is its first problem, before any environment
             probe = make_env(target)  # a bad TARGET is a usage error, before any process starts
-            action_size = probe.action_space.shape[0]
-            probe.close()
             if resume:
                 held.enter_context(open_run_dir(out, resume=True))
                 config = read_run_config(out)
@@ -213,7 +211,10 @@ def train(
             stored = spec
             spec = apply_overrides(spec, list(overrides))
             steps = steps or spec.steps or DEFAULT_STEPS
-            spec.check_action_size(action_size, target)
+            try:
+                check_fits(spec, probe, target)
+            finally:
+                probe.close()
             if resume and (
                 spec.network != stored.network or spec.atoms != stored.atoms or spec.support() != stored.support()
             ):

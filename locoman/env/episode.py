@@ -33,7 +33,7 @@ from locoman.env.signals import (
 )
 from locoman.spec.actions import adjust_targets
 from locoman.spec.base import Side
-from locoman.spec.sampling import sample_task
+from locoman.spec.sampling import sample_focused, sample_task, with_parameters
 
 if TYPE_CHECKING:
     from locoman.sim.props import PropState
@@ -220,14 +220,21 @@ class TaskRunner:
 
     # -- episode ---------------------------------------------------------------------------------
 
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int, *, ranges: dict[str, Any] | None = None) -> None:
+        """Start an episode: the task's parameters sampled from `seed` (when randomising), those in
+        `ranges` (dotted path -> Distribution, sub-ranges of the task's) from these ranges instead."""
         from locoman.sim.scene import make_simulation
         from locoman.wbc.controller import WholeBodyController
         from locoman.wbc.loop import ControlLoop
         from locoman.wbc.stages import EpisodeMemory, stance_frame
 
         self.seed = seed
-        task = sample_task(self.task, random.Random(seed)) if self.randomize else self.task
+        if not self.randomize:
+            task = self.task
+        elif ranges:
+            task = with_parameters(self.task, sample_focused(self.task, ranges, random.Random(seed)))
+        else:
+            task = sample_task(self.task, random.Random(seed))
         self.episode_task = task
         self.sim = make_simulation(task)
         state = self.sim.state()

@@ -105,6 +105,12 @@ class TaskEnv(gym.Env):
         options = options or {}
         episode_seed = int(self.np_random.integers(0, 2**31 - 1))
         midway = options.get("midway_init", False)
+        try:
+            ranges = self.focus_ranges(options.get("randomize") or {})
+        except ValueError as error:
+            raise ValueError(f"options 'randomize': {error}") from None
+        if midway and ranges:
+            raise ValueError("options 'randomize' applies to whole episodes; a midway_init start is not randomised")
         if midway:
             records = self.midway_states()
             if midway is True:
@@ -119,7 +125,7 @@ class TaskEnv(gym.Env):
                     raise ValueError(f"no mid-way state for stage {name!r} (recorded: {known})")
             self.runner.restore(name, records[name], episode_seed)
         else:
-            self.runner.reset(episode_seed)
+            self.runner.reset(episode_seed, ranges=ranges)
         self._camera = None
         if self.depth_spec is not None:
             from locoman.sim.depth import DepthCamera
@@ -143,6 +149,24 @@ class TaskEnv(gym.Env):
         outcome = self.runner.run_stage(action)
         self._return += outcome.reward
         return self._observation(), float(outcome.reward), bool(outcome.episode_over), False, self._info(outcome)
+
+    def focus_ranges(self, ranges: dict[str, Any]) -> dict[str, Any]:
+        """`reset(options={"randomize": ranges})`'s ranges (dotted path -> a `randomize:` entry, as a
+        dict or a Distribution) as Distributions; ValueError unless each is a sub-range of the task's."""
+        from pydantic import ValidationError
+
+        from locoman.spec.base import Distribution
+        from locoman.spec.sampling import focus_problems
+
+        try:
+            parsed = {key: Distribution.model_validate(value) for key, value in ranges.items()}
+        except ValidationError as error:
+            first = error.errors(include_url=False)[0]
+            raise ValueError(f"{'.'.join(str(part) for part in first['loc'])}: {first['msg']}") from None
+        problems = focus_problems(self.spec_task, parsed)
+        if problems:
+            raise ValueError(problems[0][1])
+        return parsed
 
     def midway_states(self) -> dict[str, dict[str, Any]]:
         """Recorded start states of the mid-way stages, cached on disk keyed by the task's content."""

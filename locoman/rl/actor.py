@@ -74,6 +74,8 @@ class ActorLoop:
         # Paper §4.2: start at a recorded stable mid-way stage with a probability that decays.
         if self.midway_stages and self.rng.random() < self.spec.midway_init.probability(learner_steps):
             options = {"midway_init": True}
+        elif self.spec.focus.probability > 0 and self.rng.random() < self.spec.focus.probability:
+            options = {"randomize": self.spec.focus.randomize}  # a rare hard case, more often
         seed = self.seed if self.reset_count == 0 else None  # seed once; the env's RNG goes on from there
         obs, info = self.env.reset(seed=seed, options=options)
         self.reset_count += 1

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from locoman.rl.networks import ObservationLayout
+from locoman.spec.training import TrainingConfigError, TrainingSpec
 
 
 class TargetError(Exception):
@@ -93,3 +94,22 @@ def episode_success(info: dict) -> bool | None:
         if key in info:
             return bool(info[key])
     return None
+
+
+def check_fits(spec: TrainingSpec, env, target: str) -> None:
+    """TrainingConfigError unless the settings that depend on the environment fit `env`: a per-index
+    `sigma` (one std per action index) and `focus` (task files only; sub-ranges of the task's)."""
+    size = env.action_space.shape[0]
+    if isinstance(spec.sigma, list) and len(spec.sigma) != size:
+        raise TrainingConfigError(
+            f"sigma lists {len(spec.sigma)} values for {target}'s action of {size}; "
+            "give one std per action index, or one number for all"
+        )
+    if spec.focus.probability > 0:
+        ranges = getattr(env.unwrapped, "focus_ranges", None)
+        if ranges is None:
+            raise TrainingConfigError(f"focus: {target} has no randomised parameters to focus (it needs a task file)")
+        try:
+            ranges(spec.focus.randomize)
+        except ValueError as error:
+            raise TrainingConfigError(f"focus.randomize: {error}") from None

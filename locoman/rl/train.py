@@ -52,7 +52,7 @@ from locoman.rl.actor_pool import (
     TrainingError,
     actor_seed,
 )
-from locoman.rl.envs import make_env, observation_layout
+from locoman.rl.envs import check_fits, make_env, observation_layout
 from locoman.rl.learner import D4PGLearner, to_tensors, tune_malloc
 from locoman.rl.metrics import MetricsLog, read_metrics
 from locoman.rl.networks import Policy
@@ -247,7 +247,7 @@ class Trainer:
         self.eval_env = make_env(target)
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
-        spec.check_action_size(self.action_space.shape[0], target)
+        check_fits(spec, self.eval_env, target)
         self.aux_size = aux_size(self.eval_env, spec)
         self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size)
         self.replay = Replay(spec.replay, seed=spec.seed)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from types import UnionType
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, GetJsonSchemaHandler
+from pydantic import BaseModel, ConfigDict, Field, GetJsonSchemaHandler, model_validator
 from pydantic.json_schema import JsonSchemaValue
 
 MODEL_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=False)
@@ -140,3 +140,30 @@ def reference_of(annotation: Any, metadata: Iterable[object] = ()) -> tuple[Refe
         ref = reference_of(get_args(annotation)[0])
         return (ref[0], ref[1], True) if ref is not None else None
     return None
+
+
+Bound = Real | list[Real]
+
+
+class Distribution(SpecModel):
+    """Per-episode sampling of one parameter: exactly one of `uniform` (absolute) or `offset`."""
+
+    uniform: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[low, high], scalars or vectors: the value itself"
+    )
+    offset: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[low, high], scalars or vectors: added to the file's value"
+    )
+    shared: bool = Field(False, description="one draw for every component of a vector")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Distribution:
+        if (self.uniform is None) == (self.offset is None):
+            raise ValueError("give exactly one of 'uniform' or 'offset'")
+        return self
+
+    @property
+    def bounds(self) -> list[Any]:
+        bounds = self.uniform if self.uniform is not None else self.offset
+        assert bounds is not None  # `_one_kind`: exactly one of them is given
+        return bounds

@@ -890,6 +890,10 @@ class _Checker:
                     )
 
     def _check_training(self, spec: Any) -> None:
+        from locoman.spec.sampling import focus_problems
+
+        for key, message in focus_problems(spec, spec.training.focus.randomize):
+            self.error(("training", "focus", "randomize", key), message, key=True)
         sigma = spec.training.sigma
         if isinstance(sigma, list) and len(sigma) != spec.action_size:
             self.error(

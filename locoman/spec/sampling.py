@@ -6,6 +6,7 @@ Pure Python (no numpy needed): `rng` is anything with `uniform(low, high)` — `
 
 from __future__ import annotations
 
+import difflib
 from typing import Any, Protocol
 
 
@@ -33,6 +34,62 @@ def sample_parameters(spec: Any, rng: UniformSource) -> dict[str, Any]:
             draw = [b + d for b, d in zip(base, draw)]
         values[key] = draw if vector else draw[0]
     return values
+
+
+def sample_focused(spec: Any, ranges: dict[str, Any], rng: UniformSource) -> dict[str, Any]:
+    """`sample_parameters` with the parameters in `ranges` (dotted path -> Distribution, see
+    `focus_problems`) drawn from those ranges instead; the draws come in the same order, so the other
+    parameters are those of `sample_parameters` with the same `rng` state."""
+    if not ranges:
+        return sample_parameters(spec, rng)
+    return sample_parameters(spec.model_copy(update={"randomize": {**spec.randomize, **ranges}}), rng)
+
+
+def focus_problems(spec: Any, ranges: dict[str, Any]) -> list[tuple[str, str]]:
+    """(parameter, message) for each focus range that is not a sub-range of the task's own
+    randomisation of that parameter: an unknown or unrandomised path, another kind (offset/uniform),
+    another number of components, or bounds outside the task's."""
+    full = spec.model_dump(by_alias=True)
+    problems: list[tuple[str, str]] = []
+    for key, focus in ranges.items():
+        task = spec.randomize.get(key)
+        if task is None:
+            listed = ", ".join(spec.randomize) or "none"
+            close = difflib.get_close_matches(key, list(spec.randomize), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            problems.append((key, f"{key!r} is not randomised by the task (randomize: lists {listed}){hint}"))
+            continue
+        if (focus.offset is None) != (task.offset is None):
+            kind, other = ("offset", "uniform") if task.offset is not None else ("uniform", "offset")
+            problems.append(
+                (key, f"{key!r}: the task draws it as {kind!r}; give the focus range as {kind!r}, not {other!r}")
+            )
+            continue
+        current = _get(full, key)
+        width = len(current) if isinstance(current, list) else 1
+        bounds = []
+        for bound in focus.bounds:
+            if isinstance(bound, list) and len(bound) != width:
+                problems.append((key, f"{key!r} has {width} component(s) but a focus bound lists {len(bound)}"))
+                break
+            bounds.append(_broadcast(bound, width))
+        else:
+            low, high = bounds
+            task_low, task_high = (_broadcast(bound, width) for bound in task.bounds)
+            for index in range(width):
+                where = f"{key!r}" + (f" component {index}" if width > 1 else "")
+                if low[index] > high[index]:
+                    problems.append((key, f"{where}: focus range [{low[index]:g}, {high[index]:g}] is empty"))
+                elif low[index] < task_low[index] - 1e-12 or high[index] > task_high[index] + 1e-12:
+                    problems.append(
+                        (
+                            key,
+                            f"{where}: focus range [{low[index]:g}, {high[index]:g}] is not inside the task's "
+                            f"[{task_low[index]:g}, {task_high[index]:g}] (a focus only changes how often a case "
+                            "is trained on)",
+                        )
+                    )
+    return problems
 
 
 def with_parameters(spec: Any, values: dict[str, Any]) -> Any:

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Annotated, Any, Union
 
-from pydantic import Field, create_model, field_validator, model_validator
+from pydantic import Field, create_model, field_validator
 
 from locoman.fsm.graph import StageGraph, StageNode
 from locoman.fsm.graph import Transition as GraphEdge
 from locoman.spec.base import (
+    Distribution,
     FrameRef,
     Identifier,
     JointAngles,
@@ -31,8 +32,6 @@ from locoman.spec.rewards import reward_model
 from locoman.spec.scene import prop_union
 from locoman.spec.stages import StageType, stage_types
 from locoman.spec.training import TrainingSpec
-
-Bound = Real | list[Real]
 
 
 class ActionTerm(SpecModel):
@@ -75,30 +74,6 @@ class RobotStart(SpecModel):
 class RobotSpec(SpecModel):
     name: Identifier = Field("bhr10", description="a folder under robots/ (or $LOCOMAN_ROBOT_PATH)")
     start: RobotStart = Field(RobotStart(), description="where and how the robot stands at t = 0")
-
-
-class Distribution(SpecModel):
-    """Per-episode sampling of one parameter: exactly one of `uniform` (absolute) or `offset`."""
-
-    uniform: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
-        None, description="[low, high], scalars or vectors: the value itself"
-    )
-    offset: Annotated[list[Bound], Field(min_length=2, max_length=2)] | None = Field(
-        None, description="[low, high], scalars or vectors: added to the file's value"
-    )
-    shared: bool = Field(False, description="one draw for every component of a vector")
-
-    @model_validator(mode="after")
-    def _one_kind(self) -> Distribution:
-        if (self.uniform is None) == (self.offset is None):
-            raise ValueError("give exactly one of 'uniform' or 'offset'")
-        return self
-
-    @property
-    def bounds(self) -> list[Any]:
-        bounds = self.uniform if self.uniform is not None else self.offset
-        assert bounds is not None  # `_one_kind`: exactly one of them is given
-        return bounds
 
 
 class Disturbance(SpecModel):

@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from locoman.spec.base import Distribution
 from locoman.spec.source import YamlProblem, printable, read_value
 
 _FINITE = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -108,6 +109,37 @@ class MidwayInitSpec(BaseModel):
     def _decays(self) -> MidwayInitSpec:
         if self.p_min > self.p0:
             raise ValueError(f"p_min ({self.p_min}) must not exceed p0 ({self.p0})")
+        return self
+
+
+class FocusSpec(BaseModel):
+    """Exploration episodes that draw some randomised parameters from a sub-range of the task's.
+
+    A rare hard case (a narrow box, 15 % of the task's boxes) gives the critic few transitions to learn
+    it from. With `probability` > 0 an actor starts that share of its whole episodes (not the mid-way
+    starts) with the parameters listed in `randomize` drawn from these ranges instead of the task's;
+    every other parameter, and every evaluation, selection and `locoman run`, keeps the task's own
+    randomisation. The ranges must lie inside the task's (`locoman validate` checks them), so the
+    focus changes how often a case is trained on, never what is evaluated.
+    """
+
+    model_config = _FINITE
+
+    probability: float = Field(
+        0.0, ge=0, le=1, description="Share of the actors' whole episodes drawn with the focus ranges. 0: off."
+    )
+    randomize: dict[str, Distribution] = Field(
+        default_factory=dict,
+        description=(
+            "dotted parameter path -> its focus range, as in the task's `randomize:` (same kind, offset or "
+            "uniform, and inside the task's range)."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _ranges_to_draw(self) -> FocusSpec:
+        if self.probability > 0 and not self.randomize:
+            raise ValueError("focus.probability > 0 needs focus.randomize: the ranges to draw those episodes from")
         return self
 
 
@@ -214,14 +246,6 @@ class TrainingSpec(BaseModel):
             "Actors and evaluation always act on the CPU with a copy of the policy (docs/scaling.md)."
         ),
     )
-
-    def check_action_size(self, size: int, target: str) -> None:
-        """Refuse a per-index `sigma` that does not fit `target`'s action of `size` values."""
-        if isinstance(self.sigma, list) and len(self.sigma) != size:
-            raise TrainingConfigError(
-                f"sigma lists {len(self.sigma)} values for {target}'s action of {size}; "
-                "give one std per action index, or one number for all"
-            )
 
     @field_validator("sigma", mode="before")
     @classmethod
@@ -414,6 +438,10 @@ class TrainingSpec(BaseModel):
     )
     midway_init: MidwayInitSpec = Field(
         default_factory=MidwayInitSpec, description="Mid-way initialisation schedule (§4.2)."
+    )
+    focus: FocusSpec = Field(
+        default_factory=FocusSpec,
+        description="Exploration episodes drawn from a sub-range of the task's randomisation (a rare hard case).",
     )
     network: NetworkSpec = Field(default_factory=NetworkSpec, description="Network sizes (vector MLP and Fig. 4).")
 

@@ -166,6 +166,25 @@ def test_task_file_target_without_the_task_environment_is_a_clear_error(tmp_path
         (["train", "gym:Pendulum-v1", "--out", "{tmp}/none", "--resume"], 2, "not a locoman run directory"),
         (["eval", "gym:Pendulum-v1", "{tmp}/none"], 2, "no such run directory"),
         (["eval", "gym:Pendulum-v1", "{tmp}"], 2, "no complete checkpoint"),
+        (
+            ["train", "gym:Pendulum-v1", "--out", "{tmp}/r", "--config", "sigma=[0.3,0.6]"],
+            2,
+            "sigma lists 2 values for gym:Pendulum-v1's action of 1",
+        ),
+        (
+            [
+                "train",
+                "gym:Pendulum-v1",
+                "--out",
+                "{tmp}/r",
+                "--config",
+                "focus.probability=0.5",
+                "--config",
+                "focus.randomize={x: {offset: [0, 1]}}",
+            ],
+            2,
+            "focus: gym:Pendulum-v1 has no randomised parameters to focus",
+        ),
     ],
 )
 def test_usage_errors_are_one_line(tmp_path, args, code, text):

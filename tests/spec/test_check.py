@@ -367,6 +367,20 @@ def test_rarer_value_errors_are_worded_for_authors(old, new, needle, expected):
     assert message == expected
 
 
+def test_training_sigma_per_index_and_focus_are_checked_against_the_task():
+    assert problems_of(MINIMAL + "training: {sigma: [0.3, 0.3, 0.6]}\n") == []
+    ((line, _, message),) = problems_of(MINIMAL + "training: {sigma: [0.3, 0.6]}\n")
+    assert line == 17 and message.startswith("'sigma' lists 2 values for an action of 3 (action_size)")
+    focus = (
+        "randomize:\n  scene.box.mass: {offset: [-2, 2]}\ntraining:\n  focus:\n    probability: 0.3\n    randomize:\n"
+    )
+    assert problems_of(MINIMAL + focus + "      scene.box.mass: {offset: [-2, -1]}\n") == []
+    ((line, _, message),) = problems_of(MINIMAL + focus + "      scene.box.mass: {offset: [-3, -1]}\n")
+    assert line == 23 and "focus range [-3, -1] is not inside the task's [-2, 2]" in message
+    ((_, _, message),) = problems_of(MINIMAL + "training: {focus: {probability: 0.3}}\n")
+    assert "needs focus.randomize" in message
+
+
 def test_no_message_is_pydantic_wording():
     broken = [
         MINIMAL.replace("action_size: 3", "action_size: 2.5"),
@@ -375,6 +389,9 @@ def test_no_message_is_pydantic_wording():
         MINIMAL.replace("task: mini", "task: 3"),
         MINIMAL + "episode: {max_stages: 0}\n",
         MINIMAL + "training: {replay: {priority: fms}}\n",
+        MINIMAL + "training: {sigma: [0.3, -1, 0.3]}\n",
+        MINIMAL + "training: {sigma: []}\n",
+        MINIMAL + "training: {focus: {probability: 2}}\n",
         MINIMAL + "randomize:\n  scene.box.mass: {offset: [-4, 1]}\n",
     ]
     for text in broken:
