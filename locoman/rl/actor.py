@@ -70,7 +70,7 @@ class ActorLoop:
         self._torch = torch
 
     def reset(self, learner_steps: int) -> None:
-        options = None
+        options: dict[str, Any] | None = None
         # Paper §4.2: start at a recorded stable mid-way stage with a probability that decays.
         if self.midway_stages and self.rng.random() < self.spec.midway_init.probability(learner_steps):
             options = {"midway_init": True}
