@@ -85,6 +85,11 @@ def test_an_actor_draws_its_share_of_focus_episodes_and_evaluation_does_not():
     narrow = sum(w <= 0.14 for w in widths)
     assert 4 <= narrow <= 15  # about half the episodes, and a task box of 0.10-0.14 m is only 20 % of them
     assert any(w > 0.14 for w in widths)
+    always = apply_overrides(spec, ["focus.probability=1"])  # every whole episode: by chance 0.2^8
+    loop = ActorLoop(str(BOX), always, 0, seed=6, policy=_zero_policy, env=env)
+    for _ in range(8):
+        loop.reset(learner_steps=0)
+        assert 0.10 <= _box_size(env)[1] <= 0.14
     plain = apply_overrides(TrainingSpec(), ["midway_init.p0=0"])
     off = ActorLoop(str(BOX), plain, 0, seed=5, policy=_zero_policy, env=env)
     off.reset(learner_steps=0)
