@@ -16,6 +16,7 @@ from pathlib import Path
 import click
 
 from locoman import usable_cores
+from locoman.processes import children_ignore_interrupts
 
 
 @click.command()
@@ -337,17 +338,12 @@ def run_episodes(
         return
     in_pool = seeds[1:] if recorded else seeds
     workers = min(len(in_pool), max(1, jobs - recorded))
-    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo state and threads). The
-    # workers are born ignoring SIGINT: Ctrl-C reaches the whole process group, and is the main
-    # process's to handle (a worker interrupted while importing would print a traceback).
-    interrupt_handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if _in_main_thread() else None
-    try:
+    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo state and threads); Ctrl-C
+    # is the main process's to handle.
+    with children_ignore_interrupts():
         pool = multiprocessing.get_context("spawn").Pool(
             workers, _start_worker, (str(task), policy, randomize, solver, trace)
         )
-    finally:
-        if interrupt_handler is not None:
-            signal.signal(signal.SIGINT, interrupt_handler)
     with pool:  # leaving it terminates the workers, also on an interrupt
         finished = pool.imap_unordered(_worker_episode, in_pool)
         try:

@@ -26,6 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from locoman.processes import children_ignore_interrupts
 from locoman.rl.actor import Episode, RateLimit, SharedCounters, actor_process, evaluator_process
 from locoman.rl.replay import Transition
 from locoman.spec.training import TrainingSpec
@@ -198,7 +199,8 @@ class LocalActorPool:
                 sender,
             ),
         )
-        process.start()
+        with children_ignore_interrupts():  # Ctrl-C is the learner's (it checkpoints, then stops us)
+            process.start()
         sender.close()  # the child holds the only write end: its death gives EOF here
         slot.process, slot.connection, slot.received, slot.done = process, receiver, 0, False
 
@@ -266,7 +268,8 @@ class LocalActorPool:
                 sender,
             ),
         )
-        process.start()
+        with children_ignore_interrupts():  # Ctrl-C is the learner's (it checkpoints, then stops us)
+            process.start()
         sender.close()
         restarts = self.evaluator.restarts if self.evaluator is not None else 0
         self.evaluator = _ProcessSlot(process=process, connection=receiver, restarts=restarts)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from locoman.processes import children_ignore_interrupts
 from locoman.rl import checkpoint
 from locoman.rl.actor import evaluate
 from locoman.rl.envs import make_env
@@ -87,13 +88,10 @@ def _evaluate_all(target: str, sidecars: list[Path], episodes: int, seed: int, j
             _close_env()
             _policy.cache_clear()
         return
-    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo and torch threads); the
-    # workers ignore SIGINT, which is the learner's to handle (it checkpoints, then stops them).
-    interrupt_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
+    # spawn: a fresh interpreter per worker (fork would copy MuJoCo/PlaCo and torch threads); SIGINT
+    # is the learner's to handle (it checkpoints, then stops them).
+    with children_ignore_interrupts():
         pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker)
-    finally:
-        signal.signal(signal.SIGINT, interrupt_handler)
     with pool:  # leaving it terminates the workers, also on an interrupt
         yield from _collected(pool.imap_unordered(_episode, tasks), sidecars, episodes)
 

@@ -4,6 +4,7 @@ refusal is one line with exit code 2, and damaged checkpoints fall back to the o
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import random
 import re
@@ -18,6 +19,7 @@ import pytest
 import torch
 
 from locoman.paths import PROJECT_ROOT
+from locoman.processes import children_ignore_interrupts
 from locoman.rl import checkpoint
 from locoman.rl.metrics import read_metrics
 from locoman.rl.train import RunDirError, open_run_dir, train
@@ -384,6 +386,20 @@ _SHORT = [
     "--config",
     "network.critic_layers=[32]",
 ]
+
+
+def test_children_started_in_the_block_are_born_ignoring_ctrl_c():
+    """A child interrupted while it still imports torch would print a traceback: it must be born
+    ignoring SIGINT, before any of its own code runs. Without the block it is not."""
+    context = multiprocessing.get_context("spawn")
+    with children_ignore_interrupts():
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        born_ignoring = context.Pool(1)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the caller's handler again
+    born_plain = context.Pool(1)
+    with born_ignoring, born_plain:
+        assert born_ignoring.apply(signal.getsignal, (signal.SIGINT,)) is signal.SIG_IGN
+        assert born_plain.apply(signal.getsignal, (signal.SIGINT,)) is signal.default_int_handler
 
 
 @pytest.mark.parametrize("gap", [0.02, 0.6])
