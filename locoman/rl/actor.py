@@ -74,14 +74,26 @@ class ActorLoop:
         # Paper §4.2: start at a recorded stable mid-way stage with a probability that decays.
         if self.midway_stages and self.rng.random() < self.spec.midway_init.probability(learner_steps):
             options = {"midway_init": True}
-        elif self.spec.focus.probability > 0 and self.rng.random() < self.spec.focus.probability:
-            options = {"randomize": self.spec.focus.randomize}  # a rare hard case, more often
+        elif focus := self._focus_case():
+            options = {"randomize": focus}  # a rare hard case, more often
         seed = self.seed if self.reset_count == 0 else None  # seed once; the env's RNG goes on from there
         obs, info = self.env.reset(seed=seed, options=options)
         self.reset_count += 1
         self.obs = self._with_privileged(as_dict(obs), info)
         self.builder.reset(self.obs)
         self.episode_return, self.length = 0.0, 0
+
+    def _focus_case(self) -> dict[str, Any] | None:
+        """The ranges of the focus case this whole episode draws (one draw picks it), or None."""
+        cases = self.spec.focus.active()
+        if not cases:
+            return None
+        draw, below = self.rng.random(), 0.0
+        for _, case in cases:
+            below += case.probability
+            if draw < below:
+                return case.randomize
+        return None
 
     def _with_privileged(self, obs: dict[str, np.ndarray], info: dict) -> dict[str, np.ndarray]:
         """The observation as stored in the replay: with info['privileged'] when the auxiliary loss (and

@@ -105,11 +105,11 @@ def check_fits(spec: TrainingSpec, env, target: str) -> None:
             f"sigma lists {len(spec.sigma)} values for {target}'s action of {size}; "
             "give one std per action index, or one number for all"
         )
-    if spec.focus.probability > 0:
+    for where, case in spec.focus.active():
         ranges = getattr(env.unwrapped, "focus_ranges", None)
         if ranges is None:
             raise TrainingConfigError(f"focus: {target} has no randomised parameters to focus (it needs a task file)")
         try:
-            ranges(spec.focus.randomize)
+            ranges(case.randomize)
         except ValueError as error:
-            raise TrainingConfigError(f"focus.randomize: {error}") from None
+            raise TrainingConfigError(f"{'.'.join(['focus', *map(str, where), 'randomize'])}: {error}") from None

@@ -892,8 +892,9 @@ class _Checker:
     def _check_training(self, spec: Any) -> None:
         from locoman.spec.sampling import focus_problems
 
-        for key, message in focus_problems(spec, spec.training.focus.randomize):
-            self.error(("training", "focus", "randomize", key), message, key=True)
+        for where, case in spec.training.focus.active():
+            for key, message in focus_problems(spec, case.randomize):
+                self.error(("training", "focus", *where, "randomize", key), message, key=True)
         sigma = spec.training.sigma
         if isinstance(sigma, list) and len(sigma) != spec.action_size:
             self.error(

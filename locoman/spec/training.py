@@ -112,21 +112,13 @@ class MidwayInitSpec(BaseModel):
         return self
 
 
-class FocusSpec(BaseModel):
-    """Exploration episodes that draw some randomised parameters from a sub-range of the task's.
-
-    A rare hard case (a narrow box, 15 % of the task's boxes) gives the critic few transitions to learn
-    it from. With `probability` > 0 an actor starts that share of its whole episodes (not the mid-way
-    starts) with the parameters listed in `randomize` drawn from these ranges instead of the task's;
-    every other parameter, and every evaluation, selection and `locoman run`, keeps the task's own
-    randomisation. The ranges must lie inside the task's (`locoman validate` checks them), so the
-    focus changes how often a case is trained on, never what is evaluated.
-    """
+class FocusCase(BaseModel):
+    """One case of `focus`: a share of the episodes, and the sub-ranges they draw from."""
 
     model_config = _FINITE
 
     probability: float = Field(
-        0.0, ge=0, le=1, description="Share of the actors' whole episodes drawn with the focus ranges. 0: off."
+        0.0, ge=0, le=1, description="Share of the actors' whole episodes drawn with these focus ranges. 0: off."
     )
     randomize: dict[str, Distribution] = Field(
         default_factory=dict,
@@ -137,10 +129,42 @@ class FocusSpec(BaseModel):
     )
 
     @model_validator(mode="after")
-    def _ranges_to_draw(self) -> FocusSpec:
+    def _ranges_to_draw(self) -> FocusCase:
         if self.probability > 0 and not self.randomize:
             raise ValueError("focus.probability > 0 needs focus.randomize: the ranges to draw those episodes from")
         return self
+
+
+class FocusSpec(FocusCase):
+    """Exploration episodes that draw some randomised parameters from a sub-range of the task's.
+
+    A rare hard case (a narrow box, 15 % of the task's boxes) gives the critic few transitions to learn
+    it from. With `probability` > 0 an actor starts that share of its whole episodes (not the mid-way
+    starts) with the parameters listed in `randomize` drawn from these ranges instead of the task's;
+    every other parameter, and every evaluation, selection and `locoman run`, keeps the task's own
+    randomisation. The ranges must lie inside the task's (`locoman validate` checks them), so the
+    focus changes how often a case is trained on, never what is evaluated. More than one case (both
+    ends of a range, say) go in `cases`, each with its own probability; one draw per episode picks
+    at most one of them.
+    """
+
+    cases: list[FocusCase] = Field(
+        default_factory=list,
+        description="Further focus cases, each {probability, randomize}; all the probabilities sum to at most 1.",
+    )
+
+    @model_validator(mode="after")
+    def _at_most_every_episode(self) -> FocusSpec:
+        total = sum(case.probability for _, case in self.active())
+        if total > 1 + 1e-9:
+            raise ValueError(f"the focus probabilities sum to {total:g}; a share of the episodes is at most 1")
+        return self
+
+    def active(self) -> list[tuple[tuple[str | int, ...], FocusCase]]:
+        """(where in `focus`, the case) for each case that is on (probability > 0), in draw order."""
+        cases: list[tuple[tuple[str | int, ...], FocusCase]] = [((), self)]
+        cases += [(("cases", index), case) for index, case in enumerate(self.cases)]
+        return [(where, case) for where, case in cases if case.probability > 0]
 
 
 class SelectionSpec(BaseModel):
@@ -441,7 +465,7 @@ class TrainingSpec(BaseModel):
     )
     focus: FocusSpec = Field(
         default_factory=FocusSpec,
-        description="Exploration episodes drawn from a sub-range of the task's randomisation (a rare hard case).",
+        description="Exploration episodes drawn from sub-ranges of the task's randomisation (rare hard cases).",
     )
     network: NetworkSpec = Field(default_factory=NetworkSpec, description="Network sizes (vector MLP and Fig. 4).")
 

@@ -15,6 +15,7 @@ from locoman.spec.training import TrainingConfigError, TrainingSpec, apply_overr
 
 BOX = PROJECT_ROOT / "tasks" / "load_carrying.yaml"
 NARROW = {"scene.box.size": {"offset": [[-0.1, -0.1, -0.1], [0.1, -0.06, 0.1]]}}  # 0.10-0.14 m across the palms
+WIDE = {"scene.box.size": {"offset": [[-0.1, 0.06, -0.1], [0.1, 0.1, 0.1]]}}  # 0.26-0.30 m
 
 
 @pytest.fixture(autouse=True)
@@ -56,6 +57,16 @@ def _box_size(env) -> list[float]:
     return list(env.unwrapped.runner.episode_task.scene["box"].size)
 
 
+def _actor_box_widths(spec: TrainingSpec, env, seed: int, episodes: int) -> list[float]:
+    """The box width across the palms of each of an actor's first whole episodes."""
+    loop = ActorLoop(str(BOX), spec, 0, seed=seed, policy=_zero_policy, env=env)
+    widths = []
+    for _ in range(episodes):
+        loop.reset(learner_steps=0)
+        widths.append(_box_size(env)[1])
+    return widths
+
+
 def test_focus_ranges_draw_the_listed_parameter_there_and_every_other_one_as_without():
     env = locoman.env.make_env(BOX)
     for seed in (1, 2, 3):
@@ -77,11 +88,7 @@ def test_an_actor_draws_its_share_of_focus_episodes_and_evaluation_does_not():
     env = locoman.env.make_env(BOX)
     spec = apply_overrides(TrainingSpec(), ["focus.probability=0.5", f"focus.randomize={NARROW}", "midway_init.p0=0"])
     check_fits(spec, env, str(BOX))
-    loop = ActorLoop(str(BOX), spec, 0, seed=5, policy=_zero_policy, env=env)
-    widths = []
-    for _ in range(16):
-        loop.reset(learner_steps=0)
-        widths.append(_box_size(env)[1])
+    widths = _actor_box_widths(spec, env, seed=5, episodes=16)
     narrow = sum(w <= 0.14 for w in widths)
     assert 4 <= narrow <= 15  # about half the episodes, and a task box of 0.10-0.14 m is only 20 % of them
     assert any(w > 0.14 for w in widths)
@@ -104,3 +111,24 @@ def test_an_actor_draws_its_share_of_focus_episodes_and_evaluation_does_not():
             env,
             str(BOX),
         )
+
+
+def test_focus_cases_each_draw_their_share_of_the_episodes():
+    env = locoman.env.make_env(BOX)
+    both_ends = apply_overrides(
+        TrainingSpec(),
+        [
+            f"focus.cases=[{{probability: 0.45, randomize: {NARROW}}}, {{probability: 0.45, randomize: {WIDE}}}]",
+            "midway_init.p0=0",
+        ],
+    )
+    check_fits(both_ends, env, str(BOX))
+    widths = _actor_box_widths(both_ends, env, seed=7, episodes=20)
+    narrow, wide = sum(w <= 0.14 for w in widths), sum(w >= 0.26 for w in widths)
+    assert narrow >= 4 and wide >= 4  # each about 9 of 20 (the task's own boxes: 4 of 20 at each end)
+    assert narrow + wide >= 14  # together 90 % of the episodes and the plain draws' share of the ends
+    outside = apply_overrides(
+        both_ends, ["focus.cases=[{probability: 0.2, randomize: {scene.box.colour: {offset: [0, 1]}}}]"]
+    )
+    with pytest.raises(TrainingConfigError, match=r"focus\.cases\.0\.randomize: 'scene\.box\.colour' is not rand"):
+        check_fits(outside, env, str(BOX))

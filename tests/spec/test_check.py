@@ -379,6 +379,15 @@ def test_training_sigma_per_index_and_focus_are_checked_against_the_task():
     assert line == 23 and "focus range [-3, -1] is not inside the task's [-2, 2]" in message
     ((_, _, message),) = problems_of(MINIMAL + "training: {focus: {probability: 0.3}}\n")
     assert "needs focus.randomize" in message
+    cases = (
+        "randomize:\n  scene.box.mass: {offset: [-2, 2]}\ntraining:\n  focus:\n    cases:\n"
+        "      - {probability: 0.3, randomize: {scene.box.mass: {offset: [-2, -1]}}}\n"
+        "      - {probability: 0.3, randomize: {scene.box.mass: {offset: [1, 3]}}}\n"
+    )
+    ((line, _, message),) = problems_of(MINIMAL + cases)  # the second case's range, on its own line
+    assert line == 23 and "focus range [1, 3] is not inside the task's [-2, 2]" in message
+    ((_, _, message),) = problems_of(MINIMAL + cases.replace("0.3", "0.6").replace("[1, 3]", "[1, 2]"))
+    assert "the focus probabilities sum to 1.2" in message
 
 
 def test_no_message_is_pydantic_wording():
@@ -392,6 +401,8 @@ def test_no_message_is_pydantic_wording():
         MINIMAL + "training: {sigma: [0.3, -1, 0.3]}\n",
         MINIMAL + "training: {sigma: []}\n",
         MINIMAL + "training: {focus: {probability: 2}}\n",
+        MINIMAL + "training: {focus: {cases: [{probability: 2}]}}\n",
+        MINIMAL + "training: {focus: {cases: 3}}\n",
         MINIMAL + "randomize:\n  scene.box.mass: {offset: [-4, 1]}\n",
     ]
     for text in broken:
