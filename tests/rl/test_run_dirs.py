@@ -392,11 +392,15 @@ def test_children_started_in_the_block_are_born_ignoring_ctrl_c():
     """A child interrupted while it still imports torch would print a traceback: it must be born
     ignoring SIGINT, before any of its own code runs. Without the block it is not."""
     context = multiprocessing.get_context("spawn")
-    with children_ignore_interrupts():
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-        born_ignoring = context.Pool(1)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the caller's handler again
-    born_plain = context.Pool(1)
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)  # whatever an earlier test left
+    try:
+        with children_ignore_interrupts():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            born_ignoring = context.Pool(1)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the caller's handler again
+        born_plain = context.Pool(1)
+    finally:
+        signal.signal(signal.SIGINT, outer)
     with born_ignoring, born_plain:
         assert born_ignoring.apply(signal.getsignal, (signal.SIGINT,)) is signal.SIG_IGN
         assert born_plain.apply(signal.getsignal, (signal.SIGINT,)) is signal.default_int_handler
