@@ -72,11 +72,15 @@ class ActorPool(Protocol):
     def evaluating(self) -> bool:
         """Whether the pool's evaluator evaluates the pushed weights (else the learner evaluates)."""
 
-    def start(self, weights: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int) -> None:
-        """Start the actors at the run's counters with the policy's flat weight vector."""
+    def start(
+        self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int
+    ) -> None:
+        """Start the actors at the run's counters with the policy's flat weight vector (and the
+        evaluator with `evaluated`'s: the same, or the Polyak average of `policy_average`)."""
 
-    def push(self, weights: torch.Tensor, learner_steps: int) -> None:
-        """Algorithm 1 line 11: the actors act with these weights from their next step on."""
+    def push(self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int) -> None:
+        """Algorithm 1 line 11: the actors act with these weights from their next step on; the
+        evaluator's next evaluation takes `evaluated`."""
 
     def exchange(self, learner_steps: int, timeout: float) -> bool:
         """Report what arrived (waiting up to `timeout` s for something), replace dead actors, grant
@@ -140,11 +144,15 @@ class LocalActorPool:
     def evaluating(self) -> bool:
         return self.evaluator is not None
 
-    def start(self, weights: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int) -> None:
+    def start(
+        self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int
+    ) -> None:
         context = self._context
         self._weights = context.RawArray("f", weights.numel())
+        self._eval_weights = context.RawArray("f", evaluated.numel())  # the evaluator's
         self._weights_lock = context.Lock()
         self._flat = torch.frombuffer(self._weights, dtype=torch.float32)
+        self._eval_flat = torch.frombuffer(self._eval_weights, dtype=torch.float32)
         self.counters = SharedCounters(
             env_steps=context.Value("q", env_steps),
             learner_steps=context.RawValue("q", learner_steps),
@@ -153,16 +161,17 @@ class LocalActorPool:
             permits=context.RawArray("q", self.actors),
             weights_step=context.RawValue("q", learner_steps),
         )
-        self.push(weights, learner_steps)
+        self.push(weights, evaluated, learner_steps)
         self._last_eval_step = max(0, last_eval_step)
         for index in range(self.actors):
             self._start_actor(index)
         if self.spec.eval_process:
             self._start_evaluator()
 
-    def push(self, weights: torch.Tensor, learner_steps: int) -> None:
+    def push(self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int) -> None:
         with self._weights_lock:
             self._flat.copy_(weights)
+            self._eval_flat.copy_(evaluated)
             self.counters.weights_version.value += 1
             self.counters.weights_step.value = learner_steps
 
@@ -263,7 +272,7 @@ class LocalActorPool:
                 self.spec.seed + EVAL_SEED_OFFSET,
                 self._last_eval_step,
                 self.counters,
-                self._weights,
+                self._eval_weights,
                 self._weights_lock,
                 sender,
             ),

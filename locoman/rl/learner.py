@@ -124,6 +124,8 @@ class D4PGLearner:
             self.device
         )  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
+        # `policy_average`: the Polyak-averaged policy that is evaluated and shipped (None: the policy itself)
+        self.average = None if spec.policy_average is None else copy.deepcopy(self.net.policy).requires_grad_(False)
         self.atoms = torch.linspace(*spec.support(), spec.atoms, device=self.device)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
         self.groups = {
@@ -151,6 +153,13 @@ class D4PGLearner:
         self.target.policy.encoder.standardize.load_state_dict(self.net.policy.encoder.standardize.state_dict())
         if self.net.aux_target is not None and PRIVILEGED in obs:
             self.net.aux_target.fit(obs[PRIVILEGED])
+        if self.average is not None:  # the average starts from the standardised policy, not towards it
+            self.average.load_state_dict(self.net.policy.state_dict())
+
+    def evaluated_policy(self) -> torch.nn.Module:
+        """The policy that evaluation, the kept candidates and best.pt hold: the Polyak average with
+        `policy_average`, else the learner's policy (the actors explore with the latter either way)."""
+        return self.net.policy if self.average is None else self.average
 
     def _augment(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         pad = self.spec.depth_shift
@@ -274,6 +283,9 @@ class D4PGLearner:
                 torch._foreach_lerp_(target, online, self.spec.tau)
             elif self.steps % self.spec.target_period == 0:
                 torch._foreach_copy_(target, online)
+            if self.average is not None:
+                rate = 1.0 - self.spec.policy_average  # type: ignore[operator]  # set with `average`
+                torch._foreach_lerp_(list(self.average.parameters()), list(self.net.policy.parameters()), rate)
 
         metrics = {
             "critic_loss": losses["critic_loss"].item(),
@@ -316,15 +328,20 @@ class D4PGLearner:
 
     # -- checkpoints ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        return {
+        state = {
             "net": self.net.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "steps": self.steps,
         }
+        if self.average is not None:
+            state["average"] = self.average.state_dict()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.net.load_state_dict(state["net"])
         self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.steps = int(state["steps"])
+        if self.average is not None:  # a checkpoint from before the average was kept: it starts here
+            self.average.load_state_dict(state.get("average", self.net.policy.state_dict()))

@@ -278,6 +278,7 @@ class RayActorPool:
         self._learner_steps = 0
         self._version = 0
         self._weights = np.zeros(0, dtype=np.float32)
+        self._eval_weights = self._weights
         self._weights_ref: ray.ObjectRef[np.ndarray] | None = None
         self._weights_step = 0
         self._last_eval_step = 0
@@ -289,7 +290,9 @@ class RayActorPool:
     def evaluating(self) -> bool:
         return self.evaluator is not None
 
-    def start(self, weights: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int) -> None:
+    def start(
+        self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int, env_steps: int, last_eval_step: int
+    ) -> None:
         self._started, self._learner_steps = env_steps, learner_steps
         self._last_eval_step = max(0, last_eval_step)
         need = self.actors + (1 if self.spec.eval_process else 0)
@@ -299,15 +302,17 @@ class RayActorPool:
                 f"warning: the Ray cluster has {have:g} CPUs for {need} actors (one CPU each, the evaluator "
                 "included): some wait until CPUs free up"
             )
-        self.push(weights, learner_steps)
+        self.push(weights, evaluated, learner_steps)
         for index in range(self.actors):
             self._start_actor(index)
         if self.spec.eval_process:
             self._start_evaluator()
 
-    def push(self, weights: torch.Tensor, learner_steps: int) -> None:
-        self._weights = weights.numpy().copy()  # kept: the evaluation of these weights records them
+    def push(self, weights: torch.Tensor, evaluated: torch.Tensor, learner_steps: int) -> None:
+        self._weights = weights.numpy().copy()
         self._weights_ref = ray.put(self._weights)
+        # kept: the evaluation of these weights records them (put in the object store when evaluated)
+        self._eval_weights = self._weights if evaluated is weights else evaluated.numpy().copy()
         self._version += 1
         self._weights_step = learner_steps
 
@@ -433,8 +438,9 @@ class RayActorPool:
         if self._weights_step < self._last_eval_step + self.spec.eval_period:
             return
         assert self._weights_ref is not None
-        slot.call = slot.handle.evaluate.remote(self._weights_ref)
-        self._evaluating = (self._weights_step, self._weights)
+        weights = self._weights_ref if self._eval_weights is self._weights else ray.put(self._eval_weights)
+        slot.call = slot.handle.evaluate.remote(weights)
+        self._evaluating = (self._weights_step, self._eval_weights)
 
     # -- the connection to the cluster --------------------------------------------------------------
     def _check_cluster(self) -> None:

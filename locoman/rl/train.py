@@ -346,7 +346,7 @@ class Trainer:
     def _payload(self) -> dict[str, Any]:
         return {
             "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
-            "policy": {key: value.cpu() for key, value in self.learner.net.policy.state_dict().items()},
+            "policy": {key: value.cpu() for key, value in self.learner.evaluated_policy().state_dict().items()},
         }
 
     def save_checkpoint(self) -> None:
@@ -476,8 +476,8 @@ class Trainer:
         return self._pool is not None and self._pool.evaluating
 
     def evaluate(self) -> dict[str, Any]:
-        """Evaluate the current policy here (in the learner process) and record it."""
-        policy = self._acting_policy()
+        """Evaluate the current policy (or its average) here, in the learner process, and record it."""
+        policy = self._evaluated_policy()
         policy.eval()
         result = evaluate(policy, self.eval_env, self.spec.eval_episodes, self.spec.seed + EVAL_SEED_OFFSET)
         policy.train()
@@ -621,9 +621,11 @@ class Trainer:
     def _run_pool(self, pool: ActorPool) -> None:
         """The learner loop fed by K actors of `pool` (local processes or Ray actors)."""
         self._pool = pool
-        push = lambda: pool.push(self._policy_vector(), self.state.learner_steps)  # noqa: E731
+        push = lambda: pool.push(*self._policy_vectors(), self.state.learner_steps)  # noqa: E731
         try:
-            pool.start(self._policy_vector(), self.state.learner_steps, self.state.env_steps, self.state.last_eval_step)
+            pool.start(
+                *self._policy_vectors(), self.state.learner_steps, self.state.env_steps, self.state.last_eval_step
+            )
             while not self._learner_finished():
                 acting = pool.exchange(self.state.learner_steps, timeout=0.0 if self._may_learn() else 0.01)
                 if self._may_learn():
@@ -646,19 +648,26 @@ class Trainer:
             self._pool = None  # the final evaluation runs here
             pool.close()
 
-    def _policy_vector(self) -> torch.Tensor:
-        return torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach().cpu()
+    def _policy_vectors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The flat weights the actors explore with, and those the evaluator evaluates (the same
+        tensor unless `policy_average` keeps an average)."""
+        acting = torch.nn.utils.parameters_to_vector(self.learner.net.policy.parameters()).detach().cpu()
+        if self.learner.average is None:
+            return acting, acting
+        return acting, torch.nn.utils.parameters_to_vector(self.learner.average.parameters()).detach().cpu()
 
     def _new_policy(self) -> Policy:
         """A policy network of this run's shape, on the CPU, with fresh weights."""
         return Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
 
-    def _acting_policy(self) -> torch.nn.Module:
-        """The learner's policy where it acts on the CPU's observations: itself, or a CPU copy of a GPU learner's."""
+    def _evaluated_policy(self) -> torch.nn.Module:
+        """The policy evaluation runs on the CPU's observations: the learner's (or its average, with
+        `policy_average`) itself, or a CPU copy of a GPU learner's."""
+        evaluated = self.learner.evaluated_policy()
         if self.learner.device.type == "cpu":
-            return self.learner.net.policy
+            return evaluated
         policy = self._new_policy()
-        policy.load_state_dict(self.learner.net.policy.state_dict())
+        policy.load_state_dict(evaluated.state_dict())
         return policy
 
     # -- what the actor pool reports (PoolHost) ---------------------------------------------------

@@ -412,6 +412,18 @@ class TrainingSpec(BaseModel):
         ),
     )
     tau: float = Field(0.005, gt=0, le=1, description="Soft target update rate (target_update: soft).")
+    policy_average: float | None = Field(
+        None,
+        gt=0,
+        lt=1,
+        description=(
+            "Evaluate, keep and ship a Polyak-averaged copy of the policy (Polyak & Juditsky 1992: an exponential "
+            "moving average of its weights, theta_avg <- policy_average * theta_avg + (1 - policy_average) * theta "
+            "every learner step; 0.999 averages over ~1000 steps) in place of the learner's own, whose quality swings "
+            "from one evaluation to the next. The actors still explore with the learner's policy. null: evaluate "
+            "the learner's policy."
+        ),
+    )
     target_period: int = Field(100, ge=1, description="Learner steps between hard target copies (target_update: hard).")
     min_replay: int = Field(1000, ge=1, description="Transitions in replay before the learner starts (Acme).")
     samples_per_insert: float = Field(
