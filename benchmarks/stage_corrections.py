@@ -24,6 +24,16 @@ environment's `info["privileged"]` and the robot's true stance), on randomised e
     python benchmarks/stage_corrections.py --task load_carrying --oracle fixed \
         --fixed pre_grasp=0,0,0,0.5,0 --fixed squeeze=0,0,0,-0.8,0 --fixed regrasp=0,0,0,-0.5,0
 
+`--perceived CHECKPOINT` (with `width` or `grasp`): the oracle reads the box from a trained policy's
+state estimate (its depth network's estimate of `info["privileged"]`, the paper's Table 1) in place
+of the true state: what the grasp reaches with that perception, to tell a perception limit from a
+policy that does not learn the correction. CHECKPOINT is a step checkpoint of a run trained with
+`aux_weight` (`RUN/checkpoints/step-*.pt`, or the run directory for its newest), which holds the
+statistics that turn the estimate back into metres.
+
+    python benchmarks/stage_corrections.py --task load_carrying --oracle grasp --margin 0.04 \
+        --episodes 100 --seed 3000000 --perceived runs/box20/checkpoints/step-000007401.pt
+
 Prints how the episodes ended and the success and fall rates. Seeds start at --seed (default
 9000, the seeds of docs/results.md's 100-episode comparison).
 
@@ -162,6 +172,41 @@ class Fixed:
         return self.actions.get(info["stage"], self.zero)
 
 
+class Perception:
+    """A trained policy's estimate of `info["privileged"]` from its observation, in the state's units."""
+
+    def __init__(self, path: str):
+        from pathlib import Path
+
+        import torch
+
+        from locoman.rl import checkpoint
+        from locoman.rl.policy import LoadedPolicy
+
+        path_ = Path(path)
+        payload = (
+            checkpoint.load_latest(path_, with_replay=False)[0]
+            if path_.is_dir()
+            else checkpoint.load_policy_payload(path_)[0]
+        )
+        net = payload.get("learner", {}).get("net", {})
+        if "aux_target.mean" not in net:
+            raise SystemExit(
+                f"--perceived {path}: needs a step checkpoint (RUN/checkpoints/step-*.pt) of a run trained with "
+                "aux_weight > 0: it holds the statistics of the state estimate"
+            )
+        self.policy = LoadedPolicy(payload, source=path)
+        self.mean, self.std = net["aux_target.mean"], net["aux_target.std"]
+        self.torch = torch
+
+    def __call__(self, obs) -> np.ndarray:
+        network, layout = self.policy.network, self.policy.layout
+        with self.torch.no_grad():
+            batch = {key: self.torch.from_numpy(np.asarray(obs[key]).reshape(layout[key]))[None] for key in layout}
+            estimate = network.estimate(network.encoder(batch))[0]
+        return (estimate * self.std + self.mean).numpy()
+
+
 def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:
     from locoman.rl.policy import load_policy
 
@@ -204,12 +249,17 @@ def main() -> None:
         "--clearance", type=float, default=0.015, help="grasp: the palm pads' lower edge over the table top (m)"
     )
     parser.add_argument("--compare", default=None, metavar="POLICY", help="a run directory or checkpoint")
+    parser.add_argument(
+        "--perceived", default=None, metavar="CHECKPOINT", help="width/grasp: the box from this policy's state estimate"
+    )
     args = parser.parse_args()
     oracle_name = args.oracle or ORACLES[args.task][1]
     if oracle_name not in ORACLES[args.task]:
         parser.error(f"--oracle for {args.task}: one of {', '.join(ORACLES[args.task])}")
     if (oracle_name == "fixed") != bool(args.fixed):
         parser.error("--oracle fixed takes its actions from --fixed STAGE=a0,a1,... (and only it does)")
+    if args.perceived and oracle_name not in ("width", "grasp"):
+        parser.error("--perceived replaces the true box of the width and grasp oracles")
     env = make_env(PROJECT_ROOT / "tasks" / f"{args.task}.yaml")
     oracle = {  # only the chosen one is built: DoorApproach steps an environment of its own
         "zero": lambda: lambda env, info: np.zeros(env.action_space.shape),
@@ -221,12 +271,14 @@ def main() -> None:
     if args.compare:
         compare(env, oracle, args.compare, args.episodes, args.seed)
         return
+    perceive = Perception(args.perceived) if args.perceived else None
     ends: collections.Counter[str] = collections.Counter()
     for episode in range(args.episodes):
-        _, info = env.reset(seed=args.seed + episode)
+        obs, info = env.reset(seed=args.seed + episode)
         done = False
         while not done:
-            _, _, done, _, info = env.step(oracle(env, info))
+            seen = info if perceive is None else {**info, "privileged": perceive(obs)}
+            obs, _, done, _, info = env.step(oracle(env, seen))
         reason = info["failure_reason"] or "success condition not met"
         end = (
             "success"
@@ -239,7 +291,7 @@ def main() -> None:
         )
     total = args.episodes
     print(
-        f"{args.task}, oracle {oracle_name}: success {ends['success']}/{total} ({100 * ends['success'] / total:.0f} %), "
+        f"{args.task}, oracle {oracle_name}{' (perceived)' if perceive else ''}: success {ends['success']}/{total} ({100 * ends['success'] / total:.0f} %), "
         f"falls {ends['fell']}/{total}; " + ", ".join(f"{k} {v}" for k, v in ends.most_common())
     )
 
