@@ -184,11 +184,14 @@ class Perception:
         from locoman.rl.policy import LoadedPolicy
 
         path_ = Path(path)
-        payload = (
-            checkpoint.load_latest(path_, with_replay=False)[0]
-            if path_.is_dir()
-            else checkpoint.load_policy_payload(path_)[0]
-        )
+        try:
+            payload = (
+                checkpoint.load_latest(path_, with_replay=False)[0]
+                if path_.is_dir()
+                else checkpoint.load_policy_payload(path_)[0]
+            )
+        except checkpoint.CheckpointError as error:  # one line naming the file, no traceback
+            raise SystemExit(f"--perceived: {error}") from None
         net = payload.get("learner", {}).get("net", {})
         if "aux_target.mean" not in net:
             raise SystemExit(

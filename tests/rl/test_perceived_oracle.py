@@ -71,3 +71,5 @@ def test_a_checkpoint_without_a_state_estimate_is_refused_in_one_line(tmp_path):
     _saved_run(tmp_path, aux_size=0)
     with pytest.raises(SystemExit, match="aux_weight > 0"):
         _benchmark().Perception(str(tmp_path / "checkpoints" / "step-000000010.pt"))
+    with pytest.raises(SystemExit, match="no such run directory"):
+        _benchmark().Perception(str(tmp_path / "missing"))
