@@ -50,6 +50,7 @@ from __future__ import annotations
 import argparse
 import collections
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -176,19 +177,14 @@ class Perception:
     """A trained policy's estimate of `info["privileged"]` from its observation, in the state's units."""
 
     def __init__(self, path: str):
-        from pathlib import Path
-
-        import torch
-
         from locoman.rl import checkpoint
         from locoman.rl.policy import LoadedPolicy
 
-        path_ = Path(path)
         try:
             payload = (
-                checkpoint.load_latest(path_, with_replay=False)[0]
-                if path_.is_dir()
-                else checkpoint.load_policy_payload(path_)[0]
+                checkpoint.load_latest(Path(path), with_replay=False)[0]
+                if Path(path).is_dir()
+                else checkpoint.load_policy_payload(Path(path))[0]
             )
         except checkpoint.CheckpointError as error:  # one line naming the file, no traceback
             raise SystemExit(f"--perceived: {error}") from None
@@ -199,15 +195,10 @@ class Perception:
                 "aux_weight > 0: it holds the statistics of the state estimate"
             )
         self.policy = LoadedPolicy(payload, source=path)
-        self.mean, self.std = net["aux_target.mean"], net["aux_target.std"]
-        self.torch = torch
+        self.mean, self.std = net["aux_target.mean"].numpy(), net["aux_target.std"].numpy()
 
     def __call__(self, obs) -> np.ndarray:
-        network, layout = self.policy.network, self.policy.layout
-        with self.torch.no_grad():
-            batch = {key: self.torch.from_numpy(np.asarray(obs[key]).reshape(layout[key]))[None] for key in layout}
-            estimate = network.estimate(network.encoder(batch))[0]
-        return (estimate * self.std + self.mean).numpy()
+        return self.policy.estimate(obs) * self.std + self.mean
 
 
 def compare(env, oracle, policy_path: str, episodes: int, seed: int) -> None:

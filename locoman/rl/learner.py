@@ -283,8 +283,8 @@ class D4PGLearner:
                 torch._foreach_lerp_(target, online, self.spec.tau)
             elif self.steps % self.spec.target_period == 0:
                 torch._foreach_copy_(target, online)
-            if self.average is not None:
-                rate = 1.0 - self.spec.policy_average  # type: ignore[operator]  # set with `average`
+            if self.average is not None and self.spec.policy_average is not None:
+                rate = 1.0 - self.spec.policy_average
                 torch._foreach_lerp_(list(self.average.parameters()), list(self.net.policy.parameters()), rate)
 
         metrics = {

@@ -131,17 +131,26 @@ class LoadedPolicy:
                 f"{self.source} (trained on {self.target}) does not fit: {'; '.join(differences)}"
             )
 
-    def normalized(self, obs: Any) -> np.ndarray:
-        """The action in [-1, 1]^d (the network's output)."""
+    def _batch(self, obs: Any) -> dict[str, torch.Tensor]:
+        """One observation as a batch of one, checked against the layout the policy was trained on."""
         obs = as_dict(obs)
         signature = frozenset((key, value.shape) for key, value in obs.items())
         if signature != self._checked:  # once per kind of observation, not per step
             if any(key not in obs or obs[key].shape != shape for key, shape in self.layout.items()):
                 self.check_layout({key: value.shape for key, value in obs.items()})  # says what differs
             self._checked = signature  # entries the policy does not read are ignored
+        return {key: torch.from_numpy(obs[key].reshape(self.layout[key]))[None] for key in self.layout}
+
+    def normalized(self, obs: Any) -> np.ndarray:
+        """The action in [-1, 1]^d (the network's output)."""
         with torch.no_grad():
-            batch = {key: torch.from_numpy(obs[key].reshape(self.layout[key]))[None] for key in self.layout}
-            return self.network(batch)[0].numpy()
+            return self.network(self._batch(obs))[0].numpy()
+
+    def estimate(self, obs: Any) -> np.ndarray:
+        """The policy's estimate of the privileged state (`aux_weight`), in standard deviations of its
+        run's training statistics (which the run's step checkpoints hold, not the policy)."""
+        with torch.no_grad():
+            return self.network.estimate(self.network.encoder(self._batch(obs)))[0].numpy()
 
     def __call__(self, obs: Any) -> np.ndarray:
         return self.scaler(self.normalized(obs))

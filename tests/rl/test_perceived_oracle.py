@@ -8,6 +8,7 @@ import importlib.util
 import numpy as np
 import pytest
 import torch
+from learner_batches import LAYOUT
 
 from locoman.paths import PROJECT_ROOT
 from locoman.rl import checkpoint
@@ -15,7 +16,6 @@ from locoman.rl.learner import D4PGLearner, to_tensors
 from locoman.rl.policy import policy_meta
 from locoman.spec.training import TrainingSpec
 
-LAYOUT = {"depth": (16, 16), "proprio": (3,), "stage": (2,)}
 SPACE = type("Box", (), {"low": np.full(2, -1.0), "high": np.full(2, 1.0)})
 
 

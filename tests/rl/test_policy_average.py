@@ -3,9 +3,9 @@ while the actors explore with the learner's own."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
+from learner_batches import LAYOUT, replay_batch, small_spec
 
 from locoman.rl import checkpoint
 from locoman.rl.learner import D4PGLearner, to_tensors
@@ -13,26 +13,13 @@ from locoman.rl.metrics import read_metrics
 from locoman.rl.train import train
 from locoman.spec.training import TrainingSpec
 
-LAYOUT = {"proprio": (3,), "stage": (2,)}
 
-
-def _batch(rows: int = 32, seed: int = 0) -> dict:
-    rng = np.random.default_rng(seed)
-    obs = {
-        "proprio": (rng.standard_normal((rows, 3)) * [300.0, 1.0, 0.01] + [600.0, 0.0, 0.1]).astype(np.float32),
-        "stage": np.eye(2, dtype=np.float32)[rng.integers(0, 2, rows)],
-    }
-    fields = {f"obs/{k}": v for k, v in obs.items()} | {f"next_obs/{k}": v for k, v in obs.items()}
-    fields |= {
-        "action": rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
-        "reward": rng.standard_normal(rows).astype(np.float32),
-        "discount": np.full(rows, 0.99, np.float32),
-    }
-    return to_tensors(fields)
+def _batch() -> dict:
+    return to_tensors(replay_batch())
 
 
 def _spec(**values) -> TrainingSpec:
-    return TrainingSpec(network={"policy_layers": [16], "critic_layers": [16]}, v_min=-5, v_max=5, **values)
+    return small_spec(**values)
 
 
 def _flat(module: torch.nn.Module) -> torch.Tensor:

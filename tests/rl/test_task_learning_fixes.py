@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from learner_batches import LAYOUT
+from learner_batches import replay_batch as _batch
+from learner_batches import small_spec as _spec
 
 import locoman.env
 from locoman.paths import PROJECT_ROOT
@@ -69,31 +72,6 @@ def test_the_critic_support_follows_each_paper_task_reward_terms():
     assert with_task_support(spec, "gym:Pendulum-v1").support() == (-150.0, 150.0)
     scaled = with_task_support(TrainingSpec(reward_scale=0.5), str(TASKS / "load_carrying.yaml"))
     assert scaled.support() == pytest.approx((-9.26, 11.86))
-
-
-LAYOUT = {"depth": (16, 16), "proprio": (3,), "stage": (2,)}
-
-
-def _batch(rows: int = 32, seed: int = 0) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    obs = {
-        "depth": rng.uniform(0, 2, (rows, 16, 16)).astype(np.float32),
-        "proprio": (rng.standard_normal((rows, 3)) * [300.0, 1.0, 0.01] + [600.0, 0.0, 0.1]).astype(np.float32),
-        "stage": np.eye(2, dtype=np.float32)[rng.integers(0, 2, rows)],
-    }
-    fields = {f"obs/{k}": v for k, v in obs.items()} | {f"next_obs/{k}": v for k, v in obs.items()}
-    fields |= {
-        "action": rng.uniform(-1, 1, (rows, 2)).astype(np.float32),
-        "reward": rng.standard_normal(rows).astype(np.float32),
-        "discount": np.full(rows, 0.99, np.float32),
-    }
-    return fields
-
-
-def _spec(**values) -> TrainingSpec:
-    return TrainingSpec(
-        network={"conv_kernel": 4, "conv_stride": 2, "visual_layers": [16, 16]}, v_min=-5, v_max=5, **values
-    )
 
 
 def test_standardisation_from_the_replay_is_kept_by_a_saved_policy(tmp_path):
