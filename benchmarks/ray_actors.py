@@ -110,14 +110,14 @@ def sizes(args: argparse.Namespace) -> None:
     import numpy as np
     import torch
 
-    from locoman.rl.actor import ActorLoop, aux_size
+    from locoman.rl.actor import ActorLoop, aux_size, aux_stages
     from locoman.rl.envs import make_env, observation_layout
     from locoman.rl.networks import Policy
 
     spec = task_spec(args.target)
     env = make_env(args.target)
     layout = observation_layout(env.observation_space)
-    policy = Policy(layout, env.action_space.shape[0], spec.network, aux_size(env, spec))
+    policy = Policy(layout, env.action_space.shape[0], spec.network, aux_size(env, spec), aux_stages(env, spec))
     loop = ActorLoop(args.target, spec, 0, 0, policy, env=env)
     steps = [loop.step(0) for _ in range(4 * spec.n_step)]
     # Mid-episode a step carries one N-step transition (at an episode's end, the shorter tails too).
@@ -138,7 +138,7 @@ def sizes(args: argparse.Namespace) -> None:
     )
     for stride in (1, 4):
         network = spec.network.model_copy(update={"conv_stride": stride})
-        net = Policy(layout, env.action_space.shape[0], network, aux_size(env, spec))
+        net = Policy(layout, env.action_space.shape[0], network, aux_size(env, spec), aux_stages(env, spec))
         vector = torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy()
         print(
             json.dumps(

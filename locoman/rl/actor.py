@@ -139,6 +139,17 @@ def aux_size(env, spec: TrainingSpec) -> int:
     return int(getattr(env.unwrapped, "privileged_size", 0)) if spec.aux_weight > 0 else 0
 
 
+def aux_stages(env, spec: TrainingSpec) -> list[int]:
+    """The stage one-hot indices of `spec.aux_stages` in a task environment ([]: every stage)."""
+    if not spec.aux_stages or aux_size(env, spec) == 0:
+        return []
+    names = list(getattr(env.unwrapped, "stage_names", []))
+    missing = [name for name in spec.aux_stages if name not in names]
+    if missing:
+        raise ValueError(f"aux_stages {missing}: not stages of this environment ({', '.join(names) or 'it has none'})")
+    return [names.index(name) for name in spec.aux_stages]
+
+
 def _has_midway_stages(env) -> bool:
     """Whether a task environment has stages marked `midway_init` (its reset accepts the option)."""
     task = getattr(env.unwrapped, "spec_task", None)
@@ -228,9 +239,8 @@ def env_and_policy(target: str, spec: TrainingSpec):
     from locoman.rl.networks import Policy
 
     env = make_env(target)
-    policy = Policy(
-        observation_layout(env.observation_space), env.action_space.shape[0], spec.network, aux_size(env, spec)
-    )
+    layout, action_dim = observation_layout(env.observation_space), env.action_space.shape[0]
+    policy = Policy(layout, action_dim, spec.network, aux_size(env, spec), aux_stages(env, spec))
     return env, policy
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -115,14 +116,21 @@ def learner_device(name: str) -> torch.device:
 class D4PGLearner:
     """Networks, target networks, optimiser and the update of Algorithm 1, on `spec.device`."""
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, spec: TrainingSpec, aux_size: int = 0):
+    def __init__(
+        self,
+        layout: ObservationLayout,
+        action_dim: int,
+        spec: TrainingSpec,
+        aux_size: int = 0,
+        aux_stages: Sequence[int] = (),
+    ):
         self.spec = spec
         self.device = learner_device(spec.device)
         torch.manual_seed(spec.seed)
         aux_size = aux_size if spec.aux_weight > 0 else 0
-        self.net = ActorCritic(layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic).to(
-            self.device
-        )  # line 1-2
+        self.net = ActorCritic(
+            layout, action_dim, spec.atoms, spec.network, aux_size, twin=spec.twin_critic, aux_stages=aux_stages
+        ).to(self.device)  # line 1-2
         self.target = copy.deepcopy(self.net).requires_grad_(False)  # line 3: theta', w' <- theta, w
         # `policy_average`: the Polyak-averaged policy that is evaluated and shipped (None: the policy itself)
         self.average = None if spec.policy_average is None else copy.deepcopy(self.net.policy).requires_grad_(False)
@@ -137,6 +145,8 @@ class D4PGLearner:
             self.groups["critic"] += list(self.net.critic2.parameters())
         if self.net.policy.estimator is not None:  # the state estimator learns with the encoder's rate
             self.groups["encoder"] += list(self.net.policy.estimator.parameters())
+        if self.net.policy.estimator_encoder is not None:  # network.estimator: separate
+            self.groups["encoder"] += list(self.net.policy.estimator_encoder.parameters())
         self.optimizer = torch.optim.Adam(
             [
                 {"params": self.groups["policy"], "lr": spec.policy_lr},  # alpha_t
@@ -152,7 +162,11 @@ class D4PGLearner:
         self.net.policy.encoder.fit_normalization(obs)
         self.target.policy.encoder.standardize.load_state_dict(self.net.policy.encoder.standardize.state_dict())
         if self.net.aux_target is not None and PRIVILEGED in obs:
-            self.net.aux_target.fit(obs[PRIVILEGED])
+            # the statistics of the frames that train the estimate (`aux_stages`), while there are any
+            in_stages = self.net.policy.in_aux_stages(obs)
+            rows = None if in_stages is None else in_stages[:, 0] > 0
+            use_rows = rows is not None and int(rows.sum()) >= 2
+            self.net.aux_target.fit(obs[PRIVILEGED][rows] if use_rows else obs[PRIVILEGED])
         if self.average is not None:  # the average starts from the standardised policy, not towards it
             self.average.load_state_dict(self.net.policy.state_dict())
 
@@ -228,8 +242,16 @@ class D4PGLearner:
         aux_target = self.net.aux_target  # there with the estimate (aux_size > 0)
         if estimate is not None and aux_target is not None and PRIVILEGED in obs:
             target = aux_target(obs[PRIVILEGED])
-            aux_loss = F.mse_loss(estimate, target)
-            aux_error = ((estimate - target) * aux_target.std).detach()  # in the targets' units
+            in_stages = self.net.policy.in_aux_stages(obs)  # `aux_stages`: only their frames train it
+            if in_stages is None:
+                aux_loss = F.mse_loss(estimate, target)
+                aux_error = ((estimate - target) * aux_target.std).detach()  # in the targets' units
+            else:
+                rows = in_stages[:, 0] > 0
+                squared = (estimate - target).pow(2).mean(dim=1)
+                aux_loss = (squared * in_stages[:, 0]).sum() / in_stages.sum().clamp(min=1.0)
+                if bool(rows.any()):  # the RMS error of a batch without such frames is not defined
+                    aux_error = ((estimate - target)[rows] * aux_target.std).detach()
 
         with torch.no_grad():
             q_taken = (log_probs.exp() * self.atoms).sum(dim=1)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from typing import cast
 
 import torch
@@ -156,30 +157,66 @@ class Policy(nn.Module):
     deviations of their training statistics) from the encoder's features, and the actor and the
     critic read that estimate next to the features (`features()`). Only the auxiliary loss trains
     the estimator: its output enters the heads detached, so it stays an estimate of the state.
+    With `spec.estimator` "separate" the estimate comes from its own depth encoder (Fig. 4 sizes,
+    depth images only), which the critic's loss never moves.
+
+    `aux_stages` (indices into the stage one-hot; empty: every stage): the stages whose frames
+    train the estimator; in every other stage the heads read zeros (the training mean) in its place.
     """
 
-    def __init__(self, layout: ObservationLayout, action_dim: int, spec: NetworkSpec, aux_size: int = 0):
+    def __init__(
+        self,
+        layout: ObservationLayout,
+        action_dim: int,
+        spec: NetworkSpec,
+        aux_size: int = 0,
+        aux_stages: Sequence[int] = (),
+    ):
         super().__init__()
         self.encoder = ObservationEncoder(layout, spec)
         self.aux_size = aux_size
-        self.estimator = mlp([self.encoder.out_features, 256, aux_size], layer_norm=False) if aux_size else None
+        self.aux_stages = list(aux_stages)
+        if self.aux_stages and "stage" not in layout:
+            raise ValueError("aux_stages needs the stage one-hot in the observation")
+        self.estimator_encoder: ObservationEncoder | None = None
+        estimator_in = self.encoder.out_features
+        if aux_size and spec.estimator == "separate":
+            images = {key: layout[key] for key in image_keys(layout)}
+            if not images:
+                raise ValueError("network.estimator 'separate' needs a depth image in the observation")
+            self.estimator_encoder = ObservationEncoder(images, spec)
+            estimator_in = self.estimator_encoder.out_features
+        self.estimator = mlp([estimator_in, 256, aux_size], layer_norm=False) if aux_size else None
         self.out_features = self.encoder.out_features + aux_size
         hidden = spec.visual_layers if self.encoder.images else spec.policy_layers
         self.head = mlp([self.out_features, *hidden, action_dim], nn.Tanh(), spec.layer_norm, near_zero_output=True)
 
-    def estimate(self, encoded: torch.Tensor) -> torch.Tensor:
-        """The privileged-state estimate from encoder features (for the auxiliary loss)."""
+    def estimate(self, obs: dict[str, torch.Tensor], encoded: torch.Tensor | None = None) -> torch.Tensor:
+        """The privileged-state estimate of an observation batch (for the auxiliary loss); `encoded`:
+        the shared encoder's features of `obs`, when the caller has them."""
         if self.estimator is None:
             raise ValueError("this policy estimates no privileged state (aux_size 0)")
-        return self.estimator(encoded)
+        if self.estimator_encoder is not None:
+            return self.estimator(self.estimator_encoder(obs))
+        return self.estimator(self.encoder(obs) if encoded is None else encoded)
+
+    def in_aux_stages(self, obs: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        """(B, 1): 1 where the observation is in one of `aux_stages`, else 0; None for every stage."""
+        if not self.aux_stages:
+            return None
+        return obs["stage"][:, self.aux_stages].sum(dim=1, keepdim=True).clamp(max=1.0)
 
     def features(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(what the heads read, the state estimate with its gradient) for an observation batch."""
         encoded = self.encoder(obs)
         if self.estimator is None:
             return encoded, None
-        estimate = self.estimator(encoded)
-        return torch.cat([encoded, estimate.detach()], dim=1), estimate
+        estimate = self.estimate(obs, encoded)
+        read = estimate.detach()
+        in_stages = self.in_aux_stages(obs)
+        if in_stages is not None:
+            read = read * in_stages
+        return torch.cat([encoded, read], dim=1), estimate
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.head(self.features(obs)[0])
@@ -211,9 +248,10 @@ class ActorCritic(nn.Module):
         spec: NetworkSpec,
         aux_size: int = 0,
         twin: bool = False,
+        aux_stages: Sequence[int] = (),
     ):
         super().__init__()
-        self.policy = Policy(layout, action_dim, spec, aux_size)
+        self.policy = Policy(layout, action_dim, spec, aux_size, aux_stages)
         hidden = spec.visual_layers if self.policy.encoder.images else spec.critic_layers
         self.critic = Critic(self.policy.out_features, action_dim, atoms, hidden, spec.layer_norm)
         # twin: a second critic for clipped double Q (TD3); both read the same encoder features

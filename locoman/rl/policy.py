@@ -20,7 +20,14 @@ from locoman.rl.networks import Policy
 from locoman.spec.training import NetworkSpec
 
 
-def policy_meta(layout: dict, action_space, network: NetworkSpec, target: str, aux_size: int = 0) -> dict[str, Any]:
+def policy_meta(
+    layout: dict,
+    action_space,
+    network: NetworkSpec,
+    target: str,
+    aux_size: int = 0,
+    aux_stages: list[int] | None = None,
+) -> dict[str, Any]:
     return {
         "layout": {key: list(shape) for key, shape in layout.items()},
         "action_low": [float(x) for x in action_space.low],
@@ -28,6 +35,7 @@ def policy_meta(layout: dict, action_space, network: NetworkSpec, target: str, a
         "network": network.model_dump_json(),
         "target": target,
         "aux_size": int(aux_size),
+        "aux_stages": [int(index) for index in aux_stages or []],
     }
 
 
@@ -81,6 +89,7 @@ class LoadedPolicy:
             len(meta["action_low"]),
             NetworkSpec.model_validate_json(meta["network"]),
             int(meta.get("aux_size", 0)),
+            [int(index) for index in meta.get("aux_stages", [])],
         )
         self.network.load_state_dict(payload["policy"])
         self.network.eval()
@@ -150,7 +159,7 @@ class LoadedPolicy:
         """The policy's estimate of the privileged state (`aux_weight`), in standard deviations of its
         run's training statistics (which the run's step checkpoints hold, not the policy)."""
         with torch.no_grad():
-            return self.network.estimate(self.network.encoder(self._batch(obs)))[0].numpy()
+            return self.network.estimate(self._batch(obs))[0].numpy()
 
     def __call__(self, obs: Any) -> np.ndarray:
         return self.scaler(self.normalized(obs))

@@ -41,7 +41,7 @@ import torch
 
 from locoman import __version__, usable_cores
 from locoman.rl import checkpoint
-from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, evaluate
+from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, aux_stages, evaluate
 from locoman.rl.actor_pool import (
     EVAL_SEED_OFFSET,
     MAX_RESTARTS,
@@ -248,8 +248,10 @@ class Trainer:
         self.layout = observation_layout(self.eval_env.observation_space)
         self.action_space = self.eval_env.action_space
         check_fits(spec, self.eval_env, target)
-        self.aux_size = aux_size(self.eval_env, spec)
-        self.learner = D4PGLearner(self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size)
+        self.aux_size, self.aux_stages = aux_size(self.eval_env, spec), aux_stages(self.eval_env, spec)
+        self.learner = D4PGLearner(
+            self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size, aux_stages=self.aux_stages
+        )
         self.replay = Replay(spec.replay, seed=spec.seed)
         self.limit = RateLimit(spec, actors)
         self.state = _State(generations=[0] * max(1, actors))
@@ -345,7 +347,7 @@ class Trainer:
 
     def _payload(self) -> dict[str, Any]:
         return {
-            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
+            "policy_meta": self._policy_meta(),
             "policy": {key: value.cpu() for key, value in self.learner.evaluated_policy().state_dict().items()},
         }
 
@@ -658,7 +660,11 @@ class Trainer:
 
     def _new_policy(self) -> Policy:
         """A policy network of this run's shape, on the CPU, with fresh weights."""
-        return Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size)
+        return Policy(self.layout, self.action_space.shape[0], self.spec.network, self.aux_size, self.aux_stages)
+
+    def _policy_meta(self) -> dict[str, Any]:
+        network = self.spec.network
+        return policy_meta(self.layout, self.action_space, network, self.target, self.aux_size, self.aux_stages)
 
     def _evaluated_policy(self) -> torch.nn.Module:
         """The policy evaluation runs on the CPU's observations: the learner's (or its average, with
@@ -681,7 +687,7 @@ class Trainer:
         policy = self._new_policy()
         torch.nn.utils.vector_to_parameters(torch.from_numpy(weights), policy.parameters())
         payload = {
-            "policy_meta": policy_meta(self.layout, self.action_space, self.spec.network, self.target, self.aux_size),
+            "policy_meta": self._policy_meta(),
             "policy": policy.state_dict(),
         }
         self._evaluated(step, result, payload)

@@ -902,6 +902,24 @@ class _Checker:
                 f"'sigma' lists {len(sigma)} values for an action of {spec.action_size} (action_size); "
                 "give one std per action index, or one number for all",
             )
+        for index, name in enumerate(spec.training.aux_stages):
+            if name not in spec.stages:
+                self.error(
+                    ("training", "aux_stages", index),
+                    f"aux_stages: no stage {name!r}"
+                    + did_you_mean(name, spec.stages)
+                    + f" (stages: {', '.join(spec.stages)})",
+                )
+        if spec.training.aux_stages and not spec.observation.stage_onehot:
+            self.error(
+                ("training", "aux_stages"),
+                "aux_stages needs observation.stage_onehot: true (the policy reads the stage from its one-hot)",
+            )
+        if spec.training.network.estimator == "separate" and spec.observation.depth is None:
+            self.error(
+                ("training", "network", "estimator"),
+                "network.estimator 'separate' is a depth encoder of its own: the task's observation has no depth",
+            )
 
     def _check_observation(self, spec: Any) -> None:
         for index, term in enumerate(spec.observation.proprio):

@@ -234,6 +234,15 @@ class NetworkSpec(BaseModel):
         ),
     )
 
+    estimator: Literal["shared", "separate"] = Field(
+        "shared",
+        description=(
+            "Where the state estimate of `aux_weight` comes from: 'shared', a head on the encoder that the critic's "
+            "loss also trains; 'separate', its own depth encoder (the Fig. 4 sizes, depth images only) that only the "
+            "auxiliary loss trains, so the critic's gradients cannot trade the estimate's accuracy away."
+        ),
+    )
+
     @model_validator(mode="after")
     def _positive_layers(self) -> NetworkSpec:
         for name in ("policy_layers", "critic_layers", "visual_layers"):
@@ -387,6 +396,14 @@ class TrainingSpec(BaseModel):
             "still acts from its observation alone. 0: off (and for environments without info['privileged'])."
         ),
     )
+    aux_stages: list[str] = Field(
+        [],
+        description=(
+            "The stages whose frames train the state estimate (`aux_weight`); in every other stage the policy and the "
+            "critic read zeros in its place. [] (default): every stage. E.g. the stages before and during a grasp, "
+            "where the box is in view and its size decides the action, rather than the carry, where it is held."
+        ),
+    )
     asymmetric_critic: bool = Field(
         False,
         description=(
@@ -494,6 +511,11 @@ class TrainingSpec(BaseModel):
             raise ValueError(
                 "asymmetric_critic needs aux_weight > 0 (the policy's estimate of the state the critic reads)"
             )
+        if self.aux_weight <= 0 and (self.aux_stages or self.network.estimator != "shared"):
+            setting = "aux_stages" if self.aux_stages else "network.estimator"
+            raise ValueError(f"{setting} needs aux_weight > 0 (it shapes the state estimate of the auxiliary loss)")
+        if len(set(self.aux_stages)) != len(self.aux_stages):
+            raise ValueError(f"aux_stages {self.aux_stages}: a stage is named twice")
         if self.reward_bounds is not None and self.v_min is None and self.discount >= 1:
             raise ValueError("deriving the support from reward_bounds needs discount < 1; set v_min and v_max")
         return self

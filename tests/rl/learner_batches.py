@@ -27,7 +27,6 @@ def replay_batch(rows: int = 32, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def small_spec(**values) -> TrainingSpec:
-    """Training settings with networks small enough for LAYOUT."""
-    return TrainingSpec(
-        network={"conv_kernel": 4, "conv_stride": 2, "visual_layers": [16, 16]}, v_min=-5, v_max=5, **values
-    )
+    """Training settings with networks small enough for LAYOUT (`network` entries add to those)."""
+    network = {"conv_kernel": 4, "conv_stride": 2, "visual_layers": [16, 16]} | values.pop("network", {})
+    return TrainingSpec(network=network, v_min=-5, v_max=5, **values)

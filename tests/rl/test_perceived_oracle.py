@@ -61,7 +61,7 @@ def test_the_estimate_is_read_in_the_states_units(tmp_path):
     with torch.no_grad():
         batch = {key: torch.from_numpy(np.asarray(value, np.float32))[None] for key, value in obs.items()}
         policy = learner.net.policy
-        standardised = policy.estimate(policy.encoder(batch))[0]
+        standardised = policy.estimate(batch)[0]
     target = learner.net.aux_target
     assert np.allclose(seen, (standardised * target.std + target.mean).numpy(), atol=1e-5)
     assert abs(float(np.mean(seen)) - 0.4) < 0.3  # metres around the state's mean, not standard units

@@ -428,3 +428,17 @@ def test_yaml_syntax_errors_are_worded_for_authors(text, line, expected):
     assert found_line == line and message.startswith("YAML syntax error: ") and expected in message
     for token in ("<block", "<flow", "simple key", "token", "scalar"):
         assert token not in message, message
+
+
+def test_training_aux_stages_and_a_separate_estimator_are_checked_against_the_task():
+    estimate = "training: {aux_weight: 1.0, aux_stages: [reach, walk], network: {estimator: separate}}\n"
+    assert problems_of(MINIMAL + estimate) == []
+    ((line, _, message),) = problems_of(MINIMAL + "training: {aux_weight: 1.0, aux_stages: [reach, wlk]}\n")
+    assert line == 17 and message == "aux_stages: no stage 'wlk'; did you mean 'walk'? (stages: reach, walk)"
+    problems = problems_of(MINIMAL + "observation: {stage_onehot: false, depth: null}\n" + estimate)
+    assert [message for _, _, message in problems] == [
+        "aux_stages needs observation.stage_onehot: true (the policy reads the stage from its one-hot)",
+        "network.estimator 'separate' is a depth encoder of its own: the task's observation has no depth",
+    ]
+    ((_, _, message),) = problems_of(MINIMAL + "training: {aux_stages: [reach]}\n")
+    assert "aux_stages needs aux_weight > 0" in message
