@@ -143,17 +143,23 @@ class D4PGLearner:
         }
         if self.net.critic2 is not None:
             self.groups["critic"] += list(self.net.critic2.parameters())
-        if self.net.policy.estimator is not None:  # the state estimator learns with the encoder's rate
-            self.groups["encoder"] += list(self.net.policy.estimator.parameters())
-        if self.net.policy.estimator_encoder is not None:  # network.estimator: separate
-            self.groups["encoder"] += list(self.net.policy.estimator_encoder.parameters())
-        self.optimizer = torch.optim.Adam(
-            [
-                {"params": self.groups["policy"], "lr": spec.policy_lr},  # alpha_t
-                {"params": self.groups["critic"], "lr": spec.critic_lr},  # beta_t
-                {"params": self.groups["encoder"], "lr": spec.critic_lr},
-            ]
-        )
+        estimate = []  # the state estimate: its head, and with network.estimator 'separate' its encoder
+        if self.net.policy.estimator is not None:
+            estimate += list(self.net.policy.estimator.parameters())
+        if self.net.policy.estimator_encoder is not None:
+            estimate += list(self.net.policy.estimator_encoder.parameters())
+        if estimate and spec.aux_lr is not None:  # a rate (and gradient clipping) of its own
+            self.groups["estimate"] = estimate
+        else:  # learns with the encoder's rate, in its group (as checkpoints from before aux_lr hold it)
+            self.groups["encoder"] += estimate
+        groups = [
+            {"params": self.groups["policy"], "lr": spec.policy_lr},  # alpha_t
+            {"params": self.groups["critic"], "lr": spec.critic_lr},  # beta_t
+            {"params": self.groups["encoder"], "lr": spec.critic_lr},
+        ]
+        if "estimate" in self.groups:
+            groups.append({"params": self.groups["estimate"], "lr": spec.aux_lr})
+        self.optimizer = torch.optim.Adam(groups)
         self.steps = 0
 
     def fit_normalization(self, obs: dict[str, torch.Tensor]) -> None:

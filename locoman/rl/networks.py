@@ -63,9 +63,12 @@ def mlp(
 
 
 class DepthEncoder(nn.Module):
-    """Fig. 4: conv (32 filters 8x8) -> ReLU -> max-pool -> flatten -> 64 units -> ReLU."""
+    """Fig. 4: conv (32 filters 8x8) -> ReLU -> max-pool -> flatten -> 64 units -> ReLU.
 
-    def __init__(self, image_shape: tuple[int, ...], spec: NetworkSpec):
+    `latent_norm`: the 64 units as LayerNorm -> tanh instead of ReLU (the separate state estimator's
+    encoder: it learned the box's size faster and closer that way, docs/training.md)."""
+
+    def __init__(self, image_shape: tuple[int, ...], spec: NetworkSpec, latent_norm: bool = False):
         super().__init__()
         channels = 1 if len(image_shape) == 2 else image_shape[0]
         self.conv = nn.Conv2d(channels, spec.conv_filters, spec.conv_kernel, stride=spec.conv_stride)
@@ -77,13 +80,15 @@ class DepthEncoder(nn.Module):
             raise ValueError(f"depth image {image_shape} is too small for kernel {spec.conv_kernel}, pool {spec.pool}")
         flat = spec.conv_filters * (conv_h // spec.pool) * (conv_w // spec.pool)
         self.fc = nn.Linear(flat, spec.latent)
+        self.norm = nn.LayerNorm(spec.latent) if latent_norm else None
         self.out_features = spec.latent
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         if image.dim() == 3:  # (B, H, W): one depth channel
             image = image.unsqueeze(1)
         features = self.pool(torch.relu(self.conv(image)))
-        return torch.relu(self.fc(features.flatten(1)))
+        latent = self.fc(features.flatten(1))
+        return torch.relu(latent) if self.norm is None else torch.tanh(self.norm(latent))
 
 
 #: Vector keys that are never standardised: the task environment's stage one-hot.
@@ -120,11 +125,11 @@ class Standardizer(nn.Module):
 class ObservationEncoder(nn.Module):
     """Dict observation -> feature vector: depth latent(s) concatenated with the flat vector terms."""
 
-    def __init__(self, layout: ObservationLayout, spec: NetworkSpec):
+    def __init__(self, layout: ObservationLayout, spec: NetworkSpec, latent_norm: bool = False):
         super().__init__()
         self.images = image_keys(layout)
         self.vectors = vector_keys(layout)
-        depth = {key: DepthEncoder(layout[key], spec) for key in self.images}
+        depth = {key: DepthEncoder(layout[key], spec, latent_norm) for key in self.images}
         self.depth = nn.ModuleDict(depth)
         self.standardize = nn.ModuleDict(
             {
@@ -158,7 +163,7 @@ class Policy(nn.Module):
     critic read that estimate next to the features (`features()`). Only the auxiliary loss trains
     the estimator: its output enters the heads detached, so it stays an estimate of the state.
     With `spec.estimator` "separate" the estimate comes from its own depth encoder (Fig. 4 sizes,
-    depth images only), which the critic's loss never moves.
+    a LayerNorm-tanh latent, depth images only), which the critic's loss never moves.
 
     `aux_stages` (indices into the stage one-hot; empty: every stage): the stages whose frames
     train the estimator; in every other stage the heads read zeros (the training mean) in its place.
@@ -184,7 +189,7 @@ class Policy(nn.Module):
             images = {key: layout[key] for key in image_keys(layout)}
             if not images:
                 raise ValueError("network.estimator 'separate' needs a depth image in the observation")
-            self.estimator_encoder = ObservationEncoder(images, spec)
+            self.estimator_encoder = ObservationEncoder(images, spec, latent_norm=True)
             estimator_in = self.estimator_encoder.out_features
         self.estimator = mlp([estimator_in, 256, aux_size], layer_norm=False) if aux_size else None
         self.out_features = self.encoder.out_features + aux_size

@@ -404,6 +404,15 @@ class TrainingSpec(BaseModel):
             "where the box is in view and its size decides the action, rather than the carry, where it is held."
         ),
     )
+    aux_lr: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description=(
+            "Adam learning rate of the state estimate: the estimator head and, with network.estimator 'separate', "
+            "its encoder (a shared encoder keeps critic_lr). null: critic_lr."
+        ),
+    )
     asymmetric_critic: bool = Field(
         False,
         description=(
@@ -511,8 +520,8 @@ class TrainingSpec(BaseModel):
             raise ValueError(
                 "asymmetric_critic needs aux_weight > 0 (the policy's estimate of the state the critic reads)"
             )
-        if self.aux_weight <= 0 and (self.aux_stages or self.network.estimator != "shared"):
-            setting = "aux_stages" if self.aux_stages else "network.estimator"
+        if self.aux_weight <= 0 and (self.aux_stages or self.network.estimator != "shared" or self.aux_lr):
+            setting = "aux_stages" if self.aux_stages else "aux_lr" if self.aux_lr else "network.estimator"
             raise ValueError(f"{setting} needs aux_weight > 0 (it shapes the state estimate of the auxiliary loss)")
         if len(set(self.aux_stages)) != len(self.aux_stages):
             raise ValueError(f"aux_stages {self.aux_stages}: a stage is named twice")

@@ -141,3 +141,25 @@ def test_the_settings_need_an_estimate_and_the_stages_and_depth_they_name():
             check_fits(TrainingSpec(aux_weight=1.0, network={"estimator": "separate"}), env, "gym:Pendulum-v1")
     finally:
         env.close()
+
+
+def test_aux_lr_gives_the_estimate_a_rate_of_its_own_and_without_it_the_optimizer_is_as_before():
+    separate = {"estimator": "separate"}
+    plain = _learner(network=separate)
+    assert len(plain.optimizer.param_groups) == 3  # the groups that checkpoints from before aux_lr hold
+    own = _learner(network=separate, aux_lr=1e-2)
+    group = own.optimizer.param_groups[3]
+    estimate = list(own.net.policy.estimator.parameters()) + list(own.net.policy.estimator_encoder.parameters())
+    assert group["lr"] == 1e-2 and {id(p) for p in group["params"]} == {id(p) for p in estimate}
+    encoder = {id(p) for p in own.optimizer.param_groups[2]["params"]}
+    assert encoder == {id(p) for p in own.net.policy.encoder.parameters()}
+    with pytest.raises(ValueError, match="aux_lr needs aux_weight > 0"):
+        TrainingSpec(aux_lr=1e-3)
+
+
+def test_the_separate_estimators_latent_is_layer_normalised():
+    learner = _learner(network={"estimator": "separate"})
+    encoder = learner.net.policy.estimator_encoder.depth["depth"]
+    assert encoder.norm is not None and learner.net.policy.encoder.depth["depth"].norm is None
+    latent = encoder(to_tensors(_square_batch()[0])["obs"]["depth"])
+    assert latent.min() >= -1 and latent.max() <= 1 and (latent < 0).any()  # tanh, not ReLU
