@@ -238,8 +238,9 @@ class NetworkSpec(BaseModel):
         "shared",
         description=(
             "Where the state estimate of `aux_weight` comes from: 'shared', a head on the encoder that the critic's "
-            "loss also trains; 'separate', its own depth encoder (the Fig. 4 sizes, depth images only) that only the "
-            "auxiliary loss trains, so the critic's gradients cannot trade the estimate's accuracy away."
+            "loss also trains; 'separate', its own depth encoder (the Fig. 4 sizes with a LayerNorm-tanh latent, depth "
+            "images only) that only the auxiliary loss trains, so the critic's gradients cannot trade the estimate's "
+            "accuracy away."
         ),
     )
 
