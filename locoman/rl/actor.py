@@ -140,13 +140,11 @@ def aux_size(env, spec: TrainingSpec) -> int:
 
 
 def aux_stages(env, spec: TrainingSpec) -> list[int]:
-    """The stage one-hot indices of `spec.aux_stages` in a task environment ([]: every stage)."""
+    """The stage one-hot indices of `spec.aux_stages` in a task environment ([]: every stage); the
+    names were checked against it by `check_fits` before training starts."""
     if not spec.aux_stages or aux_size(env, spec) == 0:
         return []
-    names = list(getattr(env.unwrapped, "stage_names", []))
-    missing = [name for name in spec.aux_stages if name not in names]
-    if missing:
-        raise ValueError(f"aux_stages {missing}: not stages of this environment ({', '.join(names) or 'it has none'})")
+    names = list(env.unwrapped.stage_names)
     return [names.index(name) for name in spec.aux_stages]
 
 
