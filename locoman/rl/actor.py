@@ -148,6 +148,15 @@ def aux_stages(env, spec: TrainingSpec) -> list[int]:
     return [names.index(name) for name in spec.aux_stages]
 
 
+def stage_alphas(env, spec: TrainingSpec) -> list[float] | None:
+    """TD3+BC's alpha for each stage one-hot index of a task environment: `residual_alpha_stages`
+    where it names the stage, else `residual_alpha`; None without per-stage values (the names were
+    checked by `check_fits`)."""
+    if not spec.residual_alpha_stages or spec.residual_alpha is None:
+        return None
+    return [spec.residual_alpha_stages.get(name, spec.residual_alpha) for name in env.unwrapped.stage_names]
+
+
 def _has_midway_stages(env) -> bool:
     """Whether a task environment has stages marked `midway_init` (its reset accepts the option)."""
     task = getattr(env.unwrapped, "spec_task", None)

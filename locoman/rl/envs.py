@@ -98,8 +98,8 @@ def episode_success(info: dict) -> bool | None:
 
 def check_fits(spec: TrainingSpec, env, target: str) -> None:
     """TrainingConfigError unless the settings that depend on the environment fit `env`: a per-index
-    `sigma` (one std per action index), `focus` (task files only; sub-ranges of the task's), `aux_stages`
-    (stages of the task) and a separate state estimator (a depth image to read)."""
+    `sigma` (one std per action index), `focus` (task files only; sub-ranges of the task's), `aux_stages` and
+    `residual_alpha_stages` (stages of the task) and a separate state estimator (a depth image to read)."""
     size = env.action_space.shape[0]
     if isinstance(spec.sigma, list) and len(spec.sigma) != size:
         raise TrainingConfigError(
@@ -125,6 +125,18 @@ def check_fits(spec: TrainingSpec, env, target: str) -> None:
         if "stage" not in getattr(env.observation_space, "spaces", {}):
             raise TrainingConfigError(
                 f"aux_stages: {target}'s observation has no stage one-hot (observation.stage_onehot)"
+            )
+    if spec.residual_alpha_stages:
+        names = list(getattr(env.unwrapped, "stage_names", []))
+        unknown = [name for name in spec.residual_alpha_stages if name not in names]
+        if unknown:
+            raise TrainingConfigError(
+                f"residual_alpha_stages: {', '.join(map(repr, unknown))} not a stage of {target}"
+                + (f" (stages: {', '.join(names)})" if names else " (it has no stages: it needs a task file)")
+            )
+        if "stage" not in getattr(env.observation_space, "spaces", {}):
+            raise TrainingConfigError(
+                f"residual_alpha_stages: {target}'s observation has no stage one-hot (observation.stage_onehot)"
             )
     if spec.aux_weight > 0 and spec.network.estimator == "separate":
         spaces = getattr(env.observation_space, "spaces", {})

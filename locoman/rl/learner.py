@@ -123,7 +123,10 @@ class D4PGLearner:
         spec: TrainingSpec,
         aux_size: int = 0,
         aux_stages: Sequence[int] = (),
+        stage_alpha: Sequence[float] | None = None,
     ):
+        """`stage_alpha`: TD3+BC's alpha per stage one-hot index (`residual_alpha_stages`); None: `residual_alpha`
+        for every frame."""
         self.spec = spec
         self.device = learner_device(spec.device)
         torch.manual_seed(spec.seed)
@@ -135,6 +138,11 @@ class D4PGLearner:
         # `policy_average`: the Polyak-averaged policy that is evaluated and shipped (None: the policy itself)
         self.average = None if spec.policy_average is None else copy.deepcopy(self.net.policy).requires_grad_(False)
         self.atoms = torch.linspace(*spec.support(), spec.atoms, device=self.device)
+        self.stage_alpha = None
+        if stage_alpha is not None:
+            if "stage" not in layout or len(stage_alpha) != layout["stage"][0]:
+                raise ValueError(f"stage_alpha: {len(stage_alpha)} values, one per stage of the stage one-hot needed")
+            self.stage_alpha = torch.tensor(list(stage_alpha), dtype=torch.float32, device=self.device)
         encoder, policy_head, critic = self.net.policy.encoder, self.net.policy.head, self.net.critic
         self.groups = {
             "encoder": list(encoder.parameters()),
@@ -240,8 +248,13 @@ class D4PGLearner:
         else:  # TD3+BC with the zero residual (the default FSM) as the demonstration
             # lambda = alpha / mean|Q| (TD3+BC); a batch whose Q is ~0 must not make lambda explode
             floor = 0.01 * float(self.atoms[-1] - self.atoms[0])
-            scale = self.spec.residual_alpha / q_policy.abs().mean().detach().clamp(min=floor)
-            actor_loss = -scale * q_policy.mean() + policy_action.pow(2).mean()
+            q_size = q_policy.abs().mean().detach().clamp(min=floor)
+            if self.stage_alpha is None:
+                actor_loss = -(self.spec.residual_alpha / q_size) * q_policy.mean()
+            else:  # each frame's stage's alpha (`residual_alpha_stages`; a frame without a stage: residual_alpha)
+                alpha = self.spec.residual_alpha + obs["stage"] @ (self.stage_alpha - self.spec.residual_alpha)
+                actor_loss = -(alpha / q_size * q_policy).mean()
+            actor_loss = actor_loss + policy_action.pow(2).mean()
 
         # Auxiliary: the encoder's features must tell where the props are (paper Table 1).
         aux_loss, aux_error = torch.zeros((), device=self.device), None

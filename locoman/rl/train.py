@@ -41,7 +41,7 @@ import torch
 
 from locoman import __version__, usable_cores
 from locoman.rl import checkpoint
-from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, aux_stages, evaluate
+from locoman.rl.actor import ActorLoop, Episode, RateLimit, aux_size, aux_stages, evaluate, stage_alphas
 from locoman.rl.actor_pool import (
     EVAL_SEED_OFFSET,
     MAX_RESTARTS,
@@ -250,7 +250,12 @@ class Trainer:
         check_fits(spec, self.eval_env, target)
         self.aux_size, self.aux_stages = aux_size(self.eval_env, spec), aux_stages(self.eval_env, spec)
         self.learner = D4PGLearner(
-            self.layout, self.action_space.shape[0], spec, aux_size=self.aux_size, aux_stages=self.aux_stages
+            self.layout,
+            self.action_space.shape[0],
+            spec,
+            aux_size=self.aux_size,
+            aux_stages=self.aux_stages,
+            stage_alpha=stage_alphas(self.eval_env, spec),
         )
         self.replay = Replay(spec.replay, seed=spec.seed)
         self.limit = RateLimit(spec, actors)

@@ -915,6 +915,21 @@ class _Checker:
                 ("training", "aux_stages"),
                 "aux_stages needs observation.stage_onehot: true (the policy reads the stage from its one-hot)",
             )
+        for name in spec.training.residual_alpha_stages:
+            if name not in spec.stages:
+                self.error(
+                    ("training", "residual_alpha_stages", name),
+                    f"residual_alpha_stages: no stage {name!r}"
+                    + did_you_mean(name, spec.stages)
+                    + f" (stages: {', '.join(spec.stages)})",
+                    key=True,
+                )
+        if spec.training.residual_alpha_stages and not spec.observation.stage_onehot:
+            self.error(
+                ("training", "residual_alpha_stages"),
+                "residual_alpha_stages needs observation.stage_onehot: true (the learner reads each frame's stage "
+                "from its one-hot)",
+            )
         if spec.training.network.estimator == "separate" and spec.observation.depth is None:
             self.error(
                 ("training", "network", "estimator"),

@@ -387,6 +387,15 @@ class TrainingSpec(BaseModel):
             "unless the critic is sure it pays. null: the plain DPG loss -Q."
         ),
     )
+    residual_alpha_stages: dict[str, Annotated[float, Field(gt=0, allow_inf_nan=False)]] = Field(
+        {},
+        description=(
+            "residual_alpha for the frames of these stages, by stage name (the others take residual_alpha): a "
+            "weaker pull towards the zero residual (a larger alpha) where the correction decides the episode, "
+            "say the grasp stages, without loosening it in the stages where the default FSM is right. Needs "
+            "residual_alpha and the stage one-hot (observation.stage_onehot)."
+        ),
+    )
     aux_weight: float = Field(
         0.0,
         ge=0,
@@ -524,6 +533,8 @@ class TrainingSpec(BaseModel):
         if self.aux_weight <= 0 and (self.aux_stages or self.network.estimator != "shared" or self.aux_lr):
             setting = "aux_stages" if self.aux_stages else "aux_lr" if self.aux_lr else "network.estimator"
             raise ValueError(f"{setting} needs aux_weight > 0 (it shapes the state estimate of the auxiliary loss)")
+        if self.residual_alpha_stages and self.residual_alpha is None:
+            raise ValueError("residual_alpha_stages needs residual_alpha (the alpha of every other stage)")
         if len(set(self.aux_stages)) != len(self.aux_stages):
             raise ValueError(f"aux_stages {self.aux_stages}: a stage is named twice")
         if self.reward_bounds is not None and self.v_min is None and self.discount >= 1:

@@ -442,3 +442,16 @@ def test_training_aux_stages_and_a_separate_estimator_are_checked_against_the_ta
     ]
     ((_, _, message),) = problems_of(MINIMAL + "training: {aux_stages: [reach]}\n")
     assert "aux_stages needs aux_weight > 0" in message
+
+
+def test_training_residual_alpha_stages_are_checked_against_the_task():
+    staged = "training: {residual_alpha: 10.0, residual_alpha_stages: {reach: 20.0}}\n"
+    assert problems_of(MINIMAL + staged) == []
+    ((line, _, message),) = problems_of(MINIMAL + staged.replace("{reach:", "{rech:"))
+    assert line == 17 and message == (
+        "residual_alpha_stages: no stage 'rech'; did you mean 'reach'? (stages: reach, walk)"
+    )
+    ((_, _, message),) = problems_of(MINIMAL + "observation: {stage_onehot: false}\n" + staged)
+    assert message.startswith("residual_alpha_stages needs observation.stage_onehot: true")
+    ((_, _, message),) = problems_of(MINIMAL + "training: {residual_alpha_stages: {reach: 20.0}}\n")
+    assert "residual_alpha_stages needs residual_alpha" in message
