@@ -6,6 +6,7 @@ and every action is in [-1, 1]^d; `ActionScaler` maps it onto the environment's 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +97,20 @@ def episode_success(info: dict) -> bool | None:
     return None
 
 
+def _check_stage_names(setting: str, named: Iterable[str], env, target: str) -> None:
+    """TrainingConfigError unless every stage `setting` names is a stage of `env` and its observation
+    has the stage one-hot that tells a frame's stage."""
+    names = list(getattr(env.unwrapped, "stage_names", []))
+    unknown = [name for name in named if name not in names]
+    if unknown:
+        raise TrainingConfigError(
+            f"{setting}: {', '.join(map(repr, unknown))} not a stage of {target}"
+            + (f" (stages: {', '.join(names)})" if names else " (it has no stages: it needs a task file)")
+        )
+    if "stage" not in getattr(env.observation_space, "spaces", {}):
+        raise TrainingConfigError(f"{setting}: {target}'s observation has no stage one-hot (observation.stage_onehot)")
+
+
 def check_fits(spec: TrainingSpec, env, target: str) -> None:
     """TrainingConfigError unless the settings that depend on the environment fit `env`: a per-index
     `sigma` (one std per action index), `focus` (task files only; sub-ranges of the task's), `aux_stages` and
@@ -115,29 +130,9 @@ def check_fits(spec: TrainingSpec, env, target: str) -> None:
         except ValueError as error:
             raise TrainingConfigError(f"{'.'.join(['focus', *map(str, where), 'randomize'])}: {error}") from None
     if spec.aux_weight > 0 and spec.aux_stages:
-        names = list(getattr(env.unwrapped, "stage_names", []))
-        unknown = [name for name in spec.aux_stages if name not in names]
-        if unknown:
-            raise TrainingConfigError(
-                f"aux_stages: {', '.join(map(repr, unknown))} not a stage of {target}"
-                + (f" (stages: {', '.join(names)})" if names else " (it has no stages: it needs a task file)")
-            )
-        if "stage" not in getattr(env.observation_space, "spaces", {}):
-            raise TrainingConfigError(
-                f"aux_stages: {target}'s observation has no stage one-hot (observation.stage_onehot)"
-            )
+        _check_stage_names("aux_stages", spec.aux_stages, env, target)
     if spec.residual_alpha_stages:
-        names = list(getattr(env.unwrapped, "stage_names", []))
-        unknown = [name for name in spec.residual_alpha_stages if name not in names]
-        if unknown:
-            raise TrainingConfigError(
-                f"residual_alpha_stages: {', '.join(map(repr, unknown))} not a stage of {target}"
-                + (f" (stages: {', '.join(names)})" if names else " (it has no stages: it needs a task file)")
-            )
-        if "stage" not in getattr(env.observation_space, "spaces", {}):
-            raise TrainingConfigError(
-                f"residual_alpha_stages: {target}'s observation has no stage one-hot (observation.stage_onehot)"
-            )
+        _check_stage_names("residual_alpha_stages", spec.residual_alpha_stages, env, target)
     if spec.aux_weight > 0 and spec.network.estimator == "separate":
         spaces = getattr(env.observation_space, "spaces", {})
         if not any(len(space.shape) in (2, 3) for space in spaces.values()):

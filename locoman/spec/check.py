@@ -902,39 +902,41 @@ class _Checker:
                 f"'sigma' lists {len(sigma)} values for an action of {spec.action_size} (action_size); "
                 "give one std per action index, or one number for all",
             )
-        for index, name in enumerate(spec.training.aux_stages):
-            if name not in spec.stages:
-                self.error(
-                    ("training", "aux_stages", index),
-                    f"aux_stages: no stage {name!r}"
-                    + did_you_mean(name, spec.stages)
-                    + f" (stages: {', '.join(spec.stages)})",
-                )
-        if spec.training.aux_stages and not spec.observation.stage_onehot:
-            self.error(
-                ("training", "aux_stages"),
-                "aux_stages needs observation.stage_onehot: true (the policy reads the stage from its one-hot)",
-            )
-        for name in spec.training.residual_alpha_stages:
-            if name not in spec.stages:
-                self.error(
-                    ("training", "residual_alpha_stages", name),
-                    f"residual_alpha_stages: no stage {name!r}"
-                    + did_you_mean(name, spec.stages)
-                    + f" (stages: {', '.join(spec.stages)})",
-                    key=True,
-                )
-        if spec.training.residual_alpha_stages and not spec.observation.stage_onehot:
-            self.error(
-                ("training", "residual_alpha_stages"),
-                "residual_alpha_stages needs observation.stage_onehot: true (the learner reads each frame's stage "
-                "from its one-hot)",
-            )
+        self._check_stage_names(
+            spec,
+            "aux_stages",
+            list(enumerate(spec.training.aux_stages)),
+            "the policy reads the stage from its one-hot",
+        )
+        self._check_stage_names(
+            spec,
+            "residual_alpha_stages",
+            [(name, name) for name in spec.training.residual_alpha_stages],
+            "the learner reads each frame's stage from its one-hot",
+            key=True,
+        )
         if spec.training.network.estimator == "separate" and spec.observation.depth is None:
             self.error(
                 ("training", "network", "estimator"),
                 "network.estimator 'separate' is a depth encoder of its own: the task's observation has no depth",
             )
+
+    def _check_stage_names(
+        self, spec: Any, setting: str, entries: list[tuple[int | str, str]], reads: str, *, key: bool = False
+    ) -> None:
+        """Each (place in `training.<setting>`, stage name) of a setting that names stages: a stage of
+        the task; and the stage one-hot the setting needs (`reads`: why)."""
+        for where, name in entries:
+            if name not in spec.stages:
+                self.error(
+                    ("training", setting, where),
+                    f"{setting}: no stage {name!r}"
+                    + did_you_mean(name, spec.stages)
+                    + f" (stages: {', '.join(spec.stages)})",
+                    key=key,
+                )
+        if entries and not spec.observation.stage_onehot:
+            self.error(("training", setting), f"{setting} needs observation.stage_onehot: true ({reads})")
 
     def _check_observation(self, spec: Any) -> None:
         for index, term in enumerate(spec.observation.proprio):
