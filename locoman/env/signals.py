@@ -166,6 +166,12 @@ class Signals:
 
         return self.prop_as(name, props.BoxState)
 
+    def box_rise(self, name: str) -> float:
+        """`box(name).rise` without the rest of the readout: what `dropped` reads every control tick."""
+        import locoman.sim.props as props  # a third of `from ... import`'s cost: this runs every control tick
+
+        return props.box_rise(self.sim.model, self.sim.data, name)
+
     def door(self, name: str) -> DoorState:
         import locoman.sim.props as props  # a third of `from ... import`'s cost: this runs every control tick
 
@@ -678,10 +684,12 @@ LIFTED_AT = 0.03
 def _dropped(p: Dropped, s: Signals) -> bool:
     """Two rules: on the floor after it was lifted; or more than `max_drop` below its highest
     point, less what the robot lowered it on purpose (its palms commanded down while touching it)."""
-    rise = s.box(p.prop).rise
     watch = s.drops.get(p.prop)
-    if watch is None:
+    if watch is None:  # the whole readout once: it checks that the prop is a box
+        rise = s.box(p.prop).rise
         watch = s.drops[p.prop] = DropWatch(rise, _commanded_palms_height(s))
+    else:
+        rise = s.box_rise(p.prop)
     if watch.reason is not None:
         return True
     if rise >= watch.peak:

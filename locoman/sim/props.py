@@ -335,8 +335,8 @@ class BoxState(PropState):
     displacement: list[float]
 
 
-def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState:
-    """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
+def _box_where(model: mujoco.MjModel, name: str) -> tuple:
+    """(qpos address, dof address, geom id, half sizes, centre at the reset) of box `name`."""
     known = _resolved(model)
     where = known.get(("box", name))
     if where is None:
@@ -350,7 +350,18 @@ def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState
             model.geom_size[gid],
             model.qpos0[adr : adr + 3].tolist(),
         )
-    adr, dof, gid, size, start = where
+    return where
+
+
+def box_rise(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> float:
+    """`box_state(...).rise` alone: what the `dropped` watch reads every control tick."""
+    adr, _, _, _, start = _box_where(model, name)
+    return float(data.qpos[adr + 2]) - start[2]
+
+
+def box_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> BoxState:
+    """Pose, velocity, height of the centre and of the lowest corner, and rise since the reset."""
+    adr, dof, gid, size, start = _box_where(model, name)
     pose = data.qpos[adr : adr + 7].tolist()  # plain floats: this runs every control tick
     up = np.abs(data.geom_xmat[gid, 6:9])  # |R[2]|: the world z of the box's axes
     bottom = float(data.geom_xpos[gid, 2] - up @ size)

@@ -82,7 +82,9 @@ def _watch(monkeypatch, rises, palms, touched=True, floor=False):
             ((10.0 if floor else 0.0) if others == {0} else (10.0 if touched else 0.0)) > more_than
         ),
     )
-    fake = SimpleNamespace(drops={}, box=lambda name: SimpleNamespace(rise=state["rise"]))
+    fake = SimpleNamespace(
+        drops={}, box=lambda name: SimpleNamespace(rise=state["rise"]), box_rise=lambda name: state["rise"]
+    )
     fired = []
     for rise, palm in zip(rises, palms):
         state.update(rise=rise, palms=palm)
