@@ -50,6 +50,7 @@ from locoman.spec.rewards import (
     ComMargin,
     DoorOpening,
     Fall,
+    Grip,
     HandTo,
     Progress,
     PropHeight,
@@ -823,6 +824,13 @@ def _prop_height(p: PropHeight, s: Signals, outcome: StageEnd) -> float:
 
     start = _at_stage_start(outcome, p.prop, BoxState)
     return s.box(p.prop).rise - (start.rise if start is not None else 0.0)
+
+
+@reward("grip")
+def _grip(p: Grip, s: Signals, outcome: StageEnd) -> float:
+    prop = target_geoms(s, p.prop)
+    least = min(contact_force(s, effector_geoms(s, hand), prop) for hand in p.hands)
+    return min(least, p.max_force) / p.max_force
 
 
 @reward("door_opening")

@@ -17,6 +17,7 @@ from locoman.spec.base import (
     BoxRef,
     DoorRef,
     FrameRef,
+    HandRef,
     NonNegativeReal,
     PositiveReal,
     PropRef,
@@ -115,6 +116,15 @@ class PropHeight(RewardTerm):
     """Height gained by a prop during the stage."""
 
     prop: BoxRef
+
+
+@register_reward_term("grip", unit="1", bounds=(0.0, 1.0))
+class Grip(RewardTerm):
+    """How firmly the hands squeeze a prop at the end of the stage: the normal force of the hand that presses it least, as a share of `max_force` (at most 1)."""
+
+    prop: PropRef
+    hands: list[HandRef] = Field(["left_hand", "right_hand"], min_length=1, description="the hands that must press it")
+    max_force: PositiveReal = Field(60.0, description="N: a hand pressing this hard counts as a full grip")
 
 
 @register_reward_term("door_opening", unit="rad", bounds=(-0.5, 1.6))

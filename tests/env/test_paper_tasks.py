@@ -182,18 +182,27 @@ def test_a_narrow_box_needs_the_grasp_correction_and_the_action_ranges_allow_it(
     assert spec is not None and spec.loader is not None
     benchmark = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(benchmark)
+    from locoman.env.signals import reward_functions
+    from locoman.spec.rewards import Grip
+
     env = locoman.env.make_env(TASKS / "load_carrying.yaml")
     oracle = benchmark.BoxGrasp(env, margin=0.04, clearance=0.015)
-    ends = []
+    ends, grips = [], []
     for act in (lambda info: np.zeros(env.action_space.shape), lambda info: oracle(env, info)):
         _, info = env.reset(seed=5000003)
         width = float(info["privileged"][4])
-        done = False
+        done, grip = False, None
         while not done:
             _, _, done, _, info = env.step(act(info))
+            if info["completed_stage"] == "lift" and grip is None:  # the `grip` reward term after the first lift
+                grip = reward_functions["grip"](Grip(prop="box", max_force=60.0), env.runner.signals, {})
         ends.append(info)
+        grips.append(grip)
     assert width < 0.11
     zero, corrected = ends
     assert not zero["success"] and zero["completed_stage"] in ("lift", "regrasp")
     assert corrected["success"], corrected["failure_reason"]
     assert env.runner.signals.box("box").rise >= 0.05  # the box is carried, not pushed
+    # the palms set for a 0.2 m box do not press the narrow one; the corrected squeeze holds it in the air
+    assert grips[0] is not None and grips[0] < 0.2, grips
+    assert grips[1] is not None and grips[1] == 1.0, grips

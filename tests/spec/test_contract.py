@@ -89,6 +89,17 @@ def test_push_with_a_foot_is_refused():
     assert "frame 'left_foot' is a foot; push needs a hand" in message
 
 
+def test_grip_names_hands_and_a_prop():
+    foot = MINIMAL.replace(
+        "    terminal: true\n", "    terminal: true\n    reward: {grip: {prop: box, hands: [left_hand, left_foot]}}\n"
+    )
+    line, _, message = only(foot)
+    assert line == line_of(foot, "grip:")
+    assert message == "frame 'left_foot' is a foot; grip needs a hand (left_hand, right_hand, left_palm, right_palm)"
+    typo = MINIMAL.replace("    terminal: true\n", "    terminal: true\n    reward: {grip: {prop: bx}}\n")
+    assert only(typo)[2] == "unknown prop 'bx'; did you mean 'box'?"
+
+
 def test_progress_target_is_checked():
     text = MINIMAL.replace("    terminal: true\n", "    terminal: true\n    reward: {progress: {target: dor}}\n")
     line, _, message = only(text)
