@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from locoman.paths import PROJECT_ROOT
+from locoman.rl import checkpoint
 from locoman.rl.learner import D4PGLearner
 from locoman.spec.check import load_task
 from locoman.spec.training import TrainingSpec
@@ -43,13 +44,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300, help="the stage's newest frames in the replay")
     args = parser.parse_args()
 
-    replay_path = args.checkpoint.with_suffix(".replay.pt")
-    if not args.checkpoint.is_file() or not replay_path.is_file():
-        raise SystemExit(f"{args.checkpoint}: needs a step checkpoint and its replay ({replay_path.name}) beside it")
-    payload = torch.load(args.checkpoint, weights_only=False)
-    replay = torch.load(replay_path, weights_only=True)
-    if "learner" not in payload:
-        raise SystemExit(f"{args.checkpoint}: a policy file, not a step checkpoint (no critic in it)")
+    try:
+        payload, replay, _ = checkpoint.load_step(args.checkpoint)
+    except checkpoint.CheckpointError as error:  # one line naming the file, no traceback
+        raise SystemExit(str(error)) from None
+    if replay is None or "learner" not in payload:
+        raise SystemExit(f"{args.checkpoint}: needs a step checkpoint with its critic and its replay beside it")
     stages = list(load_task(args.task).stages)
     if args.stage not in stages:
         raise SystemExit(f"--stage {args.stage!r}: the task's stages are {', '.join(stages)}")
@@ -69,7 +69,7 @@ def main() -> None:
     frames = torch.nonzero((onehot.sum(1) > 0) & (onehot.argmax(1) == stages.index(args.stage))).flatten()
     frames = frames[-args.frames :]
     if not len(frames):
-        raise SystemExit(f"no {args.stage!r} frames in {replay_path}")
+        raise SystemExit(f"no {args.stage!r} frames in the replay of {args.checkpoint}")
     obs = {key: replay[f"data/obs/{key}"][frames] for key in layout}
     obs["privileged"] = replay["data/obs/privileged"][frames]
     value = obs["privileged"][:, args.by].numpy()

@@ -249,6 +249,14 @@ def _verified(sidecar: Path, with_replay: bool) -> tuple[dict, dict | None, dict
     return payload, replay, info
 
 
+def load_step(path: Path, with_replay: bool = True) -> tuple[dict, dict | None, dict]:
+    """(payload, replay, info) of one step checkpoint `RUN/checkpoints/step-*.pt`, checked against its sidecar."""
+    sidecar = Path(path).with_suffix(".json")
+    if not sidecar.is_file():
+        raise CheckpointError(f"{path}: not a step checkpoint (no {sidecar.name} beside it)")
+    return _verified(sidecar, with_replay)
+
+
 def load_latest(
     run_dir: Path, with_replay: bool = True, warn=None, skipped: list[Path] | None = None
 ) -> tuple[dict, dict | None, dict]:
