@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from locoman.paths import PROJECT_ROOT
 from locoman.rl import checkpoint
@@ -74,7 +73,6 @@ def main() -> None:
     obs["privileged"] = replay["data/obs/privileged"][frames]
     value = obs["privileged"][:, args.by].numpy()
     grid = torch.linspace(-1.0, 1.0, 21)
-    critics = [learner.net.critic] + ([learner.net.critic2] if learner.net.critic2 is not None else [])
     with torch.no_grad():
         features, _ = learner.net.policy.features(obs)
         seen = learner.critic_features(features, obs)
@@ -83,8 +81,7 @@ def main() -> None:
         for point in grid:
             swept = action.clone()
             swept[:, args.dim] = point
-            means = [(F.softmax(critic(seen, swept), dim=1) * learner.atoms).sum(dim=1) for critic in critics]
-            q.append(torch.stack(means).min(dim=0).values)
+            q.append(learner.expected_q(seen, swept))
     table = torch.stack(q, dim=1).numpy()
     best = grid.numpy()[table.argmax(axis=1)]
     taken = action[:, args.dim].numpy()

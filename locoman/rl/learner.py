@@ -234,13 +234,7 @@ class D4PGLearner:
         critics = [self.net.critic] + ([critic2] if critic2 is not None else [])
         for critic in critics:
             critic.requires_grad_(False)
-        q_policy = (
-            torch.stack(
-                [(F.softmax(critic(seen.detach(), policy_action), dim=1) * self.atoms).sum(dim=1) for critic in critics]
-            )
-            .min(dim=0)
-            .values
-        )  # twin: the pessimistic one
+        q_policy = self.expected_q(seen.detach(), policy_action)
         for critic in critics:
             critic.requires_grad_(True)
         if self.spec.residual_alpha is None:
@@ -295,6 +289,13 @@ class D4PGLearner:
         encoded = features[:, : features.shape[1] - self.net.policy.aux_size]
         return torch.cat([encoded, self.net.aux_target(obs[PRIVILEGED])], dim=1)
 
+    def expected_q(self, seen: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """E[Z_w(s, a)] per row, the mean of the critic's distribution over the atoms; with twin
+        critics the lower of the two (the pessimistic one, as the actor is trained on)."""
+        critics = [self.net.critic] + ([self.net.critic2] if self.net.critic2 is not None else [])
+        means = [(F.softmax(critic(seen, action), dim=1) * self.atoms).sum(dim=1) for critic in critics]
+        return torch.stack(means).min(dim=0).values
+
     def actor_moves(self) -> bool:
         """False during the critic's burn-in (`actor_delay` learner steps)."""
         return self.steps >= self.spec.actor_delay
@@ -346,7 +347,7 @@ class D4PGLearner:
         losses = self._last
         action = losses["policy_action"]
         zero = torch.zeros_like(action)
-        q_zero = (F.softmax(self.net.critic(losses["features"], zero), dim=1) * self.atoms).sum(dim=1)
+        q_zero = self.expected_q(losses["features"], zero)  # as q_policy: the lower twin
         out: dict[str, Any] = {
             "residual_abs": action.abs().mean().item(),
             "residual_saturated": (action.abs() > 0.95).float().mean().item(),
