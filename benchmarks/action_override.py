@@ -1,0 +1,96 @@
+"""A trained policy with one action component replaced at some stages: what that correction is worth.
+
+Runs `--episodes` randomised episodes from `--seed` (the seeds `locoman run --seed S --episodes N`
+plays), optionally only those whose sampled scene parameter `--param` (component `--index`) lies
+below `--below`, with the policy's own actions except component `--dim` at the `--stages`, which is
+set to `--value` (-1..1, as the policy's output; `none`: the policy's own, which reproduces
+`locoman run` on the same seeds). Prints each episode's outcome and the count. If the count with a
+value beats the policy's own by more than the noise, the critic values that correction too
+little (docs/results.md, box22, box27 and box29).
+
+    python benchmarks/action_override.py policies/load_carrying --dim 3 --value -1 \\
+        --stages squeeze regrasp --param scene.box.size --index 1 --below 0.13
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+from pathlib import Path
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from locoman.env import make_env
+from locoman.paths import PROJECT_ROOT
+from locoman.rl.policy import load_policy
+from locoman.spec.check import load_task
+from locoman.spec.sampling import sample_parameters
+
+
+def episode_parameters(task, seed: int) -> dict:
+    """The randomised parameters of the episode `env.reset(seed=seed)` plays."""
+    episode_seed = int(seeding.np_random(seed)[0].integers(0, 2**31 - 1))
+    return sample_parameters(task, random.Random(episode_seed))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", type=Path, help="a run or policy folder, or a checkpoint")
+    parser.add_argument("--task", type=Path, default=PROJECT_ROOT / "tasks" / "load_carrying.yaml")
+    parser.add_argument("--dim", type=int, required=True, help="the action component replaced")
+    parser.add_argument("--value", default="none", help="its value, -1..1 (none: the policy's own)")
+    parser.add_argument("--stages", nargs="+", required=True, help="the stages where it is replaced")
+    parser.add_argument("--seed", type=int, default=3000000, help="the first seed (3000000: the validation seeds)")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--param", help="keep the seeds whose sampled parameter (e.g. scene.box.size) ...")
+    parser.add_argument("--index", type=int, default=None, help="... component (for a vector) ...")
+    parser.add_argument("--below", type=float, default=None, help="... lies below this")
+    args = parser.parse_args()
+
+    task = load_task(args.task)
+    unknown = sorted(set(args.stages) - set(task.stages))
+    if unknown:
+        raise SystemExit(f"--stages {', '.join(unknown)}: the task's stages are {', '.join(task.stages)}")
+    value = None if args.value == "none" else float(args.value)
+    if value is not None and not -1.0 <= value <= 1.0:
+        raise SystemExit(f"--value {value}: the policy's outputs lie in -1..1")
+    if (args.param is None) != (args.below is None):
+        raise SystemExit("--param and --below go together")
+
+    seeds = range(args.seed, args.seed + args.episodes)
+    if args.param is not None:
+        kept = []
+        for seed in seeds:
+            parameters = episode_parameters(task, seed)
+            if args.param not in parameters:
+                raise SystemExit(f"--param {args.param}: the task randomises {', '.join(sorted(parameters))}")
+            sampled = parameters[args.param]
+            sampled = sampled[args.index] if args.index is not None else sampled
+            if float(sampled) < args.below:
+                kept.append(seed)
+        seeds = kept
+
+    policy = load_policy(args.policy)
+    env = make_env(args.task)
+    if not 0 <= args.dim < env.action_space.shape[0]:
+        raise SystemExit(f"--dim {args.dim}: the task's action has {env.action_space.shape[0]} components")
+    low, high = env.action_space.low[args.dim], env.action_space.high[args.dim]
+    succeeded = 0
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            action = np.array(policy(obs), dtype=float)
+            if value is not None and info["stage"] in args.stages:
+                action[args.dim] = low + (value + 1.0) / 2.0 * (high - low)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        succeeded += bool(info["success"])
+        print(seed, "success" if info["success"] else info["failure_reason"], flush=True)
+    what = "the policy's own" if value is None else f"{value:+.2f} at {', '.join(args.stages)}"
+    print(f"action [{args.dim}] {what}: {succeeded}/{len(seeds)} succeeded")
+
+
+if __name__ == "__main__":
+    main()
