@@ -19,19 +19,12 @@ import random
 from pathlib import Path
 
 import numpy as np
-from gymnasium.utils import seeding
 
 from locoman.env import make_env
 from locoman.paths import PROJECT_ROOT
 from locoman.rl.policy import load_policy
 from locoman.spec.check import load_task
 from locoman.spec.sampling import sample_parameters
-
-
-def episode_parameters(task, seed: int) -> dict:
-    """The randomised parameters of the episode `env.reset(seed=seed)` plays."""
-    episode_seed = int(seeding.np_random(seed)[0].integers(0, 2**31 - 1))
-    return sample_parameters(task, random.Random(episode_seed))
 
 
 def main() -> None:
@@ -58,27 +51,27 @@ def main() -> None:
     if (args.param is None) != (args.below is None):
         raise SystemExit("--param and --below go together")
 
-    seeds = range(args.seed, args.seed + args.episodes)
-    if args.param is not None:
-        kept = []
-        for seed in seeds:
-            parameters = episode_parameters(task, seed)
-            if args.param not in parameters:
-                raise SystemExit(f"--param {args.param}: the task randomises {', '.join(sorted(parameters))}")
-            sampled = parameters[args.param]
-            sampled = sampled[args.index] if args.index is not None else sampled
-            if float(sampled) < args.below:
-                kept.append(seed)
-        seeds = kept
+    if args.param is not None and args.param not in task.randomize:
+        raise SystemExit(f"--param {args.param}: the task randomises {', '.join(task.randomize)}")
 
     policy = load_policy(args.policy)
     env = make_env(args.task)
     if not 0 <= args.dim < env.action_space.shape[0]:
         raise SystemExit(f"--dim {args.dim}: the task's action has {env.action_space.shape[0]} components")
     low, high = env.action_space.low[args.dim], env.action_space.high[args.dim]
-    succeeded = 0
-    for seed in seeds:
+    played = succeeded = 0
+    for seed in range(args.seed, args.seed + args.episodes):
         obs, info = env.reset(seed=seed)
+        if args.param is not None:  # the episode's own draw, from the seed its runner was given
+            sampled = sample_parameters(task, random.Random(env.unwrapped.runner.seed))[args.param]
+            if isinstance(sampled, list) != (args.index is not None) or (
+                args.index is not None and not 0 <= args.index < len(sampled)
+            ):
+                shape = f"a vector of {len(sampled)}" if isinstance(sampled, list) else "a number"
+                raise SystemExit(f"--param {args.param} is {shape}: --index picks a component of a vector")
+            if float(sampled[args.index] if args.index is not None else sampled) >= args.below:
+                continue
+        played += 1
         done = False
         while not done:
             action = np.array(policy(obs), dtype=float)
@@ -89,7 +82,7 @@ def main() -> None:
         succeeded += bool(info["success"])
         print(seed, "success" if info["success"] else info["failure_reason"], flush=True)
     what = "the policy's own" if value is None else f"{value:+.2f} at {', '.join(args.stages)}"
-    print(f"action [{args.dim}] {what}: {succeeded}/{len(seeds)} succeeded")
+    print(f"action [{args.dim}] {what}: {succeeded}/{played} succeeded")
 
 
 if __name__ == "__main__":
