@@ -135,6 +135,27 @@ def test_the_residual_penalty_pulls_the_policy_towards_zero():
     assert set(diagnostics["residual_by_stage"]) == {0, 1} and diagnostics["residual_saturated"] == 0.0
 
 
+def test_twin_critics_value_an_action_by_the_lower_mean_in_the_actor_and_in_the_diagnostics():
+    """The actor maximises the lower twin's E[Z]; the diagnostic Q(s, pi(s)) - Q(s, 0) reads the
+    same lower twin for both terms, so a policy that outputs the zero residual gains exactly 0."""
+    learner = D4PGLearner(LAYOUT, 2, _spec(twin_critic=True, critic_lr=1e-12))  # critics that stay as set
+    batch = to_tensors(_batch())
+    learner.fit_normalization(batch["obs"])
+    with torch.no_grad():
+        seen = learner.critic_features(learner.net.policy.features(batch["obs"])[0], batch["obs"])
+        action = torch.rand(32, 2) * 2 - 1
+        means = [
+            (torch.softmax(critic(seen, action), dim=1) * learner.atoms).sum(dim=1)
+            for critic in (learner.net.critic, learner.net.critic2)
+        ]
+        assert not torch.allclose(means[0], means[1])  # two critics that disagree
+        assert torch.equal(learner.expected_q(seen, action), torch.minimum(means[0], means[1]))
+        for parameter in learner.net.policy.head[-2].parameters():  # tanh(0): the zero residual
+            parameter.zero_()
+    learner.update(batch, torch.ones(32))
+    assert learner.diagnostics()["q_gain_over_zero"] == pytest.approx(0.0, abs=1e-5)
+
+
 def test_random_shift_moves_each_image_by_at_most_pad_pixels():
     image = torch.arange(8 * 8, dtype=torch.float32).reshape(1, 8, 8).repeat(64, 1, 1)
     shifted = random_shift(image, 2)
