@@ -22,9 +22,23 @@ import numpy as np
 
 from locoman.env import make_env
 from locoman.paths import PROJECT_ROOT
+from locoman.rl.checkpoint import CheckpointError
 from locoman.rl.policy import load_policy
 from locoman.spec.check import load_task
 from locoman.spec.sampling import sample_parameters
+
+
+def _value(text: str) -> float | None:
+    """`--value`: a number in -1..1, as the policy outputs, or `none`."""
+    if text == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'none'") from None
+    if not -1.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is outside -1..1, the policy's outputs")
+    return value
 
 
 def main() -> None:
@@ -32,7 +46,7 @@ def main() -> None:
     parser.add_argument("policy", type=Path, help="a run or policy folder, or a checkpoint")
     parser.add_argument("--task", type=Path, default=PROJECT_ROOT / "tasks" / "load_carrying.yaml")
     parser.add_argument("--dim", type=int, required=True, help="the action component replaced")
-    parser.add_argument("--value", default="none", help="its value, -1..1 (none: the policy's own)")
+    parser.add_argument("--value", type=_value, default=None, help="its value, -1..1 (none: the policy's own)")
     parser.add_argument("--stages", nargs="+", required=True, help="the stages where it is replaced")
     parser.add_argument("--seed", type=int, default=3000000, help="the first seed (3000000: the validation seeds)")
     parser.add_argument("--episodes", type=int, default=100)
@@ -45,16 +59,23 @@ def main() -> None:
     unknown = sorted(set(args.stages) - set(task.stages))
     if unknown:
         raise SystemExit(f"--stages {', '.join(unknown)}: the task's stages are {', '.join(task.stages)}")
-    value = None if args.value == "none" else float(args.value)
-    if value is not None and not -1.0 <= value <= 1.0:
-        raise SystemExit(f"--value {value}: the policy's outputs lie in -1..1")
+    value = args.value
     if (args.param is None) != (args.below is None):
         raise SystemExit("--param and --below go together")
+    if args.param is not None:
+        if args.param not in task.randomize:
+            raise SystemExit(f"--param {args.param}: the task randomises {', '.join(task.randomize)}")
+        shape = sample_parameters(task, random.Random(0))[args.param]  # a number or a vector, whatever the seed
+        if isinstance(shape, list) != (args.index is not None) or (
+            args.index is not None and not 0 <= args.index < len(shape)
+        ):
+            kind = f"a vector of {len(shape)}" if isinstance(shape, list) else "a number"
+            raise SystemExit(f"--param {args.param} is {kind}: --index picks a component of a vector")
 
-    if args.param is not None and args.param not in task.randomize:
-        raise SystemExit(f"--param {args.param}: the task randomises {', '.join(task.randomize)}")
-
-    policy = load_policy(args.policy)
+    try:
+        policy = load_policy(args.policy)
+    except CheckpointError as error:  # one line naming the file
+        raise SystemExit(str(error)) from None
     env = make_env(args.task)
     if not 0 <= args.dim < env.action_space.shape[0]:
         raise SystemExit(f"--dim {args.dim}: the task's action has {env.action_space.shape[0]} components")
@@ -64,11 +85,6 @@ def main() -> None:
         obs, info = env.reset(seed=seed)
         if args.param is not None:  # the episode's own draw, from the seed its runner was given
             sampled = sample_parameters(task, random.Random(env.unwrapped.runner.seed))[args.param]
-            if isinstance(sampled, list) != (args.index is not None) or (
-                args.index is not None and not 0 <= args.index < len(sampled)
-            ):
-                shape = f"a vector of {len(sampled)}" if isinstance(sampled, list) else "a number"
-                raise SystemExit(f"--param {args.param} is {shape}: --index picks a component of a vector")
             if float(sampled[args.index] if args.index is not None else sampled) >= args.below:
                 continue
         played += 1

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from locoman.rl.networks import ActorCritic, ObservationLayout
+from locoman.rl.networks import ActorCritic, Critic, ObservationLayout
 from locoman.spec.training import TrainingSpec
 
 
@@ -231,11 +231,10 @@ class D4PGLearner:
 
         # Line 8, delta_theta: maximise E[Z_w(s_i, a)] at a = pi_theta(s_i); the critic is held fixed.
         policy_action = self.net.policy.head(features)
-        critics = [self.net.critic] + ([critic2] if critic2 is not None else [])
-        for critic in critics:
+        for critic in self.critics():
             critic.requires_grad_(False)
         q_policy = self.expected_q(seen.detach(), policy_action)
-        for critic in critics:
+        for critic in self.critics():
             critic.requires_grad_(True)
         if self.spec.residual_alpha is None:
             actor_loss = -q_policy.mean()
@@ -289,11 +288,14 @@ class D4PGLearner:
         encoded = features[:, : features.shape[1] - self.net.policy.aux_size]
         return torch.cat([encoded, self.net.aux_target(obs[PRIVILEGED])], dim=1)
 
+    def critics(self) -> list[Critic]:
+        """The online critic, and its twin with `twin_critic`."""
+        return [self.net.critic] + ([self.net.critic2] if self.net.critic2 is not None else [])
+
     def expected_q(self, seen: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """E[Z_w(s, a)] per row, the mean of the critic's distribution over the atoms; with twin
         critics the lower of the two (the pessimistic one, as the actor is trained on)."""
-        critics = [self.net.critic] + ([self.net.critic2] if self.net.critic2 is not None else [])
-        means = [(F.softmax(critic(seen, action), dim=1) * self.atoms).sum(dim=1) for critic in critics]
+        means = [(F.softmax(critic(seen, action), dim=1) * self.atoms).sum(dim=1) for critic in self.critics()]
         return torch.stack(means).min(dim=0).values
 
     def actor_moves(self) -> bool:
