@@ -14,6 +14,7 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -26,6 +27,7 @@ from locoman.env.signals import (
     compile_condition,
     compile_watches,
     explain_unmet,
+    hand_force,
     holds,
     readings,
     reward_of,
@@ -306,7 +308,14 @@ class TaskRunner:
         self._action = None if action is None else [round(float(a), 6) for a in np.asarray(action).ravel()]
         feet = ctl.description.feet
         frame = stance_frame(s.frame_pose(feet.left), s.frame_pose(feet.right)) if stage.frame == "robot" else np.eye(4)
-        context = StageContext(controller=ctl, state=s.state(), frame=frame, measure=s.frame_pose, memory=self.memory)
+        context = StageContext(
+            controller=ctl,
+            state=s.state(),
+            frame=frame,
+            measure=s.frame_pose,
+            memory=self.memory,
+            hand_force=partial(hand_force, s),
+        )
         outcome_info: StageEnd = {
             "stage_start_position": s.in_start_frame(s.state().base_position),
             "stage_start_world": np.asarray(s.state().base_position, float).copy(),

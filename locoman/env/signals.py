@@ -632,6 +632,20 @@ def robot_geoms(s: Signals) -> set[int]:
     return cache["_robot_geoms"]
 
 
+def not_robot_geoms(s: Signals) -> set[int]:
+    """Geoms that are not the robot's: props, the floor, the world."""
+    cache = s.__dict__
+    if "_not_robot_geoms" not in cache:
+        cache["_not_robot_geoms"] = set(range(s.sim.model.ngeom)) - robot_geoms(s)
+    return cache["_not_robot_geoms"]
+
+
+def hand_force(s: Signals, side: str) -> float:
+    """The normal force (N) a hand presses on things not the robot (what it holds or pushes)."""
+    hands = s.controller.description.hands
+    return contact_force(s, effector_geoms(s, getattr(hands, side)), not_robot_geoms(s))
+
+
 def world_geoms(s: Signals) -> set[int]:
     """Geoms of the world body: the floor (and whatever else is welded to the world)."""
     cache = s.__dict__

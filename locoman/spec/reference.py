@@ -17,7 +17,7 @@ from locoman.spec.conditions import predicates
 from locoman.spec.observation import Depth, DepthNoise, Observation, proprio_terms
 from locoman.spec.rewards import RewardTerm, reward_terms
 from locoman.spec.scene import prop_types
-from locoman.spec.stages import stage_types
+from locoman.spec.stages import GripControl, stage_types
 from locoman.spec.task import Distribution, Disturbance, Episode, RobotSpec, RobotStart, task_model
 
 
@@ -150,7 +150,16 @@ def render_reference() -> str:
             f"Targets the action may move: {', '.join(f'`{t}`' for t in model.targets) or 'none'}.",
             "",
         ]
-        out += _fields_table(model, skip=("type",)) + [""]
+        out += _fields_table(model, skip=("type",), types={"grip": "mapping or null ([below](#the-carrys-grip))"}) + [
+            ""
+        ]
+    out += [
+        "### The carry's `grip`",
+        "",
+        f"The `grip` of a `walk` or `step` with `carry: true`. {' '.join((GripControl.__doc__ or '').split())}",
+        "",
+    ]
+    out += _fields_table(GripControl) + [""]
     out += [
         "## Predicates",
         "",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from locoman.spec.base import (
     EffectorRef,
@@ -144,13 +144,40 @@ class Hold(StageType):
     targets: ClassVar[tuple[str, ...]] = ("center",)
 
 
+class GripControl(SpecModel):
+    """Keep each palm's force on a carried object within a band while walking: a palm pressing less
+    than `min_force` moves its target deeper into the object, one pressing more than `max_force`
+    eases off, never past the grasp's own squeeze. A box squeezed by a fixed depth can lose force
+    step by step while the robot turns, until it slides out (docs/results.md, "The carry's grip")."""
+
+    min_force: PositiveReal = Field(100.0, description="N: a palm pressing less squeezes deeper")
+    max_force: PositiveReal = Field(200.0, description="N: a palm pressing more eases off")
+    rate: PositiveReal = Field(0.05, description="m/s: how fast a palm target moves in or out")
+    max_squeeze: NonNegativeReal = Field(0.015, description="m: at most this much deeper than the grasp's squeeze")
+
+    @model_validator(mode="after")
+    def _band(self) -> GripControl:
+        if self.min_force >= self.max_force:
+            raise ValueError(f"min_force ({self.min_force}) must be below max_force ({self.max_force})")
+        return self
+
+
 class _Footsteps(StageType):
     carry: bool = Field(False, description="keep the hands fixed to the trunk (carrying a load)")
+    grip: GripControl | None = Field(
+        None, description="with `carry`: hold each palm's force on the carried object within a band"
+    )
     step_duration: PositiveReal = Field(0.5, description="seconds per step (single + double support)")
     double_support_ratio: float = Field(
         0.2, ge=0, lt=1, allow_inf_nan=False, description="fraction of each step in double support"
     )
     step_height: PositiveReal = Field(0.05, description="foot clearance, m")
+
+    @model_validator(mode="after")
+    def _grip_carries(self) -> _Footsteps:
+        if self.grip is not None and not self.carry:
+            raise ValueError("'grip' controls the palms' force on a carried object: it needs 'carry: true'")
+        return self
 
 
 @register_stage_type

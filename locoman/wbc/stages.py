@@ -26,6 +26,7 @@ from locoman.spec.registry import implementation_binder
 from locoman.spec.stages import (
     ComShift,
     Grasp,
+    GripControl,
     Hold,
     Lift,
     Place,
@@ -97,6 +98,9 @@ class StageContext:
     measure: Callable[[str], np.ndarray]
     #: Kept between the stages of an episode (the grasp in progress, ...).
     memory: EpisodeMemory = field(default_factory=EpisodeMemory)
+    #: The normal force (N) a hand ("left", "right") presses on things not the robot, read from
+    #: physics now; None where nothing measures it (a walk's `grip` then stays off).
+    hand_force: Callable[[Side], float] | None = None
 
     def to_world(self, position: ArrayLike) -> np.ndarray:
         return (self.frame @ np.r_[np.asarray(position, float), 1.0])[:3]
@@ -260,7 +264,55 @@ def _walk(ctx: StageContext, stage: Walk | Step, dx: float, dy: float, dtheta: f
             target = goal.pose if goal.frame == "trunk" else np.linalg.inv(ctl.frame_pose("trunk")) @ goal.pose
             ctl.set_hand_target(side, target, 0.01, frame="trunk", orientation=goal.orientation)
     duration = ctl.walk(dx / steps, dy / steps, dtheta / steps, steps)
-    return StageProgram(duration)
+    program = StageProgram(duration)
+    if stage.carry and stage.grip is not None and ctx.hand_force is not None and ctx.memory.grasp is not None:
+        program.watch = _grip_control(ctx, stage.grip, ctx.memory.grasp, ctx.hand_force)
+    return program
+
+
+#: s between two corrections of a walk's `grip` (a contact scan each): 5 control ticks
+GRIP_PERIOD = 0.02
+
+
+def _grip_control(
+    ctx: StageContext, grip: GripControl, held: Grasped, hand_force: Callable[[Side], float]
+) -> Callable[[float], None]:
+    """A `watch` that moves each palm's trunk-fixed target along the squeeze axis, by `grip.rate`,
+    towards a force within [min_force, max_force]: deeper than the grasp's squeeze by at most
+    `max_squeeze`, never shallower. The depth a palm has gone is read from the targets themselves
+    (their separation against the grasp's), so it carries over from one walk to the next."""
+    ctl = ctx.controller
+    goals = {side: ctl.hand_goal(side) for side in HANDS}
+    if any(goal is None or goal.frame != "trunk" for goal in goals.values()):
+        return lambda elapsed: None
+    left, right = (goals[side].pose[:3, 3] for side in HANDS)  # type: ignore[union-attr]
+    inward = right - left
+    inward[2] = 0.0
+    separation = float(np.linalg.norm(inward))
+    inward /= separation
+    start = min(max(held.half - separation / 2, 0.0), grip.max_squeeze)
+    depth = dict.fromkeys(HANDS, start)
+    step = grip.rate * GRIP_PERIOD
+    due = [GRIP_PERIOD]
+
+    def watch(elapsed: float) -> None:
+        if elapsed < due[0] - 1e-9:
+            return
+        due[0] += GRIP_PERIOD
+        for side, sign in zip(HANDS, (1.0, -1.0)):
+            force = hand_force(side)
+            change = step if force < grip.min_force else -step if force > grip.max_force else 0.0
+            new = min(max(depth[side] + change, 0.0), grip.max_squeeze)
+            if new == depth[side]:
+                continue
+            goal = goals[side]
+            assert goal is not None
+            target = goal.pose.copy()
+            target[:3, 3] += sign * (new - start) * inward
+            depth[side] = new
+            ctl.set_hand_target(side, target, GRIP_PERIOD, frame="trunk", orientation=goal.orientation)
+
+    return watch
 
 
 @stage_program("walk")

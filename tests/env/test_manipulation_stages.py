@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from locoman.env.episode import TaskRunner
-from locoman.env.signals import holds
+from locoman.env.signals import hand_force, holds
 from locoman.spec.check import check_text, load_task
 from locoman.spec.task import TaskSpecBase as TaskSpec
 from locoman.wbc.stages import PALM_OFFSET, EpisodeMemory, Grasped, stance_frame
@@ -227,3 +227,45 @@ def test_a_box_carried_to_a_second_table_is_put_down_on_it():
     later = ("back_off", "step_away", "stand_again", "arms_in")
     assert np.linalg.norm(recorder.stage("arms_in")[-1][2] - recorder.stage("put_down")[-1][2]) < 0.01
     assert not any(recorder.touched[name] for name in later)
+
+
+@pytest.mark.slow
+def test_a_carrying_walk_with_grip_presses_the_palms_into_the_force_band():
+    """The box squeezed 1 cm deep is held at ~63 N a palm; turning with `grip` the palms press
+    deeper until they push 100-200 N (measured ~105 N), while without it they stay at ~63 N."""
+
+    def turn(**replace: str) -> tuple[TaskRunner, list[tuple[float, float]], object]:
+        forces: list[tuple[float, float]] = []
+
+        def record(runner: TaskRunner) -> None:
+            s = runner.signals
+            if s.stage == "turn":
+                forces.append((hand_force(s, "left"), hand_force(s, "right")))
+
+        runner = TaskRunner(task("carry_grip", **replace), randomize=False, on_tick=record)
+        return runner, forces, runner.run_episode(0)
+
+    runner, forces, result = turn()
+    assert result.success, result.terminated_reason
+    last_second = np.array(forces[-250:])  # 250 control ticks of 4 ms
+    assert last_second.min() > 85.0 and 100.0 <= last_second.mean() <= 200.0
+    # the palm targets went deeper than the grasp's squeeze, by no more than `max_squeeze` each
+    held = runner.memory.grasp
+    assert held is not None
+    goals = [runner.controller.hand_goal(side) for side in ("left", "right")]
+    separation = float(np.linalg.norm((goals[0].pose - goals[1].pose)[:2, 3]))  # type: ignore[union-attr]
+    assert 0.002 < held.half - separation / 2 <= 0.015 + 1e-9
+
+    _, loose, result = turn(**{"    grip: {min_force: 100.0, max_force: 200.0}\n": ""})
+    assert result.success, result.terminated_reason
+    assert np.array(loose[-250:]).mean() < 75.0
+
+
+def test_grip_needs_a_carrying_walk_and_a_force_band():
+    text = (TASKS / "carry_grip.yaml").read_text()
+    no_carry = check_text(text.replace("    carry: true\n", ""), "carry_grip.yaml")
+    assert no_carry.spec is None and "'grip' controls the palms' force on a carried object" in str(no_carry)
+    band = check_text(
+        text.replace("min_force: 100.0, max_force: 200.0", "min_force: 200.0, max_force: 100.0"), "g.yaml"
+    )
+    assert band.spec is None and "min_force (200.0) must be below max_force (100.0)" in str(band)
