@@ -150,7 +150,7 @@ def render_reference() -> str:
             f"Targets the action may move: {', '.join(f'`{t}`' for t in model.targets) or 'none'}.",
             "",
         ]
-        out += _fields_table(model, skip=("type",), types={"grip": "mapping or null ([below](#the-carrys-grip))"}) + [
+        out += _fields_table(model, skip=("type",), types={"grip": "mapping or null ([below](#the-grasps-grip))"}) + [
             ""
         ]
     out += [

@@ -91,6 +91,26 @@ class Reach(StageType):
     targets: ClassVar[tuple[str, ...]] = ("position", "rpy_deg")
 
 
+class GripControl(SpecModel):
+    """Keep each palm's force on the grasped object within a band, from the end of the grasp until
+    the palms let go (`place`, `release`, a `posture` that frees the hands, the next `grasp`): every
+    20 ms a palm pressing less than `min_force` moves its target deeper into the object, one
+    pressing more than `max_force` eases back, never past the grasp's own squeeze. A squeeze of
+    fixed depth presses what the arm's compliance gives: a box can slip out of it in the lift or
+    lose its force step by step in a turn (docs/results.md, "The grasp's grip")."""
+
+    min_force: PositiveReal = Field(100.0, description="N: a palm pressing less squeezes deeper")
+    max_force: PositiveReal = Field(200.0, description="N: a palm pressing more eases off")
+    rate: PositiveReal = Field(0.05, description="m/s: how fast a palm target moves in or out")
+    max_squeeze: NonNegativeReal = Field(0.015, description="m: at most this much deeper than the grasp's squeeze")
+
+    @model_validator(mode="after")
+    def _band(self) -> GripControl:
+        if self.min_force >= self.max_force:
+            raise ValueError(f"min_force ({self.min_force}) must be below max_force ({self.max_force})")
+        return self
+
+
 @register_stage_type
 class Grasp(StageType):
     """Squeeze an object between both palms, fingers forward: the hold comes from contact friction."""
@@ -100,6 +120,7 @@ class Grasp(StageType):
     width: PositiveReal = Field(description="distance between the faces the palms press, m")
     squeeze: NonNegativeReal = Field(0.02, description="palm targets this far inside each face, m")
     yaw_deg: Real = Field(0.0, description="object yaw: the palms press faces normal to it")
+    grip: GripControl | None = Field(None, description="after this stage, hold each palm's force within a band")
     duration: PositiveReal = _duration(1.0)
     targets: ClassVar[tuple[str, ...]] = ("center", "width", "yaw_deg")
 
@@ -144,40 +165,13 @@ class Hold(StageType):
     targets: ClassVar[tuple[str, ...]] = ("center",)
 
 
-class GripControl(SpecModel):
-    """Keep each palm's force on a carried object within a band while walking: a palm pressing less
-    than `min_force` moves its target deeper into the object, one pressing more than `max_force`
-    eases off, never past the grasp's own squeeze. A box squeezed by a fixed depth can lose force
-    step by step while the robot turns, until it slides out (docs/results.md, "The carry's grip")."""
-
-    min_force: PositiveReal = Field(100.0, description="N: a palm pressing less squeezes deeper")
-    max_force: PositiveReal = Field(200.0, description="N: a palm pressing more eases off")
-    rate: PositiveReal = Field(0.05, description="m/s: how fast a palm target moves in or out")
-    max_squeeze: NonNegativeReal = Field(0.015, description="m: at most this much deeper than the grasp's squeeze")
-
-    @model_validator(mode="after")
-    def _band(self) -> GripControl:
-        if self.min_force >= self.max_force:
-            raise ValueError(f"min_force ({self.min_force}) must be below max_force ({self.max_force})")
-        return self
-
-
 class _Footsteps(StageType):
     carry: bool = Field(False, description="keep the hands fixed to the trunk (carrying a load)")
-    grip: GripControl | None = Field(
-        None, description="with `carry`: hold each palm's force on the carried object within a band"
-    )
     step_duration: PositiveReal = Field(0.5, description="seconds per step (single + double support)")
     double_support_ratio: float = Field(
         0.2, ge=0, lt=1, allow_inf_nan=False, description="fraction of each step in double support"
     )
     step_height: PositiveReal = Field(0.05, description="foot clearance, m")
-
-    @model_validator(mode="after")
-    def _grip_carries(self) -> _Footsteps:
-        if self.grip is not None and not self.carry:
-            raise ValueError("'grip' controls the palms' force on a carried object: it needs 'carry: true'")
-        return self
 
 
 @register_stage_type

@@ -268,6 +268,9 @@ class WholeBodyController:
         else:
             self._contacts = {"left_foot": True, "right_foot": True}
         self._hands: dict[str, dict[str, Any]] = {}
+        #: m by side: while both hands are controlled, how much further towards the other hand each
+        #: one's reference lies than its target says (a grip squeezing deeper, `locoman.wbc.stages`)
+        self.hand_squeeze: dict[str, float] = {}
         self._com_traj = MinJerkVector(r.com_world(), r.com_world(), self.time, 0.0)
         self._trunk_traj = MinJerkPose(
             pose([0, 0, 0], r.get_T_world_frame("trunk")[:3, :3]),
@@ -361,6 +364,7 @@ class WholeBodyController:
         if side not in self._hands:
             return
         self.solver.remove_task(self._hands.pop(side)["task"])
+        self.hand_squeeze.clear()  # a squeeze needs both hands
         self._arm_posture[side].configure(f"{side}_arm_posture", "soft", WEIGHTS["arm_posture"])
         now = self._posture_now()
         goal = self._posture_traj.goal if self._posture_traj is not None else now.copy()
@@ -638,10 +642,15 @@ class WholeBodyController:
 
     def _update_hands(self, state) -> None:
         measured_hands = trunk = None
+        references = {}
         for side, h in self._hands.items():
             if h["in"] == "trunk" and trunk is None:
                 trunk = self._model_pose("trunk")  # one read for both hands: the model moves in the solve
-            T = self._hand_reference(side, trunk)
+            references[side] = self._hand_reference(side, trunk)
+        if self.hand_squeeze and len(references) == 2:
+            self._squeeze_references(references)
+        for side, h in self._hands.items():
+            T = references[side]
             # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
             # object (trunk-frame target, or a declared hand contact) moves with the robot: its
             # squeeze must survive the arms' tracking lag while walking, so no limit there
@@ -656,6 +665,22 @@ class WholeBodyController:
                 if norm > self.max_hand_lead:
                     T[:3, 3] -= lead * (1.0 - self.max_hand_lead / norm)
             h["task"].T_world_frame = T
+
+    def _squeeze_references(self, references: dict[str, np.ndarray]) -> None:
+        """Move each hand's reference by `hand_squeeze[side]` towards the other's, horizontally."""
+        left, right = references["left"], references["right"]
+        between = right[:3, 3] - left[:3, 3]
+        between[2] = 0.0
+        norm = math.sqrt(between.dot(between))
+        if norm < 1e-6:
+            return
+        between /= norm
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            depth = self.hand_squeeze.get(side, 0.0)
+            if depth:
+                T = references[side].copy()  # a trajectory's sample may be its own goal: never write into it
+                T[:3, 3] += sign * depth * between
+                references[side] = T
 
     def _lean_against(self, f_ext: list[float], com_ref: list[float], dcm_ref: list[float]):
         """CoM and DCM references (lists) shifted against the load on the hands (filtered)."""

@@ -55,6 +55,8 @@ class Grasped:
     width: float
     #: how far inside each face the palm targets are, m
     squeeze: float
+    #: the grasp's `grip` (`GripControl`'s fields), or None: the squeeze stays as the grasp set it
+    grip: dict[str, float] | None = None
 
 
 @dataclass
@@ -68,6 +70,8 @@ class EpisodeMemory:
     #: a plugin's own state between its stages, under keys it chooses (JSON values: mid-way
     #: initialisation caches it on disk)
     plugins: dict[str, Any] = field(default_factory=dict)
+    #: m by side: how much deeper than the grasp's squeeze the grip has pressed each palm
+    grip_depth: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values (the mid-way cache keeps them with the recorded states)."""
@@ -82,8 +86,10 @@ class EpisodeMemory:
         if grasp is not None:
             squeeze = float(grasp.get("squeeze", 0.02))
             width = grasp.get("width", 2 * (grasp["half"] + squeeze - PALM_OFFSET))
-            held = Grasped(half=float(grasp["half"]), yaw=float(grasp["yaw"]), width=float(width), squeeze=squeeze)
-        return cls(held, data.get("default_hand_lead"), dict(data.get("plugins", {})))
+            grip = grasp.get("grip")
+            held = Grasped(float(grasp["half"]), float(grasp["yaw"]), float(width), squeeze, grip and dict(grip))
+        depth = {side: float(value) for side, value in data.get("grip_depth", {}).items()}
+        return cls(held, data.get("default_hand_lead"), dict(data.get("plugins", {})), depth)
 
 
 @dataclass
@@ -170,7 +176,47 @@ def start_stage(stage: StageType, ctx: StageContext) -> StageProgram:
         memory.default_hand_lead = ctl.max_hand_lead
     default = memory.default_hand_lead
     ctl.max_hand_lead = max(default, GRASP_HAND_LEAD) if memory.grasp is not None else default
-    return program(stage, ctx)
+    started = program(stage, ctx)
+    held = memory.grasp  # as the program left it: a grasp sets a new one, a place or release lets go
+    if held is None or held.grip is None or isinstance(stage, Grasp) or ctx.hand_force is None:
+        ctl.hand_squeeze.clear()  # a grasp presses its own squeeze; palms that let go press nothing
+        if held is None or held.grip is None:
+            memory.grip_depth.clear()
+        return started
+    ctl.hand_squeeze.update(memory.grip_depth)
+    started.watch = _gripping(ctx, GripControl(**held.grip), ctx.hand_force, started.watch)
+    return started
+
+
+#: s between two corrections of a grasp's `grip` (each reads the palms' contacts): 5 control ticks
+GRIP_PERIOD = 0.02
+
+
+def _gripping(
+    ctx: StageContext,
+    grip: GripControl,
+    hand_force: Callable[[Side], float],
+    then: Callable[[float], None] | None,
+) -> Callable[[float], None]:
+    """A stage's `watch` that also moves each palm's reference towards the other, by `grip.rate`,
+    while it presses less than `grip.min_force` (back while more than `max_force`), between the
+    grasp's squeeze and `max_squeeze` deeper (`EpisodeMemory.grip_depth`, so later stages go on
+    from there)."""
+    ctl, depth = ctx.controller, ctx.memory.grip_depth
+    step = grip.rate * GRIP_PERIOD
+    due = [GRIP_PERIOD]
+
+    def watch(elapsed: float) -> None:
+        if elapsed >= due[0] - 1e-9:
+            due[0] += GRIP_PERIOD
+            for side in HANDS:
+                force = hand_force(side)
+                change = step if force < grip.min_force else -step if force > grip.max_force else 0.0
+                depth[side] = ctl.hand_squeeze[side] = min(max(depth.get(side, 0.0) + change, 0.0), grip.max_squeeze)
+        if then is not None:
+            then(elapsed)
+
+    return watch
 
 
 def stance_frame(left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -264,55 +310,7 @@ def _walk(ctx: StageContext, stage: Walk | Step, dx: float, dy: float, dtheta: f
             target = goal.pose if goal.frame == "trunk" else np.linalg.inv(ctl.frame_pose("trunk")) @ goal.pose
             ctl.set_hand_target(side, target, 0.01, frame="trunk", orientation=goal.orientation)
     duration = ctl.walk(dx / steps, dy / steps, dtheta / steps, steps)
-    program = StageProgram(duration)
-    if stage.carry and stage.grip is not None and ctx.hand_force is not None and ctx.memory.grasp is not None:
-        program.watch = _grip_control(ctx, stage.grip, ctx.memory.grasp, ctx.hand_force)
-    return program
-
-
-#: s between two corrections of a walk's `grip` (a contact scan each): 5 control ticks
-GRIP_PERIOD = 0.02
-
-
-def _grip_control(
-    ctx: StageContext, grip: GripControl, held: Grasped, hand_force: Callable[[Side], float]
-) -> Callable[[float], None]:
-    """A `watch` that moves each palm's trunk-fixed target along the squeeze axis, by `grip.rate`,
-    towards a force within [min_force, max_force]: deeper than the grasp's squeeze by at most
-    `max_squeeze`, never shallower. The depth a palm has gone is read from the targets themselves
-    (their separation against the grasp's), so it carries over from one walk to the next."""
-    ctl = ctx.controller
-    goals = {side: ctl.hand_goal(side) for side in HANDS}
-    if any(goal is None or goal.frame != "trunk" for goal in goals.values()):
-        return lambda elapsed: None
-    left, right = (goals[side].pose[:3, 3] for side in HANDS)  # type: ignore[union-attr]
-    inward = right - left
-    inward[2] = 0.0
-    separation = float(np.linalg.norm(inward))
-    inward /= separation
-    start = min(max(held.half - separation / 2, 0.0), grip.max_squeeze)
-    depth = dict.fromkeys(HANDS, start)
-    step = grip.rate * GRIP_PERIOD
-    due = [GRIP_PERIOD]
-
-    def watch(elapsed: float) -> None:
-        if elapsed < due[0] - 1e-9:
-            return
-        due[0] += GRIP_PERIOD
-        for side, sign in zip(HANDS, (1.0, -1.0)):
-            force = hand_force(side)
-            change = step if force < grip.min_force else -step if force > grip.max_force else 0.0
-            new = min(max(depth[side] + change, 0.0), grip.max_squeeze)
-            if new == depth[side]:
-                continue
-            goal = goals[side]
-            assert goal is not None
-            target = goal.pose.copy()
-            target[:3, 3] += sign * (new - start) * inward
-            depth[side] = new
-            ctl.set_hand_target(side, target, GRIP_PERIOD, frame="trunk", orientation=goal.orientation)
-
-    return watch
+    return StageProgram(duration)
 
 
 @stage_program("walk")
@@ -402,7 +400,9 @@ def grasp(stage: Grasp, ctx: StageContext) -> StageProgram:
         waypoint[:3, 3] = target[:3, 3] + ctx.frame[:3, :3] @ np.array([min(back[0], 0.0), back[1], 0.0])
         ctl.set_hand_target(side, waypoint, stage.duration / 2)
         program.schedule.append((stage.duration / 2, partial(ctl.set_hand_target, side, target, stage.duration / 2)))
-    ctx.memory.grasp = Grasped(half=half, yaw=yaw, width=stage.width, squeeze=stage.squeeze)
+    grip = None if stage.grip is None else stage.grip.model_dump()
+    ctx.memory.grasp = Grasped(half=half, yaw=yaw, width=stage.width, squeeze=stage.squeeze, grip=grip)
+    ctx.memory.grip_depth.clear()  # a new grasp: its own squeeze first
     # The squeeze is the palm target inside the faces: the reference must lead the blocked palm
     # by the squeeze depth plus the arm's compliance, more than a lever press may.
     ctl.max_hand_lead = max(ctl.max_hand_lead, GRASP_HAND_LEAD)

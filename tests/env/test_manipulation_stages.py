@@ -206,6 +206,9 @@ def test_a_second_release_moves_free_hands_from_where_they_are():
 def test_the_grasp_memory_round_trips_and_reads_what_earlier_versions_recorded():
     memory = EpisodeMemory(Grasped(half=0.103, yaw=0.1, width=0.2, squeeze=0.015), 0.025, {"waves": 2})
     assert EpisodeMemory.from_dict(json.loads(json.dumps(memory.as_dict()))) == memory  # the mid-way cache is JSON
+    grip = {"min_force": 100.0, "max_force": 200.0, "rate": 0.05, "max_squeeze": 0.015}
+    gripping = EpisodeMemory(Grasped(0.103, 0.1, 0.2, 0.015, grip), 0.025, {}, {"left": 0.004, "right": 0.006})
+    assert EpisodeMemory.from_dict(json.loads(json.dumps(gripping.as_dict()))) == gripping
     # a mid-way cache written before the memory was typed: {"grasp": {"half", "yaw", "frame"}, ...}
     old = EpisodeMemory.from_dict({"grasp": {"half": 0.098, "yaw": 0.0, "frame": "trunk"}, "default_hand_lead": 0.025})
     assert old.grasp is not None and old.grasp.half == 0.098 and old.grasp.squeeze == 0.02
@@ -230,41 +233,37 @@ def test_a_box_carried_to_a_second_table_is_put_down_on_it():
 
 
 @pytest.mark.slow
-def test_a_carrying_walk_with_grip_presses_the_palms_into_the_force_band():
-    """The box squeezed 1 cm deep is held at ~63 N a palm; turning with `grip` the palms press
-    deeper until they push 100-200 N (measured ~105 N), while without it they stay at ~63 N."""
+def test_a_grasp_with_grip_keeps_the_palms_force_in_its_band_until_the_carry_ends():
+    """The box squeezed 1 cm deep is held at ~63 N a palm to the end of a turn; with the squeeze's
+    `grip` the palms press deeper from the lift on, to 100-200 N (measured ~105 N in the turn)."""
 
-    def turn(**replace: str) -> tuple[TaskRunner, list[tuple[float, float]], object]:
-        forces: list[tuple[float, float]] = []
+    def carry(**replace: str) -> tuple[TaskRunner, dict[str, list[tuple[float, float]]], object]:
+        forces: dict[str, list[tuple[float, float]]] = {}
 
         def record(runner: TaskRunner) -> None:
             s = runner.signals
-            if s.stage == "turn":
-                forces.append((hand_force(s, "left"), hand_force(s, "right")))
+            forces.setdefault(s.stage, []).append((hand_force(s, "left"), hand_force(s, "right")))
 
         runner = TaskRunner(task("carry_grip", **replace), randomize=False, on_tick=record)
         return runner, forces, runner.run_episode(0)
 
-    runner, forces, result = turn()
+    runner, forces, result = carry()
     assert result.success, result.terminated_reason
-    last_second = np.array(forces[-250:])  # 250 control ticks of 4 ms
-    assert last_second.min() > 85.0 and 100.0 <= last_second.mean() <= 200.0
-    # the palm targets went deeper than the grasp's squeeze, by no more than `max_squeeze` each
-    held = runner.memory.grasp
-    assert held is not None
-    goals = [runner.controller.hand_goal(side) for side in ("left", "right")]
-    separation = float(np.linalg.norm((goals[0].pose - goals[1].pose)[:2, 3]))  # type: ignore[union-attr]
-    assert 0.002 < held.half - separation / 2 <= 0.015 + 1e-9
+    turn = np.array(forces["turn"][-250:])  # the last second: 250 control ticks of 4 ms
+    assert turn.min() > 85.0 and 100.0 <= turn.mean() <= 200.0
+    assert np.array(forces["bring_to_torso"][-50:]).mean() >= 95.0  # already in the band before the walk
+    # each palm went deeper than the grasp's squeeze, by no more than `max_squeeze`
+    depth = runner.memory.grip_depth
+    assert all(0.002 < depth[side] <= 0.015 for side in ("left", "right"))
+    assert runner.controller.hand_squeeze == depth
 
-    _, loose, result = turn(**{"    grip: {min_force: 100.0, max_force: 200.0}\n": ""})
+    _, loose, result = carry(**{"    grip: {min_force: 100.0, max_force: 200.0}\n": ""})
     assert result.success, result.terminated_reason
-    assert np.array(loose[-250:]).mean() < 75.0
+    assert np.array(loose["turn"][-250:]).mean() < 75.0
 
 
-def test_grip_needs_a_carrying_walk_and_a_force_band():
+def test_grip_needs_a_force_band():
     text = (TASKS / "carry_grip.yaml").read_text()
-    no_carry = check_text(text.replace("    carry: true\n", ""), "carry_grip.yaml")
-    assert no_carry.spec is None and "'grip' controls the palms' force on a carried object" in str(no_carry)
     band = check_text(
         text.replace("min_force: 100.0, max_force: 200.0", "min_force: 200.0, max_force: 100.0"), "g.yaml"
     )

@@ -1,4 +1,4 @@
-# Squeeze the box lightly, lift it, bring it to the torso and turn half around with it; the turn's
+# Squeeze the box lightly, lift it, bring it to the torso and turn by 90° with it; the squeeze's
 # `grip` keeps each palm's force within [min_force, max_force] (tests/env/test_manipulation_stages.py).
 task: carry_grip
 robot: {name: bhr10}
@@ -19,6 +19,7 @@ stages:
     base: pre_grasp
     width: 0.20
     squeeze: 0.01
+    grip: {min_force: 100.0, max_force: 200.0}
     done:
       any:
         - all: [{contact: {effector: left_hand, prop: box, min_force: 20.0}},
@@ -30,7 +31,6 @@ stages:
   turn:
     type: walk
     carry: true
-    grip: {min_force: 100.0, max_force: 200.0}
     dtheta_deg: 90.0
     step_duration: 0.7
     done: {any: [{converged: 0.03}, {timeout: 10.0}]}
