@@ -154,9 +154,9 @@ def render_reference() -> str:
             ""
         ]
     out += [
-        "### The carry's `grip`",
+        "### The grasp's `grip`",
         "",
-        f"The `grip` of a `walk` or `step` with `carry: true`. {' '.join((GripControl.__doc__ or '').split())}",
+        f"The `grip` of a `grasp` stage. {' '.join((GripControl.__doc__ or '').split())}",
         "",
     ]
     out += _fields_table(GripControl) + [""]

@@ -94,7 +94,7 @@ class Reach(StageType):
 class GripControl(SpecModel):
     """Keep each palm's force on the grasped object within a band, from the end of the grasp until
     the palms let go (`place`, `release`, a `posture` that frees the hands, the next `grasp`): every
-    20 ms a palm pressing less than `min_force` moves its target deeper into the object, one
+    20 ms a palm pressing less than `min_force` moves its reference deeper into the object, one
     pressing more than `max_force` eases back, never past the grasp's own squeeze. A squeeze of
     fixed depth presses what the arm's compliance gives: a box can slip out of it in the lift or
     lose its force step by step in a turn (docs/results.md, "The grasp's grip")."""

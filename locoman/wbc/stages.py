@@ -105,7 +105,7 @@ class StageContext:
     #: Kept between the stages of an episode (the grasp in progress, ...).
     memory: EpisodeMemory = field(default_factory=EpisodeMemory)
     #: The normal force (N) a hand ("left", "right") presses on things not the robot, read from
-    #: physics now; None where nothing measures it (a walk's `grip` then stays off).
+    #: physics now; None where nothing measures it (a grasp's `grip` then stays off).
     hand_force: Callable[[Side], float] | None = None
 
     def to_world(self, position: ArrayLike) -> np.ndarray:
@@ -188,7 +188,7 @@ def start_stage(stage: StageType, ctx: StageContext) -> StageProgram:
     return started
 
 
-#: s between two corrections of a grasp's `grip` (each reads the palms' contacts): 5 control ticks
+#: s between two corrections of a grasp's `grip` (each reads the palms' contacts): 5 of BHR10's 4 ms ticks
 GRIP_PERIOD = 0.02
 
 
