@@ -235,7 +235,8 @@ def test_a_box_carried_to_a_second_table_is_put_down_on_it():
 @pytest.mark.slow
 def test_a_grasp_with_grip_keeps_the_palms_force_in_its_band_until_the_carry_ends():
     """The box squeezed 1 cm deep is held at ~63 N a palm to the end of a turn; with the squeeze's
-    `grip` the palms press deeper from the lift on, to 100-200 N (measured ~105 N in the turn)."""
+    `grip` the palms press deeper from the lift on, to 100-200 N (measured: 135 N in the turn, each
+    palm 15 mm deeper, `max_squeeze`)."""
 
     def carry(**replace: str) -> tuple[TaskRunner, dict[str, list[tuple[float, float]]], object]:
         forces: dict[str, list[tuple[float, float]]] = {}
