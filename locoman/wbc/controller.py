@@ -677,10 +677,8 @@ class WholeBodyController:
         between /= norm
         for side, sign in (("left", 1.0), ("right", -1.0)):
             depth = self.hand_squeeze.get(side, 0.0)
-            if depth:
-                T = references[side].copy()  # a trajectory's sample may be its own goal: never write into it
-                T[:3, 3] += sign * depth * between
-                references[side] = T
+            if depth:  # each reference is a fresh array (a trajectory's sample, or trunk @ it): moved in place
+                references[side][:3, 3] += sign * depth * between
 
     def _lean_against(self, f_ext: list[float], com_ref: list[float], dcm_ref: list[float]):
         """CoM and DCM references (lists) shifted against the load on the hands (filtered)."""
