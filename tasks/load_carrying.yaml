@@ -96,6 +96,7 @@ stages:
     base: pre_grasp
     width: 0.20
     squeeze: 0.02
+    grip: {min_force: 100.0, max_force: 200.0}   # palms pressed deeper while they press under 100 N, till they let go
     action:
       center: {dims: [0, 1, 2], scale: 0.03, clip: [-0.05, 0.05]}
       width: {dims: 3, scale: 0.10}
@@ -121,6 +122,7 @@ stages:
       - {to: regrasp}
     reward:
       prop_height: {prop: box, weight: 10.0}
+      grip: {prop: box, max_force: 60.0, weight: 2.0}   # the palms' hold right after the lift tells the squeeze's worth
       fall: {weight: -5.0}
 
   regrasp:
@@ -130,6 +132,7 @@ stages:
     width: 0.20
     squeeze: 0.035
     duration: 1.5
+    grip: {min_force: 100.0, max_force: 200.0}
     action:
       center: {dims: [0, 1, 2], scale: 0.03}
       width: {dims: 3, scale: 0.10}
@@ -187,12 +190,15 @@ training:
   actors: 1                    # the second core runs the evaluator and the learner
   samples_per_insert: 512      # two learner steps per stage: data, not the learner, is scarce
   min_replay: 300
-  sigma: 0.3                   # a narrow box needs the whole width range: 0.2 (with alpha 1) hardly explored it
+  sigma: [0.3, 0.3, 0.3, 0.6, 0.3]   # a narrow box needs the whole width range (index 3 is the grasp width)
   policy_lr: 1.0e-4
   actor_delay: 300             # critic burn-in: the policy stays at the default FSM meanwhile
   residual_alpha: 10.0         # TD3+BC towards the zero residual; 2.5 held the grasp width near zero (results.md)
+  residual_alpha_stages: {pre_grasp: 2.5}   # the default pre-grasp is sound: pull its residual to zero harder
   twin_critic: true            # clipped double Q against the critic's errors
   aux_weight: 1.0              # estimate the box pose and size from depth (paper Table 1)
+  aux_stages: [pre_grasp, squeeze, regrasp]   # the estimate is trained where the grasp is decided
+  aux_lr: 1.0e-3
   depth_shift: 4               # DrQ random shift
   actor_update_period: 25
   eval_period: 250
@@ -200,6 +206,11 @@ training:
   log_period: 50
   checkpoint_period: 500
   selection: {candidates: 5, episodes: 30}  # best.pt: the best of the top 5 evaluations on 30 fresh seeds
-  network: {conv_stride: 4}    # 0.1 M encoder parameters; stride 1 (1.6 M) costs ~10x per update
+  network: {conv_stride: 4, estimator: separate}   # stride 4: 0.1 M encoder parameters (stride 1: ~10x per update)
   replay: {priority: fsm, beta_steps: 8000}
   midway_init: {p0: 0.5, decay_steps: 4000}
+  focus:                       # more of the boxes the policies lost: narrow, wide and short ones
+    cases:
+      - {probability: 0.25, randomize: {scene.box.size: {offset: [[-0.1, -0.1, -0.1], [0.1, -0.06, 0.1]]}}}
+      - {probability: 0.15, randomize: {scene.box.size: {offset: [[-0.1, 0.06, -0.1], [0.1, 0.1, 0.1]]}}}
+      - {probability: 0.15, randomize: {scene.box.size: {offset: [[-0.1, -0.1, -0.1], [0.1, 0.1, -0.04]]}}}

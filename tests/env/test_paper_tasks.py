@@ -169,11 +169,13 @@ def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
 
 
 @pytest.mark.slow
-def test_a_narrow_box_needs_the_grasp_correction_and_the_action_ranges_allow_it():
+def test_a_narrow_box_slips_from_the_default_squeeze_until_the_grip_and_the_grasp_correction_holds_it_at_once():
     """Seed 5000003 draws a box 0.105 m across the palms: the default FSM's squeeze (palms 0.20 m
-    apart) never grips it and the lift <-> regrasp loop runs out; the benchmark's `grasp` oracle,
-    which corrects the grasp stages from the true box within the task's action ranges, carries it
-    away (docs/results.md, "Where the box policies fail: narrow boxes")."""
+    apart) does not press it, the first lift leaves it on the table, and only the grasp's `grip`
+    (the palms pressed deeper while they press under 100 N) holds it after one regrasp; the
+    benchmark's `grasp` oracle, which corrects the grasp stages from the true box within the task's
+    action ranges, carries it away without a regrasp (docs/results.md, "Where the box policies
+    fail: narrow boxes", "The grasp's grip")."""
     import importlib.util
 
     import locoman.env
@@ -187,21 +189,25 @@ def test_a_narrow_box_needs_the_grasp_correction_and_the_action_ranges_allow_it(
 
     env = locoman.env.make_env(TASKS / "load_carrying.yaml")
     oracle = benchmark.BoxGrasp(env, margin=0.04, clearance=0.015)
-    ends, grips = [], []
+    ends, grips, stages = [], [], []
     for act in (lambda info: np.zeros(env.action_space.shape), lambda info: oracle(env, info)):
         _, info = env.reset(seed=5000003)
         width = float(info["privileged"][4])
-        done, grip = False, None
+        done, grip, completed = False, None, []
         while not done:
             _, _, done, _, info = env.step(act(info))
+            completed.append(info["completed_stage"])
             if info["completed_stage"] == "lift" and grip is None:  # the `grip` reward term after the first lift
                 grip = reward_functions["grip"](Grip(prop="box", max_force=60.0), env.runner.signals, {})
         ends.append(info)
         grips.append(grip)
+        stages.append(completed)
     assert width < 0.11
     zero, corrected = ends
-    assert not zero["success"] and zero["completed_stage"] in ("lift", "regrasp")
+    assert zero["success"], zero["failure_reason"]
+    assert stages[0].count("regrasp") == 1, stages[0]  # the first lift lost it
     assert corrected["success"], corrected["failure_reason"]
+    assert "regrasp" not in stages[1], stages[1]
     assert env.runner.signals.box("box").rise >= 0.05  # the box is carried, not pushed
     # the palms set for a 0.2 m box do not press the narrow one; the corrected squeeze holds it in the air
     assert grips[0] is not None and grips[0] < 0.2, grips

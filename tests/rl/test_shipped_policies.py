@@ -37,31 +37,55 @@ def test_a_shipped_policy_is_complete_and_acts_on_its_task(folder):
     assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1.0)
 
 
+def _resettle(source: str, settings: dict[str, str]) -> str:
+    """The task file with each named `training:` setting's line replaced (so a changed task stays valid)."""
+    lines = source.splitlines(keepends=True)
+    for setting, line in settings.items():
+        lines = [line if old.startswith(f"  {setting}:") else old for old in lines]
+    return "".join(lines)
+
+
 @pytest.mark.parametrize(
-    "old, new, reason",
+    "old, new, reason, training",
     [
         (
             "com_position, com_velocity, trunk_orientation",
             "com_position, trunk_orientation",
             "observation.proprio: the task's 11 terms give 44 values, the policy reads 47",
+            {},
         ),
-        ("size: [64, 64]", "size: [32, 32]", "observation.depth.size: the task's is [32, 32], the policy reads 64x64"),
-        ("action_size: 5", "action_size: 6", "action_size: the task's is 6, the policy gives 5"),
+        (
+            "size: [64, 64]",
+            "size: [32, 32]",
+            "observation.depth.size: the task's is [32, 32], the policy reads 64x64",
+            {},
+        ),
+        # a per-index sigma names five indices: the six-index task gets one sigma for all
+        (
+            "action_size: 5",
+            "action_size: 6",
+            "action_size: the task's is 6, the policy gives 5",
+            {"sigma": "  sigma: 0.3\n"},
+        ),
+        # stage names in training settings need the one-hot: the task without it drops them
         (
             "stage_onehot: true",
             "stage_onehot: false",
             "observation.stage_onehot: false in the task, the policy reads a one-hot of 12 stages",
+            {"aux_stages": "", "residual_alpha_stages": ""},
         ),
     ],
 )
-def test_a_task_the_policy_was_not_trained_for_is_refused_in_one_line_naming_the_field(tmp_path, old, new, reason):
+def test_a_task_the_policy_was_not_trained_for_is_refused_in_one_line_naming_the_field(
+    tmp_path, old, new, reason, training
+):
     import subprocess
     import sys
 
     source = (PROJECT_ROOT / "tasks" / "load_carrying.yaml").read_text()
     assert old in source
     task = tmp_path / "changed.yaml"
-    task.write_text(source.replace(old, new, 1))
+    task.write_text(_resettle(source.replace(old, new, 1), training))
     policy = PROJECT_ROOT / "policies" / "load_carrying"
     for command in (["run", task, "--policy", policy, "--jobs", "1"], ["eval", task, policy, "--episodes", "1"]):
         result = subprocess.run(

@@ -65,13 +65,14 @@ def test_the_critic_support_follows_each_paper_task_reward_terms():
     spec = TrainingSpec()
     box = with_task_support(spec, str(TASKS / "load_carrying.yaml"))
     door = with_task_support(spec, str(TASKS / "door_opening.yaml"))
-    # box: events fall -5 and success +10 once; lift's prop_height 10 x +-0.5 m; stage_done 3.7 in all ...
-    assert box.support() == pytest.approx((-18.52, 23.72))
+    # box: events fall -5 and success +10 once; lift's prop_height 10 x +-0.5 m and grip 2 x [0, 1];
+    # stage_done 3.7 in all ...
+    assert box.support() == pytest.approx((-18.72, 25.92))
     assert door.support() == pytest.approx((-37.61, 41.71))  # approach: stance_to -4 x [0, 2] m
     assert with_task_support(TrainingSpec(v_min=-1.0, v_max=1.0), str(REACH)).support() == (-1.0, 1.0)
     assert with_task_support(spec, "gym:Pendulum-v1").support() == (-150.0, 150.0)
     scaled = with_task_support(TrainingSpec(reward_scale=0.5), str(TASKS / "load_carrying.yaml"))
-    assert scaled.support() == pytest.approx((-9.26, 11.86))
+    assert scaled.support() == pytest.approx((-9.36, 12.96))
 
 
 def test_standardisation_from_the_replay_is_kept_by_a_saved_policy(tmp_path):
