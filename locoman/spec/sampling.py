@@ -50,12 +50,13 @@ def focus_problems(spec: Any, ranges: dict[str, Any]) -> list[tuple[str, str]]:
     randomisation of that parameter: an unknown or unrandomised path, another kind (offset/uniform),
     another number of components, or bounds outside the task's."""
     full = spec.model_dump(by_alias=True)
+    randomize = spec.randomize or {}  # a partial task (checked while incomplete) may have none
     problems: list[tuple[str, str]] = []
     for key, focus in ranges.items():
-        task = spec.randomize.get(key)
+        task = randomize.get(key)
         if task is None:
-            listed = ", ".join(spec.randomize) or "none"
-            close = difflib.get_close_matches(key, list(spec.randomize), n=1)
+            listed = ", ".join(randomize) or "none"
+            close = difflib.get_close_matches(key, list(randomize), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             problems.append((key, f"{key!r} is not randomised by the task (randomize: lists {listed}){hint}"))
             continue
@@ -65,7 +66,10 @@ def focus_problems(spec: Any, ranges: dict[str, Any]) -> list[tuple[str, str]]:
                 (key, f"{key!r}: the task draws it as {kind!r}; give the focus range as {kind!r}, not {other!r}")
             )
             continue
-        current = _get(full, key)
+        try:
+            current = _get(full, key)
+        except (KeyError, IndexError, TypeError):
+            continue  # the task's own randomize entry names no parameter: the checker reports it there
         width = len(current) if isinstance(current, list) else 1
         bounds = []
         for bound in focus.bounds:

@@ -390,6 +390,17 @@ def test_training_sigma_per_index_and_focus_are_checked_against_the_task():
     assert "the focus probabilities sum to 1.2" in message
 
 
+def test_a_focus_on_a_task_without_its_randomisation_or_its_prop_is_a_problem_not_a_crash():
+    focus = "training:\n  focus:\n    probability: 0.3\n    randomize:\n      scene.box.mass: {offset: [-2, -1]}\n"
+    messages = [message for _, _, message in problems_of(MINIMAL + "randomize: null\n" + focus)]  # found by
+    assert messages == [  # tests/spec/test_fuzz.py, as were the crate's
+        "randomize: should be a mapping (`key: value` lines or `{key: value}`), got null",
+        "'scene.box.mass' is not randomised by the task (randomize: lists none)",
+    ]
+    crate = (MINIMAL + "randomize:\n  scene.box.mass: {offset: [-2, 2]}\n" + focus).replace("scene.box", "scene.crate")
+    assert problems_of(crate) == [(18, 3, "randomize 'scene.crate.mass': no parameter 'crate' in scene")]
+
+
 def test_no_message_is_pydantic_wording():
     broken = [
         MINIMAL.replace("action_size: 3", "action_size: 2.5"),
