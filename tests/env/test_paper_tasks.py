@@ -169,7 +169,7 @@ def test_after_the_lever_the_arms_open_the_door_without_toppling_the_robot():
 
 
 @pytest.mark.slow
-def test_a_narrow_box_slips_from_the_default_squeeze_until_the_grip_and_the_grasp_correction_holds_it_at_once():
+def test_a_narrow_box_is_held_by_the_grip_after_one_regrasp_and_by_the_grasp_correction_at_once():
     """Seed 5000003 draws a box 0.105 m across the palms: the default FSM's squeeze (palms 0.20 m
     apart) does not press it, the first lift leaves it on the table, and only the grasp's `grip`
     (the palms pressed deeper while they press under 100 N) holds it after one regrasp; the

@@ -392,8 +392,9 @@ def test_training_sigma_per_index_and_focus_are_checked_against_the_task():
 
 def test_a_focus_on_a_task_without_its_randomisation_or_its_prop_is_a_problem_not_a_crash():
     focus = "training:\n  focus:\n    probability: 0.3\n    randomize:\n      scene.box.mass: {offset: [-2, -1]}\n"
-    messages = [message for _, _, message in problems_of(MINIMAL + "randomize: null\n" + focus)]  # found by
-    assert messages == [  # tests/spec/test_fuzz.py, as were the crate's
+    # both cases crashed the checker once (found by tests/spec/test_fuzz.py on the box task's focus.cases)
+    messages = [message for _, _, message in problems_of(MINIMAL + "randomize: null\n" + focus)]
+    assert messages == [
         "randomize: should be a mapping (`key: value` lines or `{key: value}`), got null",
         "'scene.box.mass' is not randomised by the task (randomize: lists none)",
     ]
