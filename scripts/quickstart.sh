@@ -10,9 +10,11 @@ bash scripts/setup.sh
 . .venv/bin/activate
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p out
-EPISODES=${QUICKSTART_EPISODES:-20}  # randomised episodes per task and policy (seeds 9000, 9001, ...):
-                                     # a success rate within ~±10 % (8 episodes: ±15 %)
-SEED=9000                            # never used by the training runs or their evaluations
+# randomised episodes per policy (seeds 9000, 9001, ...): the box policy gains ~5 points over its
+# default FSM (docs/results.md), which 20 episodes (±7 points) cannot show; 50 give ±4, in ~4 min
+BOX_EPISODES=${QUICKSTART_BOX_EPISODES:-50}
+DOOR_EPISODES=${QUICKSTART_DOOR_EPISODES:-20}  # door: 96 % against 13 %, plain in 20
+SEED=9000                                       # never used by the training runs or their evaluations
 
 locoman validate tasks/door_opening.yaml tasks/load_carrying.yaml
 locoman graph tasks/door_opening.yaml -o out/door_opening.html
@@ -20,12 +22,14 @@ locoman graph tasks/load_carrying.yaml -o out/load_carrying.html
 locoman robot info bhr10
 
 for task in load_carrying door_opening; do
+  episodes=$BOX_EPISODES
+  [ "$task" = door_opening ] && episodes=$DOOR_EPISODES
   policies=(zero)
   [ -d "policies/$task" ] && policies+=("policies/$task")
   for policy in "${policies[@]}"; do
     name=$(basename "$policy")
-    echo "== $task, policy $policy: $EPISODES randomised episodes =="
-    locoman run "tasks/$task.yaml" --policy "$policy" --episodes "$EPISODES" --seed "$SEED" --json \
+    echo "== $task, policy $policy: $episodes randomised episodes =="
+    locoman run "tasks/$task.yaml" --policy "$policy" --episodes "$episodes" --seed "$SEED" --json \
       > "out/$task-$name.json"
   done
   if [ -d "policies/$task" ]; then
@@ -35,18 +39,24 @@ for task in load_carrying door_opening; do
   fi
 done
 
-python - "$EPISODES" <<'EOF'
-import json, sys
+python - <<'EOF'
+import json
+import math
 from pathlib import Path
 
-print(f"\nDefault FSM (every action 0) against the shipped policy, the same {sys.argv[1]} randomised seeds:")
-print(f"{'task':<15} {'policy':<24} {'success':>8} {'falls':>6} {'mean return':>12}")
+print("\nDefault FSM (every action 0) against the shipped policy, on the same randomised seeds")
+print("(success with its 95 % Wilson interval; the 100-seed figures are in docs/results.md):")
+print(f"{'task':<15} {'policy':<24} {'episodes':>8} {'success':>16} {'falls':>6} {'mean return':>12}")
 for task in ("load_carrying", "door_opening"):
     for path in sorted(Path("out").glob(f"{task}-*.json")):
         report = json.loads(path.read_text())
         policy = path.stem[len(task) + 1:]
         policy = "default FSM" if policy == "zero" else f"policies/{policy}"
-        print(f"{task:<15} {policy:<24} {100 * report['success_rate']:>7.0f}% {100 * report['fall_rate']:>5.0f}%"
+        n, p, z = report["episodes"], report["success_rate"], 1.96
+        centre, half = (p + z * z / (2 * n)), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+        low, high = ((centre + sign * half) / (1 + z * z / n) for sign in (-1, 1))
+        success = f"{100 * p:.0f}% [{100 * low:.0f}-{100 * high:.0f}]"
+        print(f"{task:<15} {policy:<24} {n:>8} {success:>16} {100 * report['fall_rate']:>5.0f}%"
               f" {report['mean_return']:>12.2f}")
 EOF
 

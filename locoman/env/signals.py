@@ -588,6 +588,40 @@ def touching(s: Signals, geoms: set[int], others: set[int] | None, more_than: fl
     return False
 
 
+def contacts_of(s: Signals, geoms: set[int]) -> Iterator[tuple[int, int]]:
+    """(index, the other geom) of each contact of one of `geoms`, in MuJoCo's order of the contacts."""
+    for index, (a, b) in enumerate(s.contact_pairs()):
+        if a in geoms:
+            yield index, b
+        elif b in geoms:
+            yield index, a
+
+
+def _touching_world_or_robot(s: Signals, geoms: set[int], more_than: float) -> tuple[bool, bool]:
+    """(`touching(s, geoms, world_geoms(s), more_than)`, and, when that is False, the same for
+    `robot_geoms(s)`) in one pass over the contacts: what `dropped` asks every control tick."""
+    import mujoco
+
+    world, robot = world_geoms(s), robot_geoms(s)
+    model, data = s.sim.model, s.sim.data
+    wrench = np.zeros(6)
+    on_world = on_robot = 0.0  # the sums of `touching`, in the same order
+    held = False
+    for index, other in contacts_of(s, geoms):
+        counts_world, counts_robot = other in world, not held and other in robot
+        if counts_world or counts_robot:
+            mujoco.mj_contactForce(model, data, index, wrench)
+            force = abs(float(wrench[0]))
+            if counts_world:
+                on_world += force
+                if on_world > more_than:
+                    return True, False
+            if counts_robot:
+                on_robot += force
+                held = on_robot > more_than
+    return False, held
+
+
 def contact_normals(s: Signals, geoms: set[int], others: set[int] | None) -> Iterator[float]:
     """The normal force (N) of each contact between `geoms` and `others` (None: anything else),
     in MuJoCo's order of the contacts."""
@@ -595,13 +629,7 @@ def contact_normals(s: Signals, geoms: set[int], others: set[int] | None) -> Ite
 
     model, data = s.sim.model, s.sim.data
     wrench = np.zeros(6)
-    for index, (a, b) in enumerate(s.contact_pairs()):
-        if a in geoms:
-            other = b
-        elif b in geoms:
-            other = a
-        else:
-            continue
+    for index, other in contacts_of(s, geoms):
         if (others is None and other not in geoms) or (others is not None and other in others):
             mujoco.mj_contactForce(model, data, index, wrench)
             yield abs(float(wrench[0]))
@@ -687,8 +715,9 @@ def _lifted(p: Lifted, s: Signals) -> bool:
 
 def _commanded_palms_height(s: Signals) -> float:
     """Mean height of the palms in the controller's model: where the robot means them to be."""
-    hands = s.controller.description.hands
-    return float(s.controller.frame_position(hands.left)[2] + s.controller.frame_position(hands.right)[2]) / 2
+    ctl = s.controller
+    hands = ctl.description.hands
+    return (ctl.frame_height(hands.left) + ctl.frame_height(hands.right)) / 2
 
 
 #: A prop that never rose this far (m) was never lifted: nothing to drop.
@@ -714,11 +743,11 @@ def _dropped(p: Dropped, s: Signals) -> bool:
         return False
     if watch.peak < LIFTED_AT:
         return False
-    geoms = target_geoms(s, p.prop)
-    if touching(s, geoms, world_geoms(s), 1.0):
+    on_world, on_robot = _touching_world_or_robot(s, target_geoms(s, p.prop), 1.0)
+    if on_world:
         watch.reason = f"{p.prop} on the floor"
     else:
-        if touching(s, geoms, robot_geoms(s), 1.0):  # a deliberate lowering moves the palms down
+        if on_robot:  # a deliberate lowering moves the palms down
             watch.lowered = max(0.0, watch.hands_at_peak - _commanded_palms_height(s))
         fall = watch.peak - rise
         if fall > p.max_drop + watch.lowered:

@@ -61,6 +61,8 @@ WEIGHTS = {
 }
 #: s: a released arm returns from where it is to the posture in this time (not at the speed limit).
 ARM_RETURN_DURATION = 1.0
+#: the name of each hand's declared contact (`add_contact`), spelled once: read every control tick
+HAND_CONTACT = {"left": "left_hand", "right": "right_hand"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -654,7 +656,7 @@ class WholeBodyController:
             # world-fixed targets push on the world (door, lever, wall): limit the lead. A carried
             # object (trunk-frame target, or a declared hand contact) moves with the robot: its
             # squeeze must survive the arms' tracking lag while walking, so no limit there
-            limited = h["in"] == "world" and not self._contacts.get(f"{side}_hand")
+            limited = h["in"] == "world" and not self._contacts.get(HAND_CONTACT[side])
             if limited and measured_hands is None:
                 measured_hands = getattr(state, "hand_position", None)
                 if measured_hands is None:  # a state without the fast readout
@@ -669,37 +671,47 @@ class WholeBodyController:
     def _squeeze_references(self, references: dict[str, np.ndarray]) -> None:
         """Move each hand's reference by `hand_squeeze[side]` towards the other's, horizontally."""
         left, right = references["left"], references["right"]
-        between = right[:3, 3] - left[:3, 3]
-        between[2] = 0.0
-        norm = math.sqrt(between.dot(between))
+        bx, by = float(right[0, 3]) - float(left[0, 3]), float(right[1, 3]) - float(left[1, 3])
+        between = np.array((bx, by, 0.0))
+        norm = math.sqrt(between.dot(between))  # numpy's dot: its rounding, not a sum of squares'
         if norm < 1e-6:
             return
-        between /= norm
+        bx, by = bx / norm, by / norm
         for side, sign in (("left", 1.0), ("right", -1.0)):
             depth = self.hand_squeeze.get(side, 0.0)
             if depth:  # each reference is a fresh array (a trajectory's sample, or trunk @ it): moved in place
-                references[side][:3, 3] += sign * depth * between
+                T, step = references[side], sign * depth
+                T[0, 3] += step * bx
+                T[1, 3] += step * by
 
     def _lean_against(self, f_ext: list[float], com_ref: list[float], dcm_ref: list[float]):
         """CoM and DCM references (lists) shifted against the load on the hands (filtered)."""
         # hands in a declared contact; else any controlled hand, since an undeclared contact
         # (a palm meeting a door) loads the robot just the same and the estimate is ~0 otherwise
-        loaded = [s for s in self._hands if self._contacts.get(f"{s}_hand")] or list(self._hands)
+        contacts = self._contacts
+        loaded = [s for s in self._hands if contacts.get(HAND_CONTACT[s])] or list(self._hands)
         leaning = self.compensate_hand_loads and loaded
         lean = [0.0, 0.0, 0.0]
         if leaning:  # lean against what the hands hold or push: their mean point, as np.mean sums
-            points = [self.robot.get_T_world_frame(self._hands[s]["frame"])[:3, 3].tolist() for s in loaded]
-            point = points[0] if len(points) == 1 else [(a + b) / 2 for a, b in zip(*points)]
+            frame_of = self.robot.get_T_world_frame
+            points = [frame_of(self._hands[s]["frame"])[:3, 3].tolist() for s in loaded]
+            if len(points) == 1:
+                point = points[0]
+            else:
+                (ax, ay, az), (bx, by, bz) = points
+                point = [(ax + bx) / 2, (ay + by) / 2, (az + bz) / 2]
             lean = load_compensation(f_ext, point, com_ref, self.mass)
         # first-order filter: a sudden load must not jerk the CoM reference, and a box
         # wobbling between compliant palms must not rock the robot through the observer
-        gain, filtered = self.dt / self.lean_time_constant, self._lean
-        filtered = [f + gain * (x - f) for f, x in zip(filtered, lean)]
-        if not leaning and max(map(abs, filtered)) < 1e-5:
-            filtered = [0.0, 0.0, 0.0]
-        self._lean = filtered
-        self._leaning = any(filtered)
-        return ([r + f for r, f in zip(com_ref, filtered)], [r + f for r, f in zip(dcm_ref, filtered)])
+        gain = self.dt / self.lean_time_constant
+        (fx, fy, fz), (lx, ly, lz) = self._lean, lean
+        fx, fy, fz = fx + gain * (lx - fx), fy + gain * (ly - fy), fz + gain * (lz - fz)
+        if not leaning and max(abs(fx), abs(fy), abs(fz)) < 1e-5:
+            fx = fy = fz = 0.0
+        self._lean = [fx, fy, fz]
+        self._leaning = bool(fx or fy or fz)
+        (cx, cy, cz), (dx, dy, dz) = com_ref, dcm_ref
+        return [cx + fx, cy + fy, cz + fz], [dx + fx, dy + fy, dz + fz]
 
     def _update_drift(self, state, support) -> None:
         """Update the world drift from the loaded support soles (the tick calls it every 5th period)."""
@@ -734,6 +746,10 @@ class WholeBodyController:
     def frame_position(self, frame: str) -> np.ndarray:
         """The translation of `frame_pose(frame)`, without building the pose."""
         return self.robot.get_T_world_frame(frame)[:3, 3] + self._drift
+
+    def frame_height(self, frame: str) -> float:
+        """`frame_position(frame)[2]` as a float, without the vector arithmetic (read every control tick)."""
+        return float(self.robot.get_T_world_frame(frame)[2, 3]) + float(self._drift[2])
 
     def _model_pose(self, frame: str) -> np.ndarray:
         return np.array(self.robot.get_T_world_frame(frame))

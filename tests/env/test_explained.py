@@ -73,14 +73,10 @@ def _watch(monkeypatch, rises, palms, touched=True, floor=False):
     state = {"rise": rises[0], "palms": palms[0]}
     monkeypatch.setattr(signals_module, "_commanded_palms_height", lambda s: state["palms"])
     monkeypatch.setattr(signals_module, "target_geoms", lambda s, ref: {1})
-    monkeypatch.setattr(signals_module, "world_geoms", lambda s: {0})
-    monkeypatch.setattr(signals_module, "robot_geoms", lambda s: {2})
-    monkeypatch.setattr(
+    monkeypatch.setattr(  # (on the world, on the robot): the robot's is not asked once the world's holds
         signals_module,
-        "touching",
-        lambda s, geoms, others, more_than: (
-            ((10.0 if floor else 0.0) if others == {0} else (10.0 if touched else 0.0)) > more_than
-        ),
+        "_touching_world_or_robot",
+        lambda s, geoms, more_than: (floor, not floor and touched),
     )
     fake = SimpleNamespace(
         drops={}, box=lambda name: SimpleNamespace(rise=state["rise"]), box_rise=lambda name: state["rise"]

@@ -177,3 +177,38 @@ def test_was_held_remembers_a_hold_after_the_palms_let_go_and_forgets_it_on_rese
     assert not read(runner, {"was_held": {"prop": "box"}}).holds
     runner.restore("let_go", records["let_go"], seed=3)
     assert read(runner, {"was_held": {"prop": "box"}}).holds
+
+
+FLOOR_BOX = """\
+task: box_on_the_floor
+scene:
+  box: {type: box, position: [0.6, 0.0, 0.1], size: [0.2, 0.2, 0.2], mass: 8.0}   # 78 N on the floor
+stages:
+  stand: {type: posture, duration: 0.5, done: {timeout: 1.0}, terminal: true}
+success: {not: fallen}
+"""
+
+
+@pytest.mark.slow
+def test_dropped_reads_the_box_contacts_as_touching_does():
+    """`dropped`'s one pass over the contacts answers what `touching` answers for the world and,
+    when the world's does not hold, the robot: with the box on the floor, on the table and carried."""
+    from locoman.env.signals import _touching_world_or_robot, robot_geoms, target_geoms, touching, world_geoms
+
+    seen = set()
+
+    def compare(run: TaskRunner) -> None:
+        s = run.signals
+        box = target_geoms(s, "box")
+        for more_than in (1.0, 60.0):  # 60 N: the palms' sums cross it part-way through the contacts
+            on_world = touching(s, box, world_geoms(s), more_than)
+            on_robot = not on_world and touching(s, box, robot_geoms(s), more_than)
+            assert _touching_world_or_robot(s, box, more_than) == (on_world, on_robot), (s.time, more_than)
+            seen.add((more_than, on_world, on_robot))
+
+    for runner in (runner_for(FLOOR_BOX), TaskRunner(load_task(TASKS / "load_carrying.yaml"), randomize=False)):
+        runner.on_tick = compare
+        result = runner.run_episode(0)
+        assert result.success, result.terminated_reason
+    for more_than in (1.0, 60.0):  # on the floor; on the table; in the palms
+        assert {(more_than, True, False), (more_than, False, False), (more_than, False, True)} <= seen

@@ -18,6 +18,10 @@ def test_stands_10_s_with_a_lateral_push(loop):
     assert end.tilt < 0.03
     feet = loop.sim.state().foot_force
     assert feet["left"][2] > 150 and feet["right"][2] > 150  # back on both feet
+    ctl = loop.controller  # the model's frames as the signals read them: the fast height is the position's
+    assert np.any(ctl._drift[:2] != 0.0)  # after a push the model's world has drifted from the simulator's
+    for frame in ("left_hand", "right_hand", "trunk"):
+        assert ctl.frame_height(frame) == float(ctl.frame_position(frame)[2])
 
 
 def test_com_shift_is_tracked_by_the_measured_com(loop):
