@@ -38,9 +38,11 @@ from locoman.spec.check import load_task
 
 
 def default_episode(task: str) -> float:
-    """The default episode twice: plain (the speed), then with timers (the split); the plain wall time."""
+    """The default episode three times: a warm-up (a process's first episode pays one-off costs: it
+    ran ~30 % longer here), plain (the speed), then with timers (the split); the plain wall time."""
     spec = load_task(Path(task))
     runner = episode.TaskRunner(spec, randomize=False)
+    runner.run_episode(0)
     plain = runner.run_episode(0)
     wall = {"physics": 0.0, "solve": 0.0, "conditions": 0.0}
     clock = time.perf_counter

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up locoman and run its main job with the embedded defaults (6 minutes on 2 cores once installed):
+# Set up locoman and run its main job with the embedded defaults (11 minutes on 2 cores once installed):
 # check and draw both paper tasks, describe the robot, run each paper task on its default FSM and
 # with the policy shipped in policies/ over the same randomised seeds and print the comparison,
 # record one trained episode of each as an MP4, and train D4PG briefly on a task file that only a
