@@ -11,7 +11,7 @@ bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p out
 # randomised episodes per policy (seeds 9000, 9001, ...): the box policy gains ~5 points over its
-# default FSM (docs/results.md), which 20 episodes (±7 points) cannot show; 50 give ±4, in ~4 min
+# default FSM (docs/results.md), which 20 episodes (±7 points) cannot show; 50 give ±4
 BOX_EPISODES=${QUICKSTART_BOX_EPISODES:-50}
 DOOR_EPISODES=${QUICKSTART_DOOR_EPISODES:-20}  # door: 96 % against 13 %, plain in 20
 SEED=9000                                       # never used by the training runs or their evaluations
