@@ -606,9 +606,9 @@ def _touching_world_or_robot(s: Signals, geoms: set[int], more_than: float) -> t
     model, data = s.sim.model, s.sim.data
     wrench = np.zeros(6)
     on_world = on_robot = 0.0  # the sums of `touching`, in the same order
-    held = False
+    robot_touches = False  # once its sum passes `more_than`, the robot's contacts need no more forces
     for index, other in contacts_of(s, geoms):
-        counts_world, counts_robot = other in world, not held and other in robot
+        counts_world, counts_robot = other in world, not robot_touches and other in robot
         if counts_world or counts_robot:
             mujoco.mj_contactForce(model, data, index, wrench)
             force = abs(float(wrench[0]))
@@ -618,8 +618,8 @@ def _touching_world_or_robot(s: Signals, geoms: set[int], more_than: float) -> t
                     return True, False
             if counts_robot:
                 on_robot += force
-                held = on_robot > more_than
-    return False, held
+                robot_touches = on_robot > more_than
+    return False, robot_touches
 
 
 def contact_normals(s: Signals, geoms: set[int], others: set[int] | None) -> Iterator[float]:
