@@ -183,6 +183,7 @@ class WholeBodyController:
         self.context = ""
         self.time = 0.0
         self._ready = False
+        self._frames: dict[str, np.ndarray] = {}  # `_frame`'s reads since the last kinematics update
         self._pending_walk: tuple[Ticket, float] | None = None  # (ticket, start time) of a walk being planned
 
     # ------------------------------------------------------------------ setup
@@ -199,7 +200,7 @@ class WholeBodyController:
         self.robot.state.q = q
         self.robot.state.qd = np.zeros_like(self.robot.state.qd)
         self.robot.state.qdd = np.zeros_like(self.robot.state.qdd)
-        self.robot.update_kinematics()
+        self._update_kinematics()
         self.time = float(state.time)
         self._build_solver()
         self._q_prev = state.q.copy()
@@ -619,7 +620,7 @@ class WholeBodyController:
 
         started = time.perf_counter()
         try:
-            self.robot.update_kinematics()
+            self._update_kinematics()
             if self.solver_kind == "kinematics":
                 self.solver.solve(True)
             else:
@@ -693,7 +694,7 @@ class WholeBodyController:
         leaning = self.compensate_hand_loads and loaded
         lean = [0.0, 0.0, 0.0]
         if leaning:  # lean against what the hands hold or push: their mean point, as np.mean sums
-            frame_of = self.robot.get_T_world_frame
+            frame_of = self._frame
             points = [frame_of(self._hands[s]["frame"])[:3, 3].tolist() for s in loaded]
             if len(points) == 1:
                 point = points[0]
@@ -745,11 +746,25 @@ class WholeBodyController:
 
     def frame_position(self, frame: str) -> np.ndarray:
         """The translation of `frame_pose(frame)`, without building the pose."""
-        return self.robot.get_T_world_frame(frame)[:3, 3] + self._drift
+        return self._frame(frame)[:3, 3] + self._drift
 
     def frame_height(self, frame: str) -> float:
         """`frame_position(frame)[2]` as a float, without the vector arithmetic (read every control tick)."""
-        return float(self.robot.get_T_world_frame(frame)[2, 3]) + float(self._drift[2])
+        return float(self._frame(frame)[2, 3]) + float(self._drift[2])
 
     def _model_pose(self, frame: str) -> np.ndarray:
-        return np.array(self.robot.get_T_world_frame(frame))
+        return np.array(self._frame(frame))
+
+    def _frame(self, frame: str) -> np.ndarray:
+        """PlaCo's pose of `frame` in the model's world, read once per kinematics update (a read
+        costs ~5 µs, and the palms' and trunk's are asked for several times a control tick): not
+        to be modified."""
+        T = self._frames.get(frame)
+        if T is None:
+            T = self._frames[frame] = self.robot.get_T_world_frame(frame)
+        return T
+
+    def _update_kinematics(self) -> None:
+        """The model's frames from its configuration; the solve moves the configuration, not the frames."""
+        self.robot.update_kinematics()
+        self._frames.clear()

@@ -71,6 +71,7 @@ class MinJerkPose:
         self.position = MinJerkVector(self.start[:3, 3], self.goal[:3, 3], t0, duration)
         self.orientation = _Slerp(self.start[:3, :3], self.goal[:3, :3])
         self.t0, self.duration = t0, max(duration, 0.0)
+        self._delta = self.position.goal - self.position.start
         self._end: np.ndarray | None = None  # the pose from the end on (most targets hold still)
 
     def sample(self, t: float) -> np.ndarray:
@@ -78,8 +79,12 @@ class MinJerkPose:
         if done and self._end is not None:
             return self._end.copy()
         T = np.eye(4)
-        T[:3, 3] = self.position.sample(t)[0]
-        s = 1.0 if self.duration <= 0 else min_jerk((t - self.t0) / self.duration)[0]
+        if self.duration <= 0:
+            s = 1.0
+            T[:3, 3] = self.position.goal
+        else:  # `position.sample`'s value, without the velocity a pose does not use
+            s = min_jerk((t - self.t0) / self.duration)[0]
+            T[:3, 3] = self.position.start + s * self._delta
         T[:3, :3] = self.orientation(s)
         if done:
             self._end = T.copy()

@@ -29,3 +29,12 @@ def test_pose_profile_interpolates_orientation_on_the_geodesic():
     mid = MinJerkPose(start, goal, 0.0, 1.0).sample(0.5)
     assert np.allclose(mid[:3, :3], rpy_matrix(0, 0, np.pi / 4))
     assert np.allclose(mid[:3, 3], [0.5, 0, 0])
+
+
+def test_pose_position_is_the_vectors_profile_to_the_last_bit():
+    """A pose's translation is its position profile's value exactly (episodes replay bit for bit)."""
+    start, goal = pose([0.1, -0.3, 0.9]), pose([0.47, 0.21, 1.13], rpy_matrix(0.2, -0.4, 1.1))
+    for duration in (0.0, 0.7):
+        traj = MinJerkPose(start, goal, 2.0, duration)
+        for t in (1.5, 2.0, 2.123, 2.35, 2.69, 2.7, 3.0, 3.0):
+            assert np.array_equal(traj.sample(t)[:3, 3], traj.position.sample(t)[0])

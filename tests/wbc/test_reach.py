@@ -59,3 +59,29 @@ def test_a_released_hand_returns_to_the_posture_without_swinging(loop):
     assert peak < 1.5  # m/s
     assert np.linalg.norm(last - hanging) < 0.05
     assert sim.state().tilt < 0.05
+
+
+def test_the_frames_the_controller_reads_follow_the_model_every_tick(loop):
+    """The controller reads each frame once per kinematics update: the hand moving in the reach
+    and the model reset to a new pose both show in its reads at once, never a tick late."""
+    ctl = loop.controller
+    ctl.set_hand_target("left", [0.35, 0.25, 1.00], duration=0.5, orientation=False)
+    heights, stale = [], []
+
+    def compare(_loop) -> None:
+        ctl.frame_height("left_hand")  # a read, so the next one may come from the cache
+        for frame in ("left_hand", "right_hand", "trunk"):
+            fresh = np.array(ctl.robot.get_T_world_frame(frame))
+            fresh[:3, 3] += ctl._drift
+            if not np.array_equal(ctl.frame_pose(frame), fresh):
+                stale.append((frame, ctl.time))
+        heights.append(ctl.frame_height("left_hand"))
+
+    assert loop.run(0.6, on_tick=compare).ok
+    assert not stale
+    assert max(heights) - min(heights) > 0.05  # the hand did move while it was read
+    before = ctl.frame_position("left_hand")
+    state = loop.sim.state()
+    state.base_position[0] += 0.3  # the measured robot 30 cm further on: the model follows it
+    ctl.reset(state)
+    assert ctl.frame_position("left_hand")[0] == pytest.approx(before[0] + 0.3, abs=0.02)
