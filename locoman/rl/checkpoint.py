@@ -215,6 +215,31 @@ def load_candidate(sidecar: Path) -> tuple[dict, dict]:
     return payload, info
 
 
+def save_ensemble(run_dir: Path, payload: dict, steps: list[int]) -> Path:
+    """checkpoints/ensemble.pt (+ .json) of the candidates of learner steps `steps`, for its evaluation."""
+    folder = Path(run_dir) / "checkpoints"
+    folder.mkdir(parents=True, exist_ok=True)
+    digest = _save_torch(folder / "ensemble.pt", {"format": FORMAT, **payload})
+    _write_json(
+        folder / "ensemble.json",
+        {"format": FORMAT, "learner_step": steps[0], "sha256": {"pt": digest}, "ensemble": steps},
+    )
+    return folder / "ensemble.pt"
+
+
+def ensemble_selection(run_dir: Path, steps: list[int]) -> dict | None:
+    """The selection result checkpoints/ensemble.json holds for the ensemble of `steps`, if any."""
+    sidecar = Path(run_dir) / "checkpoints" / "ensemble.json"
+    if not sidecar.is_file():
+        return None
+    try:
+        info = _read_sidecar(sidecar, step=True)
+    except CheckpointError:
+        return None
+    result = info.get("selection")
+    return result if info.get("ensemble") == steps and isinstance(result, dict) else None
+
+
 def note_selection(sidecar: Path, result: dict) -> None:
     """Add a candidate's re-evaluation to its sidecar (so a resumed selection does not repeat it)."""
     info = _read_sidecar(sidecar, step=True)

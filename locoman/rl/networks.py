@@ -227,6 +227,27 @@ class Policy(nn.Module):
         return self.head(self.features(obs)[0])
 
 
+class PolicyEnsemble(nn.Module):
+    """Several trained actors of one observation layout and action size as one: the mean of their
+    actions (`selection.ensemble`). Each member standardises the observation with its own statistics.
+
+    `estimate` is the first member's (the highest on the selection episodes): the members' estimates
+    are in the units of their own training statistics, so a mean of them would mix units.
+    """
+
+    def __init__(self, members: Sequence[Policy]):
+        super().__init__()
+        if not members:
+            raise ValueError("an ensemble needs at least one policy")
+        self.members = nn.ModuleList(members)
+
+    def estimate(self, obs: dict[str, torch.Tensor], encoded: torch.Tensor | None = None) -> torch.Tensor:
+        return cast(Policy, self.members[0]).estimate(obs, encoded)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.stack([member(obs) for member in self.members]).mean(dim=0)
+
+
 class Critic(nn.Module):
     """The categorical critic Z_w(s, a): logits over the atoms, from encoder features and the action."""
 

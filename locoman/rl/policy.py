@@ -16,7 +16,7 @@ import torch
 from locoman.env.episode import TaskNotExecutable
 from locoman.rl.checkpoint import CheckpointError, load_policy_payload
 from locoman.rl.envs import ActionScaler, as_dict
-from locoman.rl.networks import Policy
+from locoman.rl.networks import Policy, PolicyEnsemble
 from locoman.spec.training import NetworkSpec
 
 
@@ -76,7 +76,8 @@ def _difference(key: str, trained: tuple, given: tuple | None, task: Any) -> str
 
 
 class LoadedPolicy:
-    """Deterministic pi_theta(s), mapped onto the environment's action bounds."""
+    """Deterministic pi_theta(s), mapped onto the environment's action bounds: one network, or the
+    mean action of an ensemble's (`members` of them, one observation layout and action bounds)."""
 
     def __init__(self, payload: dict, info: dict | None = None, source: str | Path = "the policy"):
         meta = payload["policy_meta"]
@@ -84,14 +85,23 @@ class LoadedPolicy:
         self.layout = {key: tuple(shape) for key, shape in meta["layout"].items()}
         self.target = meta["target"]
         self.info = info or {}
-        self.network = Policy(
-            self.layout,
-            len(meta["action_low"]),
-            NetworkSpec.model_validate_json(meta["network"]),
-            int(meta.get("aux_size", 0)),
-            [int(index) for index in meta.get("aux_stages", [])],
+
+        def network(weights: dict) -> Policy:
+            policy = Policy(
+                self.layout,
+                len(meta["action_low"]),
+                NetworkSpec.model_validate_json(meta["network"]),
+                int(meta.get("aux_size", 0)),
+                [int(index) for index in meta.get("aux_stages", [])],
+            )
+            policy.load_state_dict(weights)
+            return policy
+
+        ensemble = payload.get("ensemble")  # `selection.ensemble`: the members' weights, the best first
+        self.members = len(ensemble) if ensemble else 1
+        self.network: Policy | PolicyEnsemble = (
+            PolicyEnsemble([network(weights) for weights in ensemble]) if ensemble else network(payload["policy"])
         )
-        self.network.load_state_dict(payload["policy"])
         self.network.eval()
         self.scaler = ActionScaler(np.array(meta["action_low"]), np.array(meta["action_high"]))
         self._checked: frozenset | None = None

@@ -6,6 +6,12 @@ During the run each evaluation's policy is kept when its return is among the `ca
 evaluations use, in `jobs` spawned processes; best.pt becomes the candidate with the highest success
 rate there (then the highest mean return). Each candidate's result goes into its sidecar as soon as
 it is known, so a selection interrupted and resumed (`--resume`) does not repeat it.
+
+With `ensemble` > 0, best.pt is the `ensemble` highest candidates together (`PolicyEnsemble`: the
+mean of their deterministic actions), evaluated on the same seeds for its own figures
+(checkpoints/ensemble.pt and .json hold it meanwhile, so a resumed selection does not repeat that
+either). The members' scores on those seeds chose them, so the ensemble's score there is not a
+fresh estimate; nor is the single best's.
 """
 
 from __future__ import annotations
@@ -40,8 +46,10 @@ def select(
     seed: int,
     jobs: int,
     say: Callable[[str], None] = lambda message: None,
+    ensemble: int = 0,
 ) -> tuple[dict, dict] | None:
-    """(payload, info) of the chosen candidate of `run_dir`, or None when it holds none."""
+    """(payload, info) of the chosen candidate of `run_dir` (or of the ensemble of the `ensemble`
+    highest), or None when it holds none."""
     kept = [sidecar for _, sidecar in checkpoint.candidates(run_dir)]
     results: dict[Path, dict] = {}
     for sidecar in kept:
@@ -67,10 +75,52 @@ def select(
         say(f"selection: {sidecar.stem}: mean return {result['mean_return']:.2f}{success}")
     if not results:
         return None
-    chosen = max(results, key=lambda sidecar: score(results[sidecar]))
-    payload, info = checkpoint.load_candidate(chosen)
+    ranked = sorted(results, key=lambda sidecar: score(results[sidecar]), reverse=True)
+    if ensemble > 0:
+        return _ensemble(run_dir, target, ranked[:ensemble], results, episodes, seed, jobs, say)
+    payload, info = checkpoint.load_candidate(ranked[0])
     payload = {key: value for key, value in payload.items() if key != "format"}
-    return payload, {**info, "selection": results[chosen]}
+    return payload, {**info, "selection": results[ranked[0]]}
+
+
+def _ensemble(
+    run_dir: Path,
+    target: str,
+    members: list[Path],
+    results: dict[Path, dict],
+    episodes: int,
+    seed: int,
+    jobs: int,
+    say: Callable[[str], None],
+) -> tuple[dict, dict]:
+    """(payload, info) of the ensemble of `members` (sidecars, the best first), evaluated once."""
+    loaded = [checkpoint.load_candidate(sidecar) for sidecar in members]
+    meta = loaded[0][0]["policy_meta"]
+    if any(payload["policy_meta"] != meta for payload, _ in loaded):
+        raise checkpoint.CheckpointError(
+            f"{run_dir}: the candidates {[sidecar.stem for sidecar in members]} differ in observation layout, "
+            "action bounds or network: no ensemble of them"
+        )
+    payload = {"policy_meta": meta, "policy": loaded[0][0]["policy"], "ensemble": [p["policy"] for p, _ in loaded]}
+    steps = [int(info["learner_step"]) for _, info in loaded]
+    info = {
+        **loaded[0][1],
+        "ensemble": steps,
+        "members": {
+            str(step): {key: results[sidecar][key] for key in ("mean_return", "success_rate", "fall_rate")}
+            for step, sidecar in zip(steps, members)
+        },
+    }
+    known = checkpoint.ensemble_selection(run_dir, steps)
+    if known is not None and known.get("episodes") == episodes and known.get("seed") == seed:
+        return payload, {**info, "selection": known}
+    path = checkpoint.save_ensemble(run_dir, payload, steps)
+    say(f"selection: evaluating the ensemble of learner steps {steps} on the same {episodes} episodes")
+    for _, result in _evaluate_all(target, [path.with_suffix(".json")], episodes, seed, jobs):
+        known = {**result, "episodes": episodes, "seed": seed}
+        checkpoint.note_selection(path.with_suffix(".json"), known)
+    assert known is not None
+    return payload, {**info, "selection": known}
 
 
 def _evaluate_all(target: str, sidecars: list[Path], episodes: int, seed: int, jobs: int):

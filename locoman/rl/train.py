@@ -296,6 +296,8 @@ class Trainer:
             self.state.episodes = counters["episodes"]
             self.state.best_return = counters["best_return"]
             self.state.last_eval = counters["last_eval"]
+            self.state.last_eval_success = counters.get("last_eval_success")  # absent before 2026-12-25
+            self.state.last_eval_step = int(counters.get("last_eval_step", -1))
             self.state.elapsed = counters["elapsed"]
             saved = list(counters["generations"]) + [0] * len(self.state.generations)
             torch.set_rng_state(payload["torch_rng"])
@@ -366,6 +368,8 @@ class Trainer:
             "episodes": state.episodes,
             "best_return": state.best_return,
             "last_eval": state.last_eval,
+            "last_eval_success": state.last_eval_success,
+            "last_eval_step": state.last_eval_step,  # a resumed finished run does not evaluate its policy again
             "elapsed": self._elapsed(),
             "generations": list(state.generations),
         }
@@ -564,6 +568,7 @@ class Trainer:
             self.spec.seed + SELECT_SEED_OFFSET,
             jobs=default_actors(),
             say=self.warn,
+            ensemble=self.spec.selection.ensemble,
         )
         if chosen is None:
             return
@@ -579,16 +584,24 @@ class Trainer:
             "target": self.target,
             "selection": selection,
         }
+        if "ensemble" in info:  # the members' learner steps (the first is `learner_step`) and their own scores
+            best.update(ensemble=info["ensemble"], members=info["members"])
         checkpoint.save_best(self.run_dir, payload, best)
         self._record(
             "selection",
             info["learner_step"],
             **selection,
             candidates=len(checkpoint.candidates(self.run_dir)),
+            **({"ensemble": info["ensemble"]} if "ensemble" in info else {}),
         )
         success = "" if selection["success_rate"] is None else f", success {100 * selection['success_rate']:.0f}%"
+        chosen_text = (
+            f"the mean action of the policies of learner steps {info['ensemble']}"
+            if "ensemble" in info
+            else f"the policy of learner step {info['learner_step']}"
+        )
         self.warn(
-            f"selection: best.pt is the policy of learner step {info['learner_step']} "
+            f"selection: best.pt is {chosen_text} "
             f"(mean return {selection['mean_return']:.2f}{success} on {selection['episodes']} episodes)"
         )
 

@@ -174,7 +174,9 @@ class SelectionSpec(BaseModel):
     scores is mostly luck. With `candidates` > 0 the policies of the `candidates` highest evaluation
     returns are kept, and at the end of the run each is evaluated again on `episodes` episodes of
     seeds that neither exploration nor the evaluations use (seed + 2 * 10^6, ...); best.pt becomes the
-    one with the highest success rate there (then the highest mean return).
+    one with the highest success rate there (then the highest mean return). With `ensemble` > 0
+    best.pt is instead the `ensemble` highest of them together: their deterministic actions
+    averaged (each network with its own observation statistics), itself evaluated on the same seeds.
     """
 
     model_config = _FINITE
@@ -189,6 +191,24 @@ class SelectionSpec(BaseModel):
         ),
     )
     episodes: int = Field(30, ge=1, le=10000, description="Episodes of each candidate's re-evaluation.")
+    ensemble: int = Field(
+        0,
+        ge=0,
+        le=100,
+        description=(
+            "best.pt averages the actions of this many of the candidates, the highest on the "
+            "re-evaluation (0: the highest alone). At most `candidates`."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _ensemble_of_candidates(self) -> SelectionSpec:
+        if self.ensemble > self.candidates:
+            raise ValueError(
+                f"selection.ensemble {self.ensemble} is more than selection.candidates {self.candidates}: "
+                "the ensemble is made of the re-evaluated candidates"
+            )
+        return self
 
 
 class NetworkSpec(BaseModel):
