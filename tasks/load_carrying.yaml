@@ -205,7 +205,7 @@ training:
   eval_episodes: 10
   log_period: 50
   checkpoint_period: 500
-  selection: {candidates: 5, episodes: 30}  # best.pt: the best of the top 5 evaluations on 30 fresh seeds
+  selection: {candidates: 8, episodes: 50}  # best.pt: the best of the top 8 evaluations on 50 fresh seeds
   network: {conv_stride: 4, estimator: separate}   # stride 4: 0.1 M encoder parameters (stride 1: ~10x per update)
   replay: {priority: fsm, beta_steps: 8000}
   midway_init: {p0: 0.5, decay_steps: 4000}
