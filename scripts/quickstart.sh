@@ -10,7 +10,7 @@ bash scripts/setup.sh
 . .venv/bin/activate
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 mkdir -p out
-# randomised episodes per policy (seeds 9000, 9001, ...): the box policy gains ~5 points over its
+# randomised episodes per policy (seeds 9000, 9001, ...): the box policy gains ~11 points over its
 # default FSM (docs/results.md), which 20 episodes (±7 points) cannot show; 50 give ±4
 BOX_EPISODES=${QUICKSTART_BOX_EPISODES:-50}
 DOOR_EPISODES=${QUICKSTART_DOOR_EPISODES:-20}  # door: 96 % against 13 %, plain in 20
