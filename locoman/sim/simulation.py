@@ -20,11 +20,6 @@ import numpy as np
 from locoman.robot.description import RobotDescription, load_robot_description
 from locoman.robot.models import JointMap, build_mjspec
 
-try:  # np.einsum(optimize=False) is this C function behind a Python wrapper that costs as much again
-    from numpy._core.multiarray import c_einsum as _einsum
-except ImportError:  # numpy < 2
-    _einsum = np.einsum
-
 #: rad/s (or m/s): a generalised velocity beyond this is taken for a physics instability
 MAX_JOINT_SPEED = 100.0
 
@@ -130,11 +125,22 @@ class RobotState:
         """
         if self._reaction is None:
             layout = self._layout
-            R = self._xmat[layout.ft_site_rows].reshape(-1, 3, 3)  # views where the layout allows
+            R = self._xmat[layout.ft_site_rows]  # a view where the layout allows
             force = self._sensors[layout.ft_force_rows]
             if layout.ft_force_stride:
                 force = force.reshape(-1, layout.ft_force_stride)[:, :3]
-            self._reaction = (-_einsum("nij,nj->ni", R, force)).tolist()
+            reactions = []
+            for r, (x, y, z) in zip(R.tolist(), force.tolist()):  # r: a 3x3 rotation, row-major
+                # -R @ f in floats, summed as numpy's einsum sums three terms on this machine (the
+                # first and third, then the second): the same bits, without its call (~3 µs a tick)
+                reactions.append(
+                    [
+                        -((r[0] * x + r[2] * z) + r[1] * y),
+                        -((r[3] * x + r[5] * z) + r[4] * y),
+                        -((r[6] * x + r[8] * z) + r[7] * y),
+                    ]
+                )
+            self._reaction = reactions
         return self._reaction
 
     @property

@@ -631,7 +631,8 @@ class WholeBodyController:
             return self._fail(f"infeasible QP: {exc}")
         solve_time = time.perf_counter() - started
         q = self.robot.state.q[self._q_index]  # fancy indexing copies
-        if not math.isfinite(q.sum()):  # NaN and inf both make the sum non-finite
+        # NaN and inf both make the sum non-finite (summed as floats: ndarray.sum's wrapper costs more)
+        if not math.isfinite(sum(q.tolist())):
             return self._fail("NaN in the solver's joint solution")
         # velocity feed-forward; the arms' is low-passed: the raw difference of QP solutions jitters
         # while a hand is in contact, and through the velocity servos that shook a squeezed box loose

@@ -51,3 +51,23 @@ def test_dynamics_solver_also_stands_and_shifts_its_com(make_loop):
     end = loop.sim.state()
     assert abs(end.com[1] - (com0[1] + 0.04)) < 0.01
     assert end.tilt < 0.03
+
+
+def test_the_soles_carry_the_robots_weight_as_the_rotated_sensor_forces(loop):
+    """The F/T readout (plain floats, every control tick) is -R f of each sole's site and sensor,
+    and standing still the two reactions carry the robot's weight."""
+    import mujoco
+
+    loop.sim.push([40.0, 60.0, 0.0], duration=0.3, start=0.2)  # a lean: the soles' frames and loads differ
+    loop.run(0.4)
+    sim = loop.sim
+    state = sim.state()
+    for side, reaction in state.foot_force.items():
+        site = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, sim.description.sensors[f"{side}_foot_ft"].site)
+        R = sim.data.site_xmat[site].reshape(3, 3)
+        np.testing.assert_allclose(reaction, -R @ sim.sensor(f"{side}_foot_ft_force"), rtol=0, atol=1e-9)
+    assert state.foot_force_total == pytest.approx(list(sum(state.foot_force.values())), abs=1e-9)
+    loop.run(3.0)  # still again
+    total = sim.state().foot_force_total
+    weight = float(sim.model.body_subtreemass[sim.trunk_id]) * 9.81
+    assert total[2] == pytest.approx(weight, rel=0.05) and abs(total[0]) < 0.05 * weight
