@@ -233,10 +233,13 @@ def quat_wxyz_to_xyzw(q) -> np.ndarray:
     return np.array([q[1], q[2], q[3], q[0]])
 
 
+_EYE4 = np.eye(4)
+
+
 def mujoco_frame_pose(model: mujoco.MjModel, data: mujoco.MjData, frame: str) -> np.ndarray:
     """4x4 world pose of a body or site named `frame` (after mj_kinematics)."""
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, frame)
-    T = np.eye(4)
+    T = _EYE4.copy()  # a copy costs a fifth of `np.eye(4)`: stage programs read frames every tick
     if sid >= 0:
         T[:3, :3] = data.site_xmat[sid].reshape(3, 3)
         T[:3, 3] = data.site_xpos[sid]

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+#: identities that samples start from: `np.eye` costs ~1.4 µs a call, a copy (or a sum) ~0.3 µs,
+#: and the samples are taken every control tick
+_EYE3, _EYE4 = np.eye(3), np.eye(4)
+
 
 def min_jerk(s: float) -> tuple[float, float]:
     """Progress and its derivative (per unit of normalised time) of 10s³ - 15s⁴ + 6s⁵ on s in [0, 1]."""
@@ -31,7 +35,7 @@ class _Slerp:
         if K is None:
             return self.R1.copy() if alpha >= 1 else self.R0.copy()
         a = alpha * self.angle
-        return self.R0 @ (np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K)  # ((1 - cos a) K) K: keep the order
+        return self.R0 @ (_EYE3 + np.sin(a) * K + (1 - np.cos(a)) * K @ K)  # ((1 - cos a) K) K: keep the order
 
 
 class MinJerkVector:
@@ -78,7 +82,7 @@ class MinJerkPose:
         done = t - self.t0 >= self.duration
         if done and self._end is not None:
             return self._end.copy()
-        T = np.eye(4)
+        T = _EYE4.copy()
         if self.duration <= 0:
             s = 1.0
             T[:3, 3] = self.position.goal
