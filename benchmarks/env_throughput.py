@@ -3,8 +3,9 @@
 For each task: the default episode (file parameters, zero action, seed 0) run by `TaskRunner` —
 simulated s per wall s, stage-steps/s, and its wall time split into physics (`mj_step`), solve
 (PlaCo: kinematics update and QP), conditions/signals (the stage's done and failure checks, with
-the readouts they make) and the rest (controller, stage programs and loop in Python), each as a
-ratio to physics + solve; the cost of a 640x480, 30 fps video of the same episode (its wall time
+the readouts they make) and the rest (controller, stage programs and loop in Python; of it, the
+walks' planning by PlaCo's pattern generator), each as a ratio to physics + solve, and how fast
+physics + solve alone would run (this design's bound on the core); the cost of a 640x480, 30 fps video of the same episode (its wall time
 against the plain run's, `locoman run --video`'s recorder); then the Gymnasium environment
 (observations included) over randomised episodes: stage-steps/s, episodes/min, simulated s per
 wall s, and the cost of `reset` with and without mid-way initialisation; and the speed-up of
@@ -32,6 +33,7 @@ import numpy as np
 import torch
 
 import locoman.env.episode as episode
+import locoman.wbc.planner as planner
 from locoman.env import make_env
 from locoman.paths import PROJECT_ROOT
 from locoman.spec.check import load_task
@@ -44,9 +46,9 @@ def default_episode(task: str) -> float:
     runner = episode.TaskRunner(spec, randomize=False)
     runner.run_episode(0)
     plain = runner.run_episode(0)
-    wall = {"physics": 0.0, "solve": 0.0, "conditions": 0.0}
+    wall = {"physics": 0.0, "solve": 0.0, "conditions": 0.0, "walks": 0.0}
     clock = time.perf_counter
-    compile_condition, mj_step = episode.compile_condition, mujoco.mj_step
+    compile_condition, mj_step, plan_walk = episode.compile_condition, mujoco.mj_step, planner.plan_walk
 
     def timed_condition(condition):
         check = compile_condition(condition)
@@ -67,11 +69,18 @@ def default_episode(task: str) -> float:
     def on_tick(run: episode.TaskRunner) -> None:
         wall["solve"] += run.loop.last.solve_time_s
 
+    def timed_plan(*args, **kwargs):
+        table = plan_walk(*args, **kwargs)
+        wall["walks"] += table.plan_time_s + table.sample_time_s
+        return table
+
     episode.compile_condition, mujoco.mj_step, runner.on_tick = timed_condition, timed_step, on_tick
+    planner.plan_walk = timed_plan
     try:
         timed = runner.run_episode(0)
     finally:
         episode.compile_condition, mujoco.mj_step, runner.on_tick = compile_condition, mj_step, None
+        planner.plan_walk = plan_walk
     base = wall["physics"] + wall["solve"]
     rest = timed.wall_time_s - base - wall["conditions"]
     name = spec.task
@@ -84,8 +93,10 @@ def default_episode(task: str) -> float:
     print(
         f"{name}: split (timed run, {timed.wall_time_s:.2f} s) as a ratio to physics + solve ({base:.2f} s): "
         f"physics {wall['physics'] / base:.2f}, solve {wall['solve'] / base:.2f}, "
-        f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f}; "
-        f"framework {(timed.wall_time_s - base) / base:.2f}"
+        f"conditions/signals {wall['conditions'] / base:.2f}, rest {rest / base:.2f} (of it walk planning, "
+        f"PlaCo's pattern generator and its table, {wall['walks'] / base:.2f}); "
+        f"framework {(timed.wall_time_s - base) / base:.2f}; physics + solve alone would run "
+        f"{timed.sim_time_s / base:.1f} simulated s per wall s"
     )
     return plain.wall_time_s
 
