@@ -43,7 +43,7 @@ def _start_rotation(s: Signals) -> np.ndarray:
 
 
 def _pose(s: Signals, frame: str) -> np.ndarray:
-    T = np.linalg.inv(s.start_frame) @ s.frame_pose(frame)
+    T = s.start_inverse() @ s.frame_pose(frame)
     return np.r_[T[:3, 3], rpy(T[:3, :3])]
 
 

@@ -136,12 +136,32 @@ class Signals:
         return self.sim.state()
 
     def frame_pose(self, frame: str) -> np.ndarray:
-        import locoman.robot.models as models  # not `from ... import`: the tracking error reads it every tick
+        """4x4 world pose of a MuJoCo site or body (`locoman.robot.models.mujoco_frame_pose`), its
+        address looked up once per model: the tracking error and `effector_at` read it every tick."""
+        import locoman.robot.models as models  # not `from ... import`: a third of its cost
 
-        return models.mujoco_frame_pose(self.sim.model, self.sim.data, frame)
+        model = self.sim.model
+        cache = self.__dict__.get("_frame_addresses")
+        if cache is None or cache[0] is not model:
+            cache = self.__dict__["_frame_addresses"] = (model, {})
+        addresses: dict[str, tuple[bool, int]] = cache[1]
+        address = addresses.get(frame)
+        if address is None:
+            address = addresses[frame] = models.mujoco_frame_address(model, frame)
+        return models.mujoco_pose_at(self.sim.data, address)
+
+    def start_inverse(self) -> np.ndarray:
+        """`np.linalg.inv(start_frame)`, inverted once per start frame: conditions such as
+        `effector_at`, `moved` and `turned` read it every control tick (an inversion costs ~10 µs).
+        A new start frame is a new array assigned to `start_frame`, not one changed in place."""
+        cached = self.__dict__.get("_start_inverse")
+        if cached is None or cached[0] is not self.start_frame:
+            cached = self.__dict__["_start_inverse"] = (self.start_frame, np.linalg.inv(self.start_frame))
+        return cached[1]
 
     def in_start_frame(self, point: ArrayLike) -> np.ndarray:
-        return (np.linalg.inv(self.start_frame) @ np.r_[np.asarray(point, float)[:3], 1.0])[:3]
+        x, y, z = np.asarray(point, float)[:3].tolist()  # the homogeneous point without `np.r_` (~8 µs)
+        return (self.start_inverse() @ np.array((x, y, z, 1.0)))[:3]
 
     def contact_pairs(self) -> list[list[int]]:
         """The two geoms of each contact MuJoCo found, in its order: `contact_force` scans them."""
@@ -416,12 +436,17 @@ def _moved_m(p: Moved, s: Signals) -> float:
 
 
 def _turned_deg(s: Signals) -> float:
-    return math.degrees(_yaw(np.linalg.inv(s.start_frame)[:3, :3] @ s.state().trunk_rotation))
+    return math.degrees(_yaw(s.start_inverse()[:3, :3] @ s.state().trunk_rotation))
+
+
+def _norm(v: np.ndarray) -> float:
+    """`np.linalg.norm` of a float vector with its arithmetic (the root of `v.dot(v)`), without its
+    ~3 µs of overhead: predicates run every control tick."""
+    return math.sqrt(v.dot(v))
 
 
 def _effector_off_m(p: EffectorAt, s: Signals) -> float:
-    position = s.in_start_frame(s.frame_pose(p.effector)[:3, 3])
-    return float(np.linalg.norm(position - np.asarray(p.position)))
+    return _norm(s.in_start_frame(s.frame_pose(p.effector)[:3, 3]) - np.asarray(p.position))
 
 
 @predicate("moved")
@@ -768,7 +793,7 @@ def _handle_angle(p: HandleAngle, s: Signals) -> bool:
 
 def _distance_m(p: Distance, s: Signals) -> float:
     other = np.asarray(s.state().base_position) if p.to is None else prop_position(s, p.to)
-    return float(np.linalg.norm((prop_position(s, p.prop) - other)[:2]))
+    return _norm((prop_position(s, p.prop) - other)[:2])
 
 
 @predicate("distance")
@@ -779,9 +804,9 @@ def _distance(p: Distance, s: Signals) -> bool:
 def _displaced_m(p: Displaced, s: Signals) -> float:
     moved = np.asarray(s.box(p.prop).displacement)
     if p.axis == "xyz":
-        return float(np.linalg.norm(moved))
+        return _norm(moved)
     if p.axis == "xy":
-        return float(np.linalg.norm(moved[:2]))
+        return _norm(moved[:2])
     return float((s.start_frame[:3, :3].T @ moved)["xyz".index(p.axis)])
 
 

@@ -236,20 +236,33 @@ def quat_wxyz_to_xyzw(q) -> np.ndarray:
 _EYE4 = np.eye(4)
 
 
-def mujoco_frame_pose(model: mujoco.MjModel, data: mujoco.MjData, frame: str) -> np.ndarray:
-    """4x4 world pose of a body or site named `frame` (after mj_kinematics)."""
+def mujoco_frame_address(model: mujoco.MjModel, frame: str) -> tuple[bool, int]:
+    """(is a site, its id) of the site, else the body, named `frame`; KeyError if neither."""
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, frame)
-    T = _EYE4.copy()  # a copy costs a fifth of `np.eye(4)`: stage programs read frames every tick
     if sid >= 0:
-        T[:3, :3] = data.site_xmat[sid].reshape(3, 3)
-        T[:3, 3] = data.site_xpos[sid]
-        return T
+        return True, sid
     bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame)
     if bid < 0:
         raise KeyError(frame)
-    T[:3, :3] = data.xmat[bid].reshape(3, 3)
-    T[:3, 3] = data.xpos[bid]
+    return False, bid
+
+
+def mujoco_pose_at(data: mujoco.MjData, address: tuple[bool, int]) -> np.ndarray:
+    """4x4 world pose of the site or body at `address` (`mujoco_frame_address`), after mj_kinematics."""
+    site, i = address
+    T = _EYE4.copy()  # a copy costs a fifth of `np.eye(4)`: stage programs read frames every tick
+    if site:
+        T[:3, :3] = data.site_xmat[i].reshape(3, 3)
+        T[:3, 3] = data.site_xpos[i]
+    else:
+        T[:3, :3] = data.xmat[i].reshape(3, 3)
+        T[:3, 3] = data.xpos[i]
     return T
+
+
+def mujoco_frame_pose(model: mujoco.MjModel, data: mujoco.MjData, frame: str) -> np.ndarray:
+    """4x4 world pose of a body or site named `frame` (after mj_kinematics)."""
+    return mujoco_pose_at(data, mujoco_frame_address(model, frame))
 
 
 @dataclass(frozen=True)

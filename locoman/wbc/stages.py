@@ -143,7 +143,10 @@ class StageProgram:
         return bool(self.schedule)
 
     def error(self, ctx: StageContext) -> float:
-        errors = [float(np.linalg.norm(ctx.measure(frame)[:3, 3] - target)) for frame, target in self.tracked]
+        errors = []
+        for frame, target in self.tracked:  # `converged` asks every control tick
+            off = ctx.measure(frame)[:3, 3] - target
+            errors.append(math.sqrt(off.dot(off)))  # np.linalg.norm's arithmetic, without its overhead
         if self.extra_error is not None:
             errors.append(self.extra_error(ctx.state))
         return max(errors, default=0.0)
@@ -239,7 +242,11 @@ def _side(frame: str, ctl: WholeBodyController) -> tuple[Literal["hand", "foot"]
 
 
 def _com_error(ctl: WholeBodyController, target: np.ndarray) -> Callable[[Any], float]:
-    return lambda state: float(np.linalg.norm(np.asarray(state.com)[:2] - target[:2]))
+    def error(state: Any) -> float:
+        off = np.asarray(state.com)[:2] - target[:2]
+        return math.sqrt(off.dot(off))  # np.linalg.norm's arithmetic: the tracking error is read every tick
+
+    return error
 
 
 # --- the built-in stage types -------------------------------------------------------------------
@@ -360,9 +367,12 @@ def _palm_rotation(side: Side, direction: np.ndarray) -> np.ndarray:
 
 def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], float]:
     hands = ctx.controller.description.hands
-    return lambda state: float(
-        np.linalg.norm((ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center)
-    )
+
+    def error(state: Any) -> float:
+        off = (ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center
+        return math.sqrt(off.dot(off))  # np.linalg.norm's arithmetic: the tracking error is read every tick
+
+    return error
 
 
 def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[Side, np.ndarray]:

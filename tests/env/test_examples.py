@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -61,6 +62,52 @@ def test_reach_each_hand_within_two_centimetres(seed):
         position = runner.signals.in_start_frame(runner.signals.frame_pose(frame)[:3, 3])
         assert np.linalg.norm(position - target) <= 0.02
     assert runner.sim.state().base_position[2] > runner.start_height - 0.05
+
+
+def test_start_frame_readings_follow_a_new_start_frame_and_a_new_model():
+    """The signals keep the start frame's inverse and each frame's MuJoCo address between control
+    ticks: readings must equal the direct computation, and follow a start frame assigned anew and
+    another model."""
+    from locoman.env.signals import predicate_functions
+    from locoman.robot.models import mujoco_frame_pose
+    from locoman.spec.conditions import condition_model
+
+    def direct(signals, point):
+        return (np.linalg.inv(signals.start_frame) @ np.r_[point, 1.0])[:3]
+
+    runner = TaskRunner(load_task(EXAMPLES / "reach.yaml"))
+    runner.reset(3)
+    s = runner.signals
+    for frame in ("left_hand", "trunk"):  # a site, a body
+        assert np.array_equal(s.frame_pose(frame), mujoco_frame_pose(runner.sim.model, runner.sim.data, frame))
+    hand = s.frame_pose("left_hand")[:3, 3]
+    assert np.array_equal(s.in_start_frame(hand), direct(s, hand))
+    target = [0.35, 0.25, 1.05]
+    leaf = condition_model().model_validate({"effector_at": {"effector": "left_hand", "position": target}})
+    effector_at = predicate_functions["effector_at"]
+    far = float(np.linalg.norm(direct(s, hand) - target))
+
+    moved = s.start_frame.copy()
+    moved[:3, 3] += [0.4, -0.3, 0.0]  # the start frame assigned anew, 0.5 m away
+    s.start_frame = moved
+    assert np.array_equal(s.in_start_frame(hand), direct(s, hand))
+    now = float(np.linalg.norm(direct(s, hand) - target))
+    assert abs(now - far) > 0.1  # the reading moved with the frame
+    assert effector_at(leaf.effector_at, s) == (now <= leaf.effector_at.tolerance)
+    on_target = np.eye(4)
+    on_target[:3, 3] = hand - np.asarray(target)  # a start frame in which the hand is on its target
+    s.start_frame = on_target
+    assert effector_at(leaf.effector_at, s)
+
+    import mujoco  # another model, where `trunk` is another body: its address is looked up again
+
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body name='a'/><body name='trunk' pos='1 2 3'/></worldbody></mujoco>"
+    )
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    s.sim = SimpleNamespace(model=model, data=data)
+    assert np.array_equal(s.frame_pose("trunk")[:3, 3], [1.0, 2.0, 3.0])
 
 
 @pytest.mark.parametrize("seed", range(3))
