@@ -198,6 +198,18 @@ class Signals:
 
         return self.prop_as(name, props.DoorState)
 
+    def door_angles(self, name: str) -> tuple[float, float]:
+        """`door(name)`'s (angle_deg, handle_deg) without the rest of the readout: what `door_angle`
+        and `handle_angle` read every control tick. The first read of a prop is the whole readout,
+        which checks that the prop is a door."""
+        import locoman.sim.props as props  # a third of `from ... import`'s cost: this runs every control tick
+
+        doors = self.__dict__.setdefault("_doors_read", set())
+        if name not in doors:
+            self.door(name)
+            doors.add(name)
+        return props.door_angles(self.sim.model, self.sim.data, name)
+
 
 class StageEnd(TypedDict, total=False):
     """How a stage ended, and where it started from: what reward terms read besides the signals."""
@@ -783,12 +795,12 @@ def _dropped(p: Dropped, s: Signals) -> bool:
 
 @predicate("door_angle")
 def _door_angle(p: DoorAngle, s: Signals) -> bool:
-    return _within(s.door(p.prop).angle_deg, p.min_deg, p.max_deg)
+    return _within(s.door_angles(p.prop)[0], p.min_deg, p.max_deg)
 
 
 @predicate("handle_angle")
 def _handle_angle(p: HandleAngle, s: Signals) -> bool:
-    return s.door(p.prop).handle_deg >= p.min_deg
+    return s.door_angles(p.prop)[1] >= p.min_deg
 
 
 def _distance_m(p: Distance, s: Signals) -> float:

@@ -463,6 +463,19 @@ def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> DoorSta
     )
 
 
+def door_angles(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> tuple[float, float]:
+    """`door_state(...)`'s (angle_deg, handle_deg) alone: what `door_angle` and `handle_angle` read
+    every control tick (the whole readout costs ~15 µs), from joint addresses found once per model."""
+    known = _resolved(model)
+    key = ("door angles", name)
+    adr = known.get(key)
+    if adr is None:
+        joint = mujoco.mjtObj.mjOBJ_JOINT
+        adr = known[key] = tuple(int(model.jnt_qposadr[_id(model, joint, f"{name}/{j}")]) for j in ("hinge", "handle"))
+    qpos = data.qpos
+    return math.degrees(float(qpos[adr[0]])), math.degrees(float(qpos[adr[1]]))
+
+
 def strike_top(release_rad: float, u_strike: float) -> float:
     """Height (above the pivot) of the strike's top at which the tongue clears it at `release_rad`.
 

@@ -127,12 +127,22 @@ def test_the_latch_holds_at_the_start_and_releases_when_the_handle_is_pressed():
         stage = runner.stage_name
         runner.run_stage()
         seen.append((stage, read(runner, {"latched": "door"}).holds))
+        door = runner.signals.door("door")  # the fast read of the angles is the whole readout's
+        assert runner.signals.door_angles("door") == (door.angle_deg, door.handle_deg)
     assert seen[:2] == [("approach", True), ("raise_hand", True)]
     assert seen[-1] == ("press_handle", False)
     assert holds(condition_model().model_validate({"not": "latched"}), runner.signals)
     assert read(runner, "latched").measured.startswith("door released: handle pressed 2")
     handle = runner.signals.door("door").handle_deg
     assert handle >= 25.0  # the lever past its release angle
+
+
+def test_the_door_angles_of_a_prop_that_is_no_door_are_refused_as_its_readout_is():
+    runner = TaskRunner(load_task(TASKS / "load_carrying.yaml"), randomize=False)
+    runner.reset(0)
+    for _ in range(2):  # not remembered as read: refused every time
+        with pytest.raises(TypeError, match="prop 'box' reads as a BoxState, not a DoorState"):
+            runner.signals.door_angles("box")
 
 
 def _grasp_then_let_go() -> str:
