@@ -5,8 +5,9 @@ simulated s per wall s, stage-steps/s, and its wall time split into physics (`mj
 (PlaCo: kinematics update and QP), conditions/signals (the stage's done and failure checks, with
 the readouts they make) and the rest (controller, stage programs and loop in Python; of it, the
 walks' planning by PlaCo's pattern generator), each as a ratio to physics + solve, and how fast
-physics + solve alone would run (this design's bound on the core); the cost of a 640x480, 30 fps video of the same episode (its wall time
-against the plain run's, `locoman run --video`'s recorder); then the Gymnasium environment
+physics + solve alone would run (this design's bound on the core); the cost of a 640x480, 30 fps
+video of the same episode (its wall time against the plain run's, `locoman run --video`'s
+recorder); then the Gymnasium environment
 (observations included) over randomised episodes: stage-steps/s, episodes/min, simulated s per
 wall s, and the cost of `reset` with and without mid-way initialisation; and the speed-up of
 `locoman run TASK --episodes 2J --jobs J` over `--jobs 1` (J = `--jobs`, 2 by default; 0 skips it).

@@ -152,7 +152,7 @@ class Signals:
 
     def start_inverse(self) -> np.ndarray:
         """`np.linalg.inv(start_frame)`, inverted once per start frame: conditions such as
-        `effector_at`, `moved` and `turned` read it every control tick (an inversion costs ~10 µs).
+        `effector_at`, `moved` and `turned` read it every control tick (an inversion costs ~11 µs).
         A new start frame is a new array assigned to `start_frame`, not one changed in place."""
         cached = self.__dict__.get("_start_inverse")
         if cached is None or cached[0] is not self.start_frame:
@@ -160,7 +160,7 @@ class Signals:
         return cached[1]
 
     def in_start_frame(self, point: ArrayLike) -> np.ndarray:
-        x, y, z = np.asarray(point, float)[:3].tolist()  # the homogeneous point without `np.r_` (~8 µs)
+        x, y, z = np.asarray(point, float)[:3].tolist()  # the homogeneous point without `np.r_` (~11 µs)
         return (self.start_inverse() @ np.array((x, y, z, 1.0)))[:3]
 
     def contact_pairs(self) -> list[list[int]]:

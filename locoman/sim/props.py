@@ -465,7 +465,8 @@ def door_state(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> DoorSta
 
 def door_angles(model: mujoco.MjModel, data: mujoco.MjData, name: str) -> tuple[float, float]:
     """`door_state(...)`'s (angle_deg, handle_deg) alone: what `door_angle` and `handle_angle` read
-    every control tick (the whole readout costs ~15 µs), from joint addresses found once per model."""
+    every control tick (through the whole readout they took ~34 µs a call in the default door
+    episode), from joint addresses found once per model."""
     known = _resolved(model)
     key = ("door angles", name)
     adr = known.get(key)

@@ -143,10 +143,7 @@ class StageProgram:
         return bool(self.schedule)
 
     def error(self, ctx: StageContext) -> float:
-        errors = []
-        for frame, target in self.tracked:  # `converged` asks every control tick
-            off = ctx.measure(frame)[:3, 3] - target
-            errors.append(math.sqrt(off.dot(off)))  # np.linalg.norm's arithmetic, without its overhead
+        errors = [_norm(ctx.measure(frame)[:3, 3] - target) for frame, target in self.tracked]
         if self.extra_error is not None:
             errors.append(self.extra_error(ctx.state))
         return max(errors, default=0.0)
@@ -241,12 +238,14 @@ def _side(frame: str, ctl: WholeBodyController) -> tuple[Literal["hand", "foot"]
     raise ValueError(f"{frame!r} is not a hand or a foot of {d.name}")
 
 
-def _com_error(ctl: WholeBodyController, target: np.ndarray) -> Callable[[Any], float]:
-    def error(state: Any) -> float:
-        off = np.asarray(state.com)[:2] - target[:2]
-        return math.sqrt(off.dot(off))  # np.linalg.norm's arithmetic: the tracking error is read every tick
+def _norm(v: np.ndarray) -> float:
+    """`np.linalg.norm` of a float vector with its arithmetic (the root of `v.dot(v)`), without its
+    ~3 µs of overhead: `converged` reads the tracking error every control tick."""
+    return math.sqrt(v.dot(v))
 
-    return error
+
+def _com_error(ctl: WholeBodyController, target: np.ndarray) -> Callable[[Any], float]:
+    return lambda state: _norm(np.asarray(state.com)[:2] - target[:2])
 
 
 # --- the built-in stage types -------------------------------------------------------------------
@@ -368,11 +367,7 @@ def _palm_rotation(side: Side, direction: np.ndarray) -> np.ndarray:
 def _midpoint_error(ctx: StageContext, center: np.ndarray) -> Callable[[Any], float]:
     hands = ctx.controller.description.hands
 
-    def error(state: Any) -> float:
-        off = (ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center
-        return math.sqrt(off.dot(off))  # np.linalg.norm's arithmetic: the tracking error is read every tick
-
-    return error
+    return lambda state: _norm((ctx.measure(hands.left)[:3, 3] + ctx.measure(hands.right)[:3, 3]) / 2 - center)
 
 
 def _grasp_targets(ctx: StageContext, center: np.ndarray, half: float, yaw: float) -> dict[Side, np.ndarray]:
